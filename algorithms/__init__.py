@@ -1,0 +1,1 @@
+"""Learning algorithms of idve-bench (tabular in ``algorithms.tabular``)."""

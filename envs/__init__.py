@@ -1,0 +1,24 @@
+"""Environments and offline data of idve-bench.
+
+Importing ``envs`` registers the gymnasium id ``idve/Gridworld-v0`` (``gymnasium.make(
+"idve/Gridworld-v0", layout="setting1")``); registration is the only effect of the import.
+"""
+
+from envs.gridworld import (  # noqa: F401
+    GridLayout, GridMDP, LayoutError, SETTINGS, get_layout, layout_from_dict, load_layout,
+)
+
+GRIDWORLD_ID = "idve/Gridworld-v0"
+
+
+def _register() -> None:
+    try:
+        import gymnasium
+    except ImportError:  # pragma: no cover
+        return
+    if GRIDWORLD_ID not in gymnasium.registry:
+        gymnasium.register(id=GRIDWORLD_ID, entry_point="envs.gridworld:GridworldEnv",
+                           kwargs={"layout": "setting1"})
+
+
+_register()
