@@ -1,0 +1,88 @@
+"""Tables beside the paper's numbers: long CSV (one row per number), Markdown and LaTeX.
+
+The paper's published numbers are read only from ``paper/reference/`` and appear in rows (CSV)
+or columns (Markdown, LaTeX) labelled ``paper``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bench.store import atomic_write_text
+
+REFERENCE_DIR = Path(__file__).resolve().parent.parent / "paper" / "reference"
+COLUMNS = ["setting", "expert_fraction", "method", "metric", "value", "std", "n_seeds", "source"]
+METRICS = ("reward", "success_rate", "violation_rate")
+
+
+def read_reference(name: str) -> pd.DataFrame:
+    path = REFERENCE_DIR / f"{name}.csv"
+    df = pd.read_csv(path, comment="#")
+    df["value"] = df["value"].astype(float)
+    return df[COLUMNS]
+
+
+def long_rows(setting: str, fraction: float, method: str, agg: dict) -> list[dict]:
+    return [{"setting": setting, "expert_fraction": fraction, "method": method, "metric": m,
+             "value": agg[m], "std": agg[m + "_std"], "n_seeds": agg["n_seeds"], "source": "ours"}
+            for m in METRICS if m in agg]
+
+
+def _fmt(metric: str, value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if metric == "reward":
+        return "-inf" if value == -math.inf else f"{value:.1f}"
+    return f"{100 * value:.0f}%"
+
+
+def wide_table(df: pd.DataFrame, methods: list[str], labels: dict, metric_names: dict) -> pd.DataFrame:
+    """Rows: (expert fraction, setting); columns: method / metric / (ours, paper)."""
+    idx = df[["expert_fraction", "setting"]].drop_duplicates().sort_values(["expert_fraction", "setting"])
+    out = pd.DataFrame({"expert": [f"{100 * f:.0f}%" for f in idx["expert_fraction"]],
+                        "setting": list(idx["setting"])})
+    for method in methods:
+        for metric in metric_names:
+            for source in ("ours", "paper"):
+                col = []
+                for f, s in zip(idx["expert_fraction"], idx["setting"]):
+                    hit = df[(df.expert_fraction == f) & (df.setting == s) & (df.method == method)
+                             & (df.metric == metric) & (df.source == source)]
+                    col.append(_fmt(metric, float(hit["value"].iloc[0])) if len(hit) else "")
+                if source == "paper" and not any(col):
+                    continue
+                out[f"{labels[method]} {metric_names[metric]} ({source})"] = col
+    return out
+
+
+def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[str], labels: dict,
+                title: str, metric_names: dict | None = None) -> dict:
+    """Write ``<name>.csv`` (long, ours + paper), ``<name>.md`` and ``<name>.tex``."""
+    metric_names = metric_names or {"reward": "Reward", "success_rate": "Success", "violation_rate": "Cost"}
+    paper = read_reference(name)
+    paper = paper[paper.method.isin(methods)]
+    both = pd.concat([df_ours[COLUMNS], paper], ignore_index=True)
+    both = both.sort_values(["source", "expert_fraction", "setting", "method", "metric"], kind="stable")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_text = both.to_csv(index=False, float_format="%.6g")
+    wide = wide_table(both, methods, labels, metric_names)
+    md = (f"# {title}\n\n"
+          "Columns marked (paper) are the published numbers (typed in from the paper, `paper/reference/`);\n"
+          "(ours) are this package's runs, mean over seeds. Reward: minus the steps to the goal, -inf when a\n"
+          "run never reaches it; Success: share of runs reaching the goal; Cost: share of runs entering an\n"
+          "unsafe cell.\n\n" + wide.to_markdown(index=False) + "\n")
+    tex = wide.to_latex(index=False, escape=True, caption=title, label=f"tab:{name}")
+    paths = {"csv": out_dir / f"{name}.csv", "md": out_dir / f"{name}.md", "tex": out_dir / f"{name}.tex"}
+    atomic_write_text(paths["csv"], csv_text)
+    atomic_write_text(paths["md"], md)
+    atomic_write_text(paths["tex"], tex)
+    return {k: str(v) for k, v in paths.items()}
+
+
+def nanmean_or_none(values):
+    vals = [v for v in values if v is not None]
+    return float(np.mean(vals)) if vals else None
