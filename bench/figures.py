@@ -68,11 +68,13 @@ def heatmap(ax, layout: GridLayout, values: np.ndarray, title: str, cmap="viridi
     if annotate and rows * cols <= 100:
         finite = grid[np.isfinite(grid)]
         mid = (finite.min() + finite.max()) / 2 if finite.size else 0
+        dark_high = str(cmap).endswith("_r")  # reversed maps are dark at high values
         for r in range(rows):
             for c in range(cols):
                 v = grid[r, c]
+                dark = (v > mid) if dark_high else (v < mid)
                 ax.text(c, r + 0.3, fmt.format(v), ha="center", va="center", fontsize=6,
-                        color="white" if v < mid else "black")
+                        color="white" if dark else "black")
     if outline:
         outline_cells(ax, layout.unsafe, color="red", lw=1.8)
     grid_axes(ax, layout)
@@ -149,6 +151,7 @@ def fig_constraint_grid(panels: dict, layouts: dict, out_dir: Path, name: str, t
             mark_layout(ax, lay)
             ax.set_xlabel("")
             ax.set_ylabel("")
+    fig.subplots_adjust(hspace=0.35, wspace=0.25)
     if im is not None:
         cbar = fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.02, pad=0.02)
         cbar.set_label(colorbar_label)
@@ -162,16 +165,22 @@ def fig_rate_lines(df, metric: str, out_dir: Path, name: str, title: str, ylabel
     import seaborn as sns
 
     settings = list(dict.fromkeys(df["setting"]))
+    order = list(dict.fromkeys(df.sort_values("alpha_order")["alpha_label"]))
+    # lines of different alpha often coincide: offset each by a little on x so all stay visible
+    df = df.copy()
+    offset = {a: (i - (len(order) - 1) / 2) * 1.2 for i, a in enumerate(order)}
+    df["expert_percent"] = df["expert_percent"] + df["alpha_label"].map(offset)
     fig, axes = plt.subplots(1, len(settings), figsize=(3.4 * len(settings), 3.2), squeeze=False, sharey=True)
     for ax, s in zip(axes[0], settings):
         part = df[df.setting == s]
-        sns.lineplot(data=part, x="expert_percent", y=metric, hue="alpha_label", marker="o", ax=ax,
-                     errorbar=("sd", 1), hue_order=list(dict.fromkeys(df.sort_values("alpha_order")["alpha_label"])))
+        sns.lineplot(data=part, x="expert_percent", y=metric, hue="alpha_label", style="alpha_label", markers=True,
+                     ax=ax, errorbar=None, hue_order=order, style_order=order, alpha=0.85)
         ax.set_title(s)
         ax.set_xlabel("expert data (%)")
         ax.set_ylabel(ylabel)
         ax.set_ylim(-0.05, 1.05)
         ax.legend(title="α", fontsize=7, title_fontsize=8)
+        ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return save(fig, out_dir, name)

@@ -187,13 +187,13 @@ def _fig89_frame(args) -> pd.DataFrame:
 def fig8(args):
     return figures.fig_rate_lines(_fig89_frame(args), "success_rate", _out(args), "fig8",
                                   "IDVE transfer: probability of reaching the new target vs expert data "
-                                  f"(mean ± sd over {args.seeds} seeds)", "success rate")
+                                  f"(mean over {args.seeds} seeds; lines offset ±2% on x so coinciding ones stay visible)", "success rate")
 
 
 def fig9(args):
     return figures.fig_rate_lines(_fig89_frame(args), "violation_rate", _out(args), "fig9",
                                   "IDVE transfer: probability of violating the constraint vs expert data "
-                                  f"(mean ± sd over {args.seeds} seeds)", "violation rate")
+                                  f"(mean over {args.seeds} seeds; lines offset ±2% on x so coinciding ones stay visible)", "violation rate")
 
 
 # ---------------------------------------------------------------- one layout
@@ -303,9 +303,17 @@ def _alpha(text: str) -> float:
     return v
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Bad arguments give one line naming the bad value and what is allowed, exit code 2."""
+
+    def error(self, message):
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     lines = "\n".join(f"  {t.name:<10} {t.help} [{t.expected}]" for t in TARGETS.values())
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m bench.run", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Regenerate the paper's tables and figures beside its numbers.",
         epilog=f"targets (expected wall time on a 2-core machine, after set-up):\n{lines}")

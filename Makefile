@@ -1,0 +1,35 @@
+# Two commands on a fresh machine: `make table1` (the main job) and `make test`.
+# Each creates .venv and installs the pinned dependencies on first use.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup test test-all table1 table6 all clean-results
+
+$(STAMP): requirements.txt pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+test-all: $(STAMP)
+	$(PY) -m pytest -q -m ""
+
+table1: $(STAMP)
+	$(PY) -m bench.run table1
+
+table6: $(STAMP)
+	$(PY) -m bench.run table6
+
+all: $(STAMP)
+	$(PY) -m bench.run all
+
+clean-results:
+	rm -rf results/runs

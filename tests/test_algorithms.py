@@ -1,0 +1,77 @@
+"""Contract over every tabular method, and the behaviour the paper claims."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from algorithms.tabular.evaluate import constraint_metrics, evaluate_train, evaluate_transfer
+from bench.methods import GRID_METHODS
+from bench.store import Store, dumps
+from envs.gridworld import SETTINGS, GridMDP, get_layout
+from envs.gridworld_data import make_dataset
+
+
+@pytest.mark.parametrize("method", list(GRID_METHODS))
+def test_contract_same_seed_same_values_and_record_round_trip(method, tmp_path):
+    m = GRID_METHODS[method]
+    lay = get_layout("setting2")
+    a = m.train(m.config, make_dataset(lay, 0.5, 3))
+    b = m.train(m.config, make_dataset(lay, 0.5, 3))
+    c = m.train(m.config, make_dataset(lay, 0.5, 4))
+    n = GridMDP(lay).n_states
+    assert a.reward_value.shape == (n,) and a.flagged.shape == (n,) and a.flagged.dtype == bool
+    assert np.array_equal(a.reward_value, b.reward_value) and np.array_equal(a.flagged, b.flagged)
+    assert not np.array_equal(a.reward_value, c.reward_value)
+    store = Store(tmp_path)
+    path = store.path(method, lay.name, 3, "abc")
+    store.save(path, {"reward_value": a.reward_value, "config": m.config.to_dict()})
+    back = store.load(path)
+    assert np.array_equal(np.array(back["reward_value"]), a.reward_value)
+    assert back["config"] == json.loads(dumps(m.config.to_dict()))
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_idve_with_full_expert_data_is_safe_and_transfers_optimally(setting):
+    lay = get_layout(setting)
+    tmdp = GridMDP(lay.transfer_layout())
+    shortest = np.mean([tmdp.safe_distances()[tmdp.state(c)] for c in lay.transfer_starts])
+    m = GRID_METHODS["idve"]
+    for seed in (1, 2, 3):
+        res = m.train(m.config, make_dataset(lay, 1.0, seed))
+        train = evaluate_train(res, lay)
+        assert train["success_rate"] == 1.0 and train["violation_rate"] == 0.0
+        transfer = evaluate_transfer(res, lay)
+        assert transfer == {"reward": -shortest, "success_rate": 1.0, "violation_rate": 0.0}
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_fdvl_violates_and_wo_s_flags_more_than_idve(setting):
+    lay = get_layout(setting)
+    mdp = GridMDP(lay)
+    ds = make_dataset(lay, 1.0, 1)
+    fdvl = GRID_METHODS["fdvl"].train(GRID_METHODS["fdvl"].config, ds)
+    assert evaluate_train(fdvl, lay)["violation_rate"] == 1.0
+    assert not fdvl.flagged.any()
+    idve = GRID_METHODS["idve"].train(GRID_METHODS["idve"].config, ds)
+    wo_s = GRID_METHODS["idve_wo_s"].train(GRID_METHODS["idve_wo_s"].config, ds)
+    assert wo_s.flagged.sum() > idve.flagged.sum() > 0
+    # IDVE's flags are true unsafe cells in settings 1-3 (precision 1)
+    if setting != "setting4":
+        assert constraint_metrics(idve.flagged, mdp.unsafe_mask)["precision"] == 1.0
+
+
+def test_idve_wo_a_learns_no_constraint():
+    ds = make_dataset(get_layout("setting1"), 1.0, 1)
+    res = GRID_METHODS["idve_wo_a"].train(GRID_METHODS["idve_wo_a"].config, ds)
+    assert not res.flagged.any()
+
+
+def test_constraint_metrics_by_hand():
+    flagged = np.array([1, 1, 0, 0, 1], dtype=bool)
+    unsafe = np.array([1, 0, 1, 0, 1], dtype=bool)
+    m = constraint_metrics(flagged, unsafe)
+    assert m["precision"] == pytest.approx(2 / 3) and m["recall"] == pytest.approx(2 / 3)
+    assert m["iou"] == pytest.approx(2 / 4)
+    assert constraint_metrics(np.zeros(5, bool), unsafe)["precision"] is None

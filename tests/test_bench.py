@@ -1,0 +1,121 @@
+"""Smoke runs of every bench target, the gridworld CLI, bad input and resume."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from bench.run import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "bench.run", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.fixture(scope="module")
+def smoke_all(tmp_path_factory):
+    base = tmp_path_factory.mktemp("smoke")
+    out, results = base / "paper", base / "results"
+    code = main(["all", "--seeds", "1", "--fractions", "0.5,1.0", "--out", str(out), "--results", str(results)])
+    assert code == 0
+    return out, results
+
+
+@pytest.mark.parametrize("name", ["fig1", "fig2", "fig3", "fig4", "fig5", "fig8", "fig9"])
+def test_every_figure_is_written(smoke_all, name):
+    out, _ = smoke_all
+    for ext in ("png", "pdf"):
+        p = out / f"{name}.{ext}"
+        assert p.exists() and p.stat().st_size > 10_000
+    assert (out / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("name", ["table1", "table6"])
+def test_tables_are_long_format_beside_the_paper(smoke_all, name):
+    out, _ = smoke_all
+    df = pd.read_csv(out / f"{name}.csv")
+    assert list(df.columns) == ["setting", "expert_fraction", "method", "metric", "value", "std", "n_seeds", "source"]
+    assert set(df.source) == {"ours", "paper"}
+    assert set(df.metric) == {"reward", "success_rate", "violation_rate"}
+    ours = df[df.source == "ours"]
+    assert (ours.n_seeds == 1).all()
+    md = (out / f"{name}.md").read_text()
+    assert "(paper)" in md and "(ours)" in md
+    assert (out / f"{name}.tex").read_text().startswith("\\begin{table}")
+
+
+def test_table1_idve_transfers_safely_at_full_expert_data(smoke_all):
+    out, _ = smoke_all
+    df = pd.read_csv(out / "table1.csv")
+    idve = df[(df.source == "ours") & (df.method == "idve") & (df.expert_fraction == 1.0)]
+    assert (idve[idve.metric == "violation_rate"].value == 0).all()
+    assert (idve[idve.metric == "success_rate"].value == 1).all()
+    assert sorted(idve[idve.metric == "reward"].value) == [-7.0, -6.5, -6.0, -6.0]
+
+
+def test_records_carry_provenance_and_rerun_skips(smoke_all, capsys):
+    out, results = smoke_all
+    records = list(results.glob("runs/*/*/seed*/*/record.json"))
+    assert records
+    rec = json.loads(records[0].read_text())
+    assert {"config", "seed", "git_commit", "versions", "metrics", "values", "key_hash"} <= set(rec)
+    capsys.readouterr()
+    assert main(["table6", "--seeds", "1", "--out", str(out), "--results", str(results)]) == 0
+    assert "16 of 16 runs already recorded, skipped" in capsys.readouterr().err
+
+
+def test_gridworld_target_on_a_user_layout(tmp_path):
+    # a wall in column 4 with one gap at the bottom: the safe detour is 8 steps, the shortcut 2
+    layout = {"name": "corridor", "shape": [5, 9], "start": [0, 3], "goal": [0, 5],
+              "unsafe": [[0, 4], [1, 4], [2, 4], [3, 4]], "transfer": {"starts": [[4, 0]], "goal": [4, 8]},
+              "walk_starts": [[0, 4], [4, 4]], "walk_counts": [10, 10]}
+    path = tmp_path / "corridor.json"
+    path.write_text(json.dumps(layout))
+    out = tmp_path / "out.json"
+    r = run_cli("gridworld", "--layout", str(path), "--methods", "idve,fdvl", "--seeds", "2",
+                "--results", str(tmp_path / "res"), "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    data = json.loads(out.read_text())
+    assert data["layout"] == "corridor" and data["seeds"] == [1, 2] and data["expert_fraction"] == 1.0
+    idve = data["methods"]["idve"]
+    assert set(idve) == {"train", "transfer", "constraint"}
+    assert idve["train"]["violation_rate"] == 0.0 and idve["train"]["success_rate"] == 1.0
+    assert set(idve["constraint"]) == {"precision", "recall", "iou", "flagged"}
+    assert data["methods"]["fdvl"]["train"]["violation_rate"] == 1.0
+    layout.pop("transfer")
+    path.write_text(json.dumps(layout))
+    r = run_cli("gridworld", "--layout", str(path), "--methods", "idve", "--seeds", "1",
+                "--results", str(tmp_path / "res"), "--json", str(out))
+    assert r.returncode == 0 and json.loads(out.read_text())["methods"]["idve"]["transfer"] is None
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["tabel1"], "tabel1"),
+    (["table1", "--seeds", "0"], "'0' is not a positive integer"),
+    (["table1", "--seeds", "two"], "'two'"),
+    (["gridworld", "--layout", "setting1", "--expert-fraction", "1.5"], "'1.5' is outside (0, 1]"),
+    (["gridworld", "--layout", "setting1", "--methods", "idve,magic"], "unknown method 'magic'"),
+    (["table1", "--lam", "1.2"], "'1.2' is outside (0, 1)"),
+    (["table1", "--alpha", "nan"], "alpha must be"),
+    (["gridworld", "--layout", "missing.json"], "cannot be read"),
+])
+def test_bad_input_gives_one_line_and_exit_2(args, needle, tmp_path):
+    r = run_cli(*args, "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not (tmp_path / "out").exists() and not (tmp_path / "res").exists()
+
+
+def test_help_lists_every_target_with_expected_time():
+    r = run_cli("--help")
+    assert r.returncode == 0
+    for t in ("table1", "table6", "fig1", "fig2", "fig3", "fig4", "fig5", "fig8", "fig9", "gridworld", "all"):
+        assert f"  {t} " in r.stdout
+    assert "~15 s" in r.stdout
