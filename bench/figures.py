@@ -25,7 +25,9 @@ def save(fig, out_dir: Path, name: str) -> list[str]:
     for ext in ("png", "pdf"):
         p = out_dir / f"{name}.{ext}"
         tmp = out_dir / f".{name}.tmp.{ext}"
-        fig.savefig(tmp, dpi=150, bbox_inches="tight")
+        # no creation date in the PDF: the same records give byte-identical files
+        meta = {"CreationDate": None} if ext == "pdf" else {}
+        fig.savefig(tmp, dpi=150, bbox_inches="tight", metadata=meta)
         tmp.replace(p)
         paths.append(str(p))
     _plt().close(fig)
