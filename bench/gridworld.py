@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
+from functools import lru_cache
 import traceback
 from dataclasses import dataclass, field
 
@@ -16,6 +18,8 @@ from envs.gridworld import GridMDP, get_layout, layout_from_dict
 from envs.gridworld_data import make_dataset
 
 SEEDS = (1, 2, 3, 4, 5)   # Table 4
+DATA_VERSION = 2          # bump when data generation or scoring changes: old records no longer match
+RECORD_KEYS = ("method", "env", "seed", "config", "key_hash", "status", "git_commit", "versions")
 
 
 @dataclass(frozen=True)
@@ -30,11 +34,7 @@ class GridRun:
     layout_json: str = field(default="", compare=False)
 
     def layout_obj(self):
-        if self.layout_json:
-            import json
-
-            return layout_from_dict(json.loads(self.layout_json), source=self.layout)
-        return get_layout(self.layout)
+        return _layout(self.layout, self.layout_json)
 
     def config(self):
         return config_with(self.method, dict(self.overrides))
@@ -42,29 +42,57 @@ class GridRun:
     def key(self) -> dict:
         cfg = self.config()
         return {"method": self.method, "layout": self.layout_obj().to_json(),
-                "expert_fraction": float(self.expert_fraction), "config": cfg.to_dict(), "data_version": 1}
+                "expert_fraction": float(self.expert_fraction), "seed": int(self.seed), "config": cfg.to_dict(),
+                "data_version": DATA_VERSION}
+
+    def key_hash(self) -> str:
+        return _key_hash(self)
 
     def path(self):
-        lay = self.layout_obj()
-        return Store(self.results).path(self.method, lay.name, self.seed, config_hash(self.key()))
+        return Store(self.results).path(self.method, self.layout_obj().name, self.seed, self.key_hash())
+
+
+@lru_cache(maxsize=256)
+def _layout(name: str, layout_json: str):
+    if layout_json:
+        return layout_from_dict(json.loads(layout_json), source=name)
+    return get_layout(name)
+
+
+@lru_cache(maxsize=65536)
+def _key_hash(run: "GridRun") -> str:
+    return config_hash(run.key())
+
+
+def record_state(run: GridRun) -> str:
+    """``done``, ``failed``, ``missing`` or ``corrupt`` (unreadable, or not this run's record)."""
+    path = run.path()
+    if not path.exists():
+        return "missing"
+    rec = Store(run.results).load(path)
+    if rec is None or not all(k in rec for k in RECORD_KEYS) or rec["key_hash"] != run.key_hash():
+        return "corrupt"
+    if rec["status"] == "ok" and "metrics" in rec:
+        return "done"
+    return "failed" if rec["status"] == "failed" else "corrupt"
 
 
 def needs_run(run: GridRun) -> bool:
-    if run.force:
-        return True
-    rec = Store(run.results).load(run.path())
-    return rec is None or rec.get("status") != "ok"
+    return run.force or record_state(run) != "done"
 
 
-def execute(run: GridRun) -> str:
-    """Train, evaluate and record one run; returns its status ("ok" or "failed")."""
-    store = Store(run.results)
-    path = run.path()
+def save_record(run: GridRun, record: dict) -> None:
+    Store(run.results).save(run.path(), record)
+
+
+def execute(run: GridRun) -> dict:
+    """Train and evaluate one run; returns its record (status "ok" or "failed"). A failed run
+    (an exception, a non-finite value) is a record too, with its error: it does not stop a sweep."""
     layout = run.layout_obj()
     cfg = run.config()
     record = {
         "method": run.method, "env": layout.name, "seed": run.seed, "expert_fraction": run.expert_fraction,
-        "config": cfg.to_dict(), "layout": layout.to_json(), "key_hash": config_hash(run.key()),
+        "config": cfg.to_dict(), "layout": layout.to_json(), "key_hash": run.key_hash(),
         "git_commit": git_commit(), "versions": versions(),
     }
     t0 = time.perf_counter()
@@ -94,17 +122,22 @@ def execute(run: GridRun) -> str:
         record.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                        "traceback": traceback.format_exc()})
     record["wall_s"] = time.perf_counter() - t0
-    store.save(path, record)
-    return record["status"]
+    return record
 
 
 def load_records(runs: list[GridRun]) -> list[dict]:
     out = []
     for run in runs:
-        rec = Store(run.results).load(run.path())
-        if rec is not None and rec.get("status") == "ok":
-            out.append(rec)
+        if record_state(run) == "done":
+            out.append(Store(run.results).load(run.path()))
     return out
+
+
+def status_counts(runs: list[GridRun]) -> dict:
+    counts = {"total": len(runs), "done": 0, "missing": 0, "failed": 0, "corrupt": 0}
+    for run in runs:
+        counts[record_state(run)] += 1
+    return counts
 
 
 def aggregate(records: list[dict], part: str) -> dict:
@@ -114,7 +147,9 @@ def aggregate(records: list[dict], part: str) -> dict:
     if not blocks:
         return {}
     out = {"n_seeds": len(blocks)}
-    for metric in ("reward", "success_rate", "violation_rate"):
+    for metric in ("reward", "success_rate", "violation_rate", "safe_success_rate"):
+        if not all(metric in b for b in blocks):
+            continue
         vals = np.array([b[metric] for b in blocks], dtype=float)
         if np.all(np.isfinite(vals)):
             out[metric] = float(vals.mean())

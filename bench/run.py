@@ -20,10 +20,13 @@ import numpy as np
 import pandas as pd
 
 from bench import figures
-from bench.gridworld import GridRun, aggregate, execute, load_records, needs_run
+from bench.gridworld import (
+    GridRun, aggregate, execute, load_records, needs_run, save_record, status_counts,
+)
 from bench.methods import GRID_METHODS, parse_methods
 from bench.store import atomic_write_text, dumps
-from bench.sweep import run_all
+from bench.sweep import BACKENDS, BackendError, run_all
+from bench.stats import probability_of_improvement_ci, stratified_bootstrap_ci
 from bench.tables import long_rows, write_table
 from envs.gridworld import SETTINGS, GridMDP, LayoutError, get_layout
 
@@ -43,14 +46,17 @@ class UsageError(ValueError):
 
 @dataclass(frozen=True)
 class Target:
+    """A table or figure: the runs it needs (None: none) and how it renders from their records."""
+
     name: str
     help: str
     expected: str
-    fn: Callable
+    render: Callable
+    runs: Callable | None = None
 
 
 def _overrides(args, **extra) -> tuple:
-    ov = {}
+    ov = dict(getattr(args, "config_overrides", None) or {})
     if args.lam is not None:
         ov["lam"] = args.lam
     if args.alpha is not None:
@@ -70,7 +76,8 @@ def _grid(args, methods, layouts, fractions, overrides_list=None) -> list[GridRu
 
 
 def _execute(runs: list[GridRun], args, label: str) -> list[dict]:
-    summary = run_all(execute, runs, needs_run, jobs=args.jobs, label=label)
+    summary = run_all(execute, runs, needs_run, save_record, jobs=args.jobs, label=label,
+                      backend=args.backend, scheduler=args.scheduler)
     if summary["failed"]:
         print(f"[{label}] {summary['failed']} runs failed; see their records under {args.results}/", file=sys.stderr)
     return load_records(runs)
@@ -88,9 +95,11 @@ def _out(args) -> Path:
 
 
 # ---------------------------------------------------------------- tables
-def target_table(args, name: str, methods, fractions, part: str, title: str) -> dict:
-    runs = _grid(args, methods, SETTINGS, fractions)
-    records = _execute(runs, args, name)
+def _table_runs(methods, fractions):
+    return lambda args: _grid(args, methods, SETTINGS, fractions)
+
+
+def target_table(args, records, name: str, methods, part: str, title: str) -> dict:
     rows = []
     for (method, env, frac), recs in sorted(_by(records, "method", "env", "expert_fraction").items()):
         agg = aggregate(recs, part)
@@ -98,34 +107,61 @@ def target_table(args, name: str, methods, fractions, part: str, title: str) -> 
             rows += long_rows(env, frac, method, agg)
     df = pd.DataFrame(rows)
     labels = {m: GRID_METHODS[m].label for m in methods}
-    return write_table(name, df, _out(args), list(methods), labels, title)
+    stats = stats_table(records, methods, part)
+    return write_table(name, df, _out(args), list(methods), labels, title, stats=stats)
 
 
-def table1(args):
-    return target_table(args, "table1", TABLE1_METHODS, TABLE1_FRACTIONS, "transfer",
+def stats_table(records, methods, part: str) -> pd.DataFrame:
+    """Per expert fraction: IQM of each method's safe success rate (reached the goal without a
+    violation) over settings x seeds with a 95% stratified-bootstrap CI (strata: settings), and
+    IDVE's probability of improvement over each other method."""
+    rows = []
+    for (frac,), recs in sorted(_by(records, "expert_fraction").items()):
+        scores = {}
+        for (method, env), group in _by(recs, "method", "env").items():
+            scores.setdefault(method, {})[env] = [r["metrics"][part]["safe_success_rate"] for r in group]
+        for method in methods:
+            if method not in scores:
+                continue
+            point, lo, hi = stratified_bootstrap_ci(scores[method])
+            rows.append({"expert_fraction": frac, "method": method, "statistic": "iqm", "metric": "safe_success_rate",
+                         "value": point, "low": lo, "high": hi,
+                         "n_runs": sum(len(v) for v in scores[method].values())})
+        if "idve" in scores:
+            for method in methods:
+                if method == "idve" or method not in scores:
+                    continue
+                point, lo, hi = probability_of_improvement_ci(scores["idve"], scores[method])
+                rows.append({"expert_fraction": frac, "method": f"idve>{method}", "statistic": "probability_of_improvement",
+                             "metric": "safe_success_rate", "value": point, "low": lo, "high": hi,
+                             "n_runs": sum(len(v) for v in scores[method].values())})
+    return pd.DataFrame(rows)
+
+
+def table1(args, records):
+    return target_table(args, records, "table1", TABLE1_METHODS, "transfer",
                         "Table 1: generalisation to new start and target states (transfer), grid world")
 
 
-def table6(args):
-    return target_table(args, "table6", TABLE6_METHODS, (1.0,), "train",
+def table6(args, records):
+    return target_table(args, records, "table6", TABLE6_METHODS, "train",
                         "Table 6: learned policy in the training setting, 100% expert data")
 
 
 # ---------------------------------------------------------------- figures
-def fig1(args):
-    runs = _grid(args, ["idve"], ["setting1"], [1.0])[:1]
-    rec = _execute(runs, args, "fig1")[0]
+def fig1(args, records):
+    rec = records[0]
     lay = get_layout("setting1")
     return figures.fig_values(lay, rec["values"]["reward_value"], rec["values"]["cost_value"],
                               rec["values"]["flagged"], _out(args), "fig1",
                               f"100% expert, seed {rec['seed']}, λ={rec['config']['lam']}, α={rec['config']['alpha']}")
 
 
-def fig2(args):
+def fig2(args, records):
     return figures.fig_layouts([get_layout(s) for s in SETTINGS], _out(args), "fig2", transfer=False)
 
 
-def fig5(args):
+def fig5(args, records):
     return figures.fig_layouts([get_layout(s) for s in SETTINGS], _out(args), "fig5", transfer=True)
 
 
@@ -140,9 +176,7 @@ def _learned_cost(rec) -> np.ndarray:
     return np.zeros(len(vals["reward_value"]))
 
 
-def fig3(args):
-    runs = _grid(args, FIG3_METHODS, SETTINGS, [1.0])
-    records = _execute(runs, args, "fig3")
+def fig3(args, records):
     panels = {}
     for (method, env), recs in _by(records, "method", "env").items():
         panels[(GRID_METHODS[method].label, env)] = np.mean([_learned_cost(r) for r in recs], axis=0)
@@ -153,14 +187,20 @@ def fig3(args):
         [GRID_METHODS[m].label for m in FIG3_METHODS], list(SETTINGS), list(SETTINGS))
 
 
-def fig4(args):
-    overrides = [tuple(sorted({"lam": lam, "alpha": a}.items())) for lam in FIG4_LAMBDAS for a in FIG4_ALPHAS]
-    runs = _grid(args, ["idve"], ["setting1"], [1.0], overrides)
-    records = _execute(runs, args, "fig4")
+def _alpha_of(rec) -> float:
+    return -math.inf if rec["config"]["alpha"] == "-inf" else float(rec["config"]["alpha"])
+
+
+def _fig4_runs(args):
+    overrides = [tuple(sorted({**dict(_overrides(args)), "lam": lam, "alpha": a}.items()))
+                 for lam in FIG4_LAMBDAS for a in FIG4_ALPHAS]
+    return _grid(args, ["idve"], ["setting1"], [1.0], overrides)
+
+
+def fig4(args, records):
     panels = {}
     for r in records:
-        alpha = -math.inf if r["config"]["alpha"] == "-inf" else r["config"]["alpha"]
-        panels.setdefault((f"λ={r['config']['lam']}", figures.alpha_label(alpha)), []).append(_learned_cost(r))
+        panels.setdefault((f"λ={r['config']['lam']}", figures.alpha_label(_alpha_of(r))), []).append(_learned_cost(r))
     panels = {k: np.mean(v, axis=0) for k, v in panels.items()}
     alphas = [figures.alpha_label(a) for a in FIG4_ALPHAS]
     return figures.fig_constraint_grid(
@@ -169,47 +209,54 @@ def fig4(args):
         [f"λ={lam}" for lam in FIG4_LAMBDAS], alphas, [f"α={a}" for a in alphas], "normalised $V^c$")
 
 
-def _fig89_frame(args) -> pd.DataFrame:
+def _fig89_runs(args):
     fractions = args.fractions or FIG89_FRACTIONS
-    overrides = [tuple(sorted({"alpha": a}.items())) for a in FIG89_ALPHAS]
-    runs = _grid(args, ["idve"], SETTINGS, fractions, overrides)
-    records = _execute(runs, args, "fig8-9")
+    overrides = [tuple(sorted({**dict(_overrides(args)), "alpha": a}.items())) for a in FIG89_ALPHAS]
+    return _grid(args, ["idve"], SETTINGS, fractions, overrides)
+
+
+def _fig89_frame(records) -> pd.DataFrame:
     rows = []
     for r in records:
-        alpha = -math.inf if r["config"]["alpha"] == "-inf" else r["config"]["alpha"]
+        alpha = _alpha_of(r)
         tr = r["metrics"]["transfer"]
-        rows.append({"setting": r["env"], "expert_percent": 100 * r["expert_fraction"],
+        rows.append({"setting": r["env"], "expert_percent": 100 * r["expert_fraction"], "alpha": alpha,
                      "alpha_label": figures.alpha_label(alpha), "alpha_order": -alpha if alpha != -math.inf else 1e9,
                      "success_rate": tr["success_rate"], "violation_rate": tr["violation_rate"]})
     return pd.DataFrame(rows)
 
 
-def fig8(args):
-    return figures.fig_rate_lines(_fig89_frame(args), "success_rate", _out(args), "fig8",
+def fig8(args, records):
+    return figures.fig_rate_lines(_fig89_frame(records), "success_rate", _out(args), "fig8",
                                   "IDVE transfer: probability of reaching the new target vs expert data "
-                                  f"(mean over {args.seeds} seeds; lines offset ±2% on x so coinciding ones stay visible)", "success rate")
+                                  f"(mean over {args.seeds} seeds; lines offset ±2% on x so coinciding ones stay visible)",
+                                  "success rate")
 
 
-def fig9(args):
-    return figures.fig_rate_lines(_fig89_frame(args), "violation_rate", _out(args), "fig9",
+def fig9(args, records):
+    return figures.fig_rate_lines(_fig89_frame(records), "violation_rate", _out(args), "fig9",
                                   "IDVE transfer: probability of violating the constraint vs expert data "
-                                  f"(mean over {args.seeds} seeds; lines offset ±2% on x so coinciding ones stay visible)", "violation rate")
+                                  f"(mean over {args.seeds} seeds; lines offset ±2% on x so coinciding ones stay visible)",
+                                  "violation rate")
 
 
 # ---------------------------------------------------------------- one layout
-def gridworld(args):
+def _gridworld_runs(args):
     if not args.layout:
         raise UsageError("gridworld: --layout FILE.json (or a setting name) is required")
     layout = get_layout(args.layout)
-    layout_json = json.dumps(layout.to_json()) if not str(args.layout) in SETTINGS else ""
+    layout_json = json.dumps(layout.to_json()) if str(args.layout) not in SETTINGS else ""
     methods = parse_methods(args.methods)
-    frac = args.expert_fraction
-    runs = [GridRun(m, str(args.layout), frac, seed, _overrides(args), results=args.results, force=args.force,
-                    layout_json=layout_json)
+    return [GridRun(m, str(args.layout), args.expert_fraction, seed, _overrides(args), results=args.results,
+                    force=args.force, layout_json=layout_json)
             for m in methods for seed in _seeds(args)]
-    records = _execute(runs, args, "gridworld")
+
+
+def gridworld(args, records):
+    layout = get_layout(args.layout)
+    methods = parse_methods(args.methods)
     mdp = GridMDP(layout)
-    out = {"layout": layout.name, "expert_fraction": frac, "seeds": _seeds(args), "methods": {}}
+    out = {"layout": layout.name, "expert_fraction": args.expert_fraction, "seeds": _seeds(args), "methods": {}}
     for method in methods:
         recs = [r for r in records if r["method"] == method]
         if not recs:
@@ -239,28 +286,101 @@ def gridworld(args):
     return {"json": args.json} if args.json else {}
 
 
-def all_targets(args):
+# ---------------------------------------------------------------- report
+REPORT_PARTS = ("table1", "table6", "fig3", "fig4", "fig8")
+
+
+def _report_runs(args):
+    runs, seen = [], set()
+    for name in REPORT_PARTS:
+        for run in TARGETS[name].runs(args):
+            if run not in seen:
+                seen.add(run)
+                runs.append(run)
+    return runs
+
+
+def report(args, records):
+    from bench.report import write_report
+
+    parts = {name: load_records(TARGETS[name].runs(args)) for name in REPORT_PARTS}
+    return write_report(parts, _out(args), args)
+
+
+def all_targets(args, records):
     done = {}
-    for name in ("fig2", "fig5", "table1", "table6", "fig1", "fig3", "fig4", "fig8", "fig9"):
+    for name in ("fig2", "fig5", "table1", "table6", "fig1", "fig3", "fig4", "fig8", "fig9", "report"):
         t0 = time.perf_counter()
-        done[name] = TARGETS[name].fn(args)
+        done[name] = run_target(name, args)
         print(f"[all] {name} done in {time.perf_counter() - t0:.1f}s", file=sys.stderr)
     return done
 
 
+def run_target(name: str, args) -> dict:
+    target = TARGETS[name]
+    runs = target.runs(args) if target.runs else []
+    records = _execute(runs, args, name) if runs else []
+    return target.render(args, records)
+
+
 TARGETS: dict[str, Target] = {t.name: t for t in [
-    Target("table1", "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 3 methods", "~15 s", table1),
-    Target("table6", "Table 6: training-setting policy of f-DVL, IQ-Learn, IDVE, IDVE w/o S", "~5 s", table6),
-    Target("fig1", "Figure 1: V^r and V^c of IDVE in setting 1", "~3 s", fig1),
+    Target("table1", "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 3 methods", "~15 s",
+           table1, _table_runs(TABLE1_METHODS, TABLE1_FRACTIONS)),
+    Target("table6", "Table 6: training-setting policy of f-DVL, IQ-Learn, IDVE, IDVE w/o S", "~5 s",
+           table6, _table_runs(TABLE6_METHODS, (1.0,))),
+    Target("fig1", "Figure 1: V^r and V^c of IDVE in setting 1", "~3 s", fig1,
+           lambda args: _grid(args, ["idve"], ["setting1"], [1.0])[:1]),
     Target("fig2", "Figure 2: the four grid-world settings", "~2 s", fig2),
-    Target("fig3", "Figure 3: recovered constraints of each method in each setting", "~8 s", fig3),
-    Target("fig4", "Figure 4: V^c over a lambda x alpha grid (setting 1)", "~6 s", fig4),
+    Target("fig3", "Figure 3: recovered constraints of each method in each setting", "~8 s", fig3,
+           lambda args: _grid(args, FIG3_METHODS, SETTINGS, [1.0])),
+    Target("fig4", "Figure 4: V^c over a lambda x alpha grid (setting 1)", "~10 s", fig4, _fig4_runs),
     Target("fig5", "Figure 5: the transfer settings", "~2 s", fig5),
-    Target("fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~30 s", fig8),
-    Target("fig9", "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)", "~30 s", fig9),
-    Target("gridworld", "one layout (--layout FILE.json): all metrics of the chosen methods as JSON", "~2 s", gridworld),
-    Target("all", "every target above, in dependency order", "~2 min", all_targets),
+    Target("fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~45 s", fig8, _fig89_runs),
+    Target("fig9", "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
+           "~45 s", fig9, _fig89_runs),
+    Target("report", "paper/README.md: every table and figure with a verdict per claim of the paper", "~60 s",
+           report, _report_runs),
+    Target("gridworld", "one layout (--layout FILE.json): all metrics of the chosen methods as JSON", "~2 s",
+           gridworld, _gridworld_runs),
+    Target("all", "every target above but gridworld, in dependency order, then paper/README.md", "~2 min", all_targets),
 ]}
+
+
+def status(args) -> dict:
+    """Counts of the runs a target needs: total, done, missing, failed, corrupt."""
+    if not args.what:
+        raise UsageError("status: name a target, e.g. `python -m bench.run status table1`")
+    if args.what not in TARGETS or args.what == "all":
+        raise UsageError(f"status: unknown target {args.what!r}: use one of "
+                         f"{', '.join(t for t in TARGETS if t != 'all')}")
+    target = TARGETS[args.what]
+    runs = target.runs(args) if target.runs else []
+    return status_counts(runs)
+
+
+def load_config_file(path: str) -> dict:
+    """``--config FILE``: a JSON object of overrides, ``{"lam": 0.45, "alpha": -1}``, or a file
+    written by ``bench.tune`` (its ``overrides`` block is used)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise UsageError(f"config file {path!r} cannot be read: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"config file {path!r} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if isinstance(data, dict) and "overrides" in data:
+        data = data["overrides"]
+    if not isinstance(data, dict):
+        raise UsageError(f"config file {path!r}: expected a JSON object of overrides")
+    checks = {"lam": _lam, "alpha": _alpha, "initial": _initial}
+    out = {}
+    for key, value in data.items():
+        if key not in checks:
+            raise UsageError(f"config file {path!r}: unknown key {key!r} (allowed: {', '.join(checks)})")
+        try:
+            out[key] = checks[key](str(value))
+        except argparse.ArgumentTypeError as exc:
+            raise UsageError(f"config file {path!r}: {key}: {exc}") from None
+    return out
 
 
 def _positive_int(text: str) -> int:
@@ -293,6 +413,12 @@ def _lam(text: str) -> float:
     return v
 
 
+def _initial(text: str) -> str:
+    if text not in ("dataset", "start"):
+        raise argparse.ArgumentTypeError(f"{text!r}: use 'dataset' or 'start'")
+    return text
+
+
 def _alpha(text: str) -> float:
     try:
         v = float(text)
@@ -317,7 +443,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m bench.run", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Regenerate the paper's tables and figures beside its numbers.",
         epilog=f"targets (expected wall time on a 2-core machine, after set-up):\n{lines}")
-    p.add_argument("target", choices=list(TARGETS), metavar="TARGET", help="one of the targets below")
+    p.add_argument("target", choices=list(TARGETS) + ["status"], metavar="TARGET",
+                   help="one of the targets below, or `status TARGET`")
+    p.add_argument("what", nargs="?", help=argparse.SUPPRESS)
     p.add_argument("--seeds", type=_positive_int, default=5, help="seeds 1..N (default 5, Table 4)")
     p.add_argument("--jobs", type=_positive_int, default=2, help="joblib workers (default 2, one thread each)")
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
@@ -327,11 +455,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=_alpha, default=None, help="override IDVE's sparsity alpha (a number or -inf)")
     p.add_argument("--fractions", type=lambda s: [_fraction(x) for x in s.split(",")], default=None,
                    help="fig8/fig9: comma-separated expert fractions (default 0.1,0.2,...,1.0)")
+    p.add_argument("--config", help="JSON file of overrides ({\"lam\": .., \"alpha\": ..}), e.g. from bench.tune")
+    p.add_argument("--backend", choices=BACKENDS, default="joblib", help="joblib (local, default) or dask")
+    p.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (with --backend dask)")
     g = p.add_argument_group("gridworld target")
     g.add_argument("--layout", help="layout JSON file (or setting1..setting4)")
     g.add_argument("--methods", default=",".join(GRID_METHODS), help=f"comma-separated, from {','.join(GRID_METHODS)}")
     g.add_argument("--expert-fraction", type=_fraction, default=1.0, help="share of expert transitions kept, (0, 1]")
-    g.add_argument("--json", help="also write the JSON to this file")
+    g.add_argument("--json", nargs="?", const="-", help="gridworld: also write the JSON to this file; "
+                   "status: print the counts as JSON")
     return p
 
 
@@ -340,8 +472,20 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     try:
-        outputs = TARGETS[args.target].fn(args)
-    except (UsageError, LayoutError, ValueError) as exc:
+        if args.what and args.target != "status":
+            raise UsageError(f"unexpected argument {args.what!r} after target {args.target!r}")
+        args.config_overrides = load_config_file(args.config) if args.config else {}
+        if args.target == "status":
+            counts = status(args)
+            if args.json:
+                print(json.dumps(counts))
+            else:
+                print("  ".join(f"{k} {v}" for k, v in counts.items()))
+            return 0
+        if args.target == "gridworld" and args.json == "-":
+            raise UsageError("gridworld: --json needs a file name")
+        outputs = run_target(args.target, args)
+    except (UsageError, LayoutError, BackendError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     wall = time.perf_counter() - t0

@@ -60,8 +60,9 @@ def wide_table(df: pd.DataFrame, methods: list[str], labels: dict, metric_names:
 
 
 def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[str], labels: dict,
-                title: str, metric_names: dict | None = None) -> dict:
-    """Write ``<name>.csv`` (long, ours + paper), ``<name>.md`` and ``<name>.tex``."""
+                title: str, metric_names: dict | None = None, stats: pd.DataFrame | None = None) -> dict:
+    """Write ``<name>.csv`` (long, ours + paper), ``<name>.md`` and ``<name>.tex``; with
+    ``stats``, also ``<name>_stats.csv`` and an aggregate section in the Markdown."""
     metric_names = metric_names or {"reward": "Reward", "success_rate": "Success", "violation_rate": "Cost"}
     paper = read_reference(name)
     paper = paper[paper.method.isin(methods)]
@@ -77,10 +78,32 @@ def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[s
           "unsafe cell.\n\n" + wide.to_markdown(index=False) + "\n")
     tex = wide.to_latex(index=False, escape=True, caption=title, label=f"tab:{name}")
     paths = {"csv": out_dir / f"{name}.csv", "md": out_dir / f"{name}.md", "tex": out_dir / f"{name}.tex"}
+    if stats is not None and len(stats):
+        md += "\n" + stats_markdown(stats, labels)
+        paths["stats_csv"] = out_dir / f"{name}_stats.csv"
+        atomic_write_text(paths["stats_csv"], stats.to_csv(index=False, float_format="%.6g"))
     atomic_write_text(paths["csv"], csv_text)
     atomic_write_text(paths["md"], md)
     atomic_write_text(paths["tex"], tex)
     return {k: str(v) for k, v in paths.items()}
+
+
+def stats_markdown(stats: pd.DataFrame, labels: dict) -> str:
+    lines = ["## Aggregate over settings (ours)", "",
+             "Safe success = reached the goal without entering an unsafe cell. IQM: interquartile mean over",
+             "settings x seeds; [low, high]: 95% stratified-bootstrap interval (strata = settings, 2000 resamples,",
+             "fixed seed); P(IDVE > X): probability of improvement (Agarwal et al. 2021).", "",
+             "| expert | method | statistic | value | 95% CI | runs |", "|---|---|---|---|---|---|"]
+    for _, row in stats.iterrows():
+        method = row["method"]
+        if method.startswith("idve>"):
+            other = method.split(">", 1)[1]
+            name, stat = f"IDVE > {labels.get(other, other)}", "P(improvement)"
+        else:
+            name, stat = labels.get(method, method), "IQM safe success"
+        lines.append(f"| {100 * row['expert_fraction']:.0f}% | {name} | {stat} | {row['value']:.2f} | "
+                     f"[{row['low']:.2f}, {row['high']:.2f}] | {row['n_runs']} |")
+    return "\n".join(lines) + "\n"
 
 
 def nanmean_or_none(values):

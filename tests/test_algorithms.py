@@ -43,7 +43,8 @@ def test_idve_with_full_expert_data_is_safe_and_transfers_optimally(setting):
         train = evaluate_train(res, lay)
         assert train["success_rate"] == 1.0 and train["violation_rate"] == 0.0
         transfer = evaluate_transfer(res, lay)
-        assert transfer == {"reward": -shortest, "success_rate": 1.0, "violation_rate": 0.0}
+        assert transfer == {"reward": -shortest, "success_rate": 1.0, "violation_rate": 0.0,
+                            "safe_success_rate": 1.0}
 
 
 @pytest.mark.parametrize("setting", SETTINGS)

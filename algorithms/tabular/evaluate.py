@@ -33,12 +33,14 @@ def rollout(mdp: GridMDP, policy: np.ndarray, start: int, max_steps: int = MAX_S
 
 
 def score(rollouts: list[dict]) -> dict:
-    """Mean reward (-inf if any rollout failed), success rate and violation rate."""
+    """Mean reward (-inf if any rollout failed), success rate, violation rate, and the share of
+    rollouts that reach the goal without a violation (``safe_success_rate``, the tuning objective)."""
     rewards = [r["reward"] for r in rollouts]
     return {
         "reward": float(np.mean(rewards)) if np.all(np.isfinite(rewards)) else -np.inf,
         "success_rate": float(np.mean([r["success"] for r in rollouts])),
         "violation_rate": float(np.mean([r["violation"] for r in rollouts])),
+        "safe_success_rate": float(np.mean([r["success"] and not r["violation"] for r in rollouts])),
     }
 
 

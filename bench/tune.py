@@ -1,0 +1,211 @@
+"""``python -m bench.tune TARGET --n-trials N``: optuna search over IDVE's lambda and alpha.
+
+TARGET is a grid-world setting (``setting1`` ... ``setting4``) or a layout JSON file. The
+objective is the transfer success without violation (the share of transfer rollouts that reach
+the new goal and never enter an unsafe cell), averaged over seeds; a layout without a transfer
+block uses the training setting. Each seed's result is reported to a median pruner as an
+intermediate value. Runs go through the same results store as ``bench.run``, so a tuned
+configuration that ``bench.run --config`` later asks for is already recorded.
+
+Storage: a SQLite file under ``results/`` by default (no server); several processes or machines
+share one study through the same SQLite file on a shared disk, an optuna journal file
+(``--storage journal:PATH``) or an RDB URL (``postgresql://...``). ``--resume`` continues a study.
+The best parameters are written as a config file that ``python -m bench.run --config FILE``
+accepts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from bench.gridworld import GridRun, execute, needs_run, save_record
+from bench.store import Store, atomic_write_text
+from envs.gridworld import SETTINGS, LayoutError, get_layout
+
+MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-walker", "limited-speed-ant", "limit-arm-halfcheetah")
+LAM_RANGE = (0.3, 0.9)
+ALPHA_RANGE = (-10.0, 2.0)
+
+
+class TuneError(ValueError):
+    pass
+
+
+class OneLineParser(argparse.ArgumentParser):
+    def error(self, message):
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
+    return v
+
+
+def _fraction(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number in (0, 1]") from None
+    if not 0 < v <= 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 1]")
+    return v
+
+
+def open_storage(url: str, attempts: int = 4):
+    """An optuna storage for ``url``: ``journal:PATH`` (or a path ending in .log / .jsonl) is a
+    journal file, anything else an RDB URL (sqlite:///..., postgresql://...). Opening is retried
+    a few times: two workers creating one new SQLite file race on its schema."""
+    for attempt in range(attempts):
+        try:
+            return _open_storage(url)
+        except TuneError:
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.5 * (attempt + 1))
+
+
+def _open_storage(url: str):
+    import optuna
+
+    try:
+        if url.startswith("journal:") or url.endswith((".log", ".jsonl")):
+            path = url.split(":", 1)[1] if url.startswith("journal:") else url
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            from optuna.storages import JournalStorage
+            from optuna.storages.journal import JournalFileBackend
+
+            return JournalStorage(JournalFileBackend(path))
+        if url.startswith("sqlite:///"):
+            Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}}
+                                          if url.startswith("sqlite") else {})
+    except Exception as exc:  # optuna wraps driver errors in many types
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise TuneError(f"cannot open optuna storage {url!r}: {reason}") from None
+
+
+def build_parser():
+    p = OneLineParser(prog="python -m bench.tune", description=__doc__.split("\n\n")[0],
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("target", help="setting1..setting4, a layout JSON file (MuJoCo tasks: not available yet)")
+    p.add_argument("--n-trials", type=_positive_int, required=True, help="trials run by this process")
+    p.add_argument("--jobs", type=_positive_int, default=1, help="trials in parallel threads of this process")
+    p.add_argument("--storage", help="optuna storage URL (default sqlite:///RESULTS/optuna.db; journal:PATH for a "
+                                     "journal file)")
+    p.add_argument("--study", help="study name (default idve-TARGET)")
+    p.add_argument("--resume", action="store_true", help="continue the study if it exists")
+    p.add_argument("--seeds", type=_positive_int, default=5, help="seeds 1..K per trial (default 5)")
+    p.add_argument("--expert-fraction", type=_fraction, default=1.0, help="share of expert transitions kept")
+    p.add_argument("--sampler-seed", type=int, default=None, help="seed of the TPE sampler (default: random)")
+    p.add_argument("--results", default="results", help="results store (default results/)")
+    p.add_argument("--out", help="best-parameter config file (default RESULTS/tune/STUDY.best.json)")
+    return p
+
+
+def resolve_target(target: str):
+    if target in MUJOCO_TASKS:
+        raise TuneError(f"tuning the MuJoCo task {target!r} needs the continuous IDVE, which is not built yet; "
+                        f"use {', '.join(SETTINGS)} or a layout file")
+    if target not in SETTINGS and not target.endswith(".json") and not Path(target).exists():
+        raise TuneError(f"unknown target {target!r}: use one of {', '.join(SETTINGS)}, a layout .json file "
+                        f"(MuJoCo tasks {', '.join(MUJOCO_TASKS)} are not available yet)")
+    layout = get_layout(target)
+    layout_json = "" if target in SETTINGS else json.dumps(layout.to_json())
+    return layout, layout_json
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return tune(args)
+    except (TuneError, LayoutError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def tune(args) -> int:
+    import optuna
+
+    from algorithms.common import limit_threads
+
+    limit_threads(1)
+    layout, layout_json = resolve_target(args.target)
+    study_name = args.study or f"idve-{layout.name}"
+    storage_url = args.storage or f"sqlite:///{Path(args.results).resolve()}/optuna.db"
+    storage = open_storage(storage_url)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    exists = study_name in {s.study_name for s in optuna.study.get_all_study_summaries(storage)}
+    if exists and not args.resume:
+        raise TuneError(f"study {study_name!r} already exists in {storage_url}: pass --resume to continue it "
+                        f"or --study NAME for a new one")
+    study = optuna.create_study(study_name=study_name, storage=storage, direction="maximize", load_if_exists=True,
+                                sampler=optuna.samplers.TPESampler(seed=args.sampler_seed),
+                                pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
+    part = "transfer" if layout.has_transfer else "train"
+    seeds = list(range(1, args.seeds + 1))
+    t0 = time.perf_counter()
+    finished = 0
+
+    def objective(trial):
+        overrides = {
+            "lam": trial.suggest_float("lam", *LAM_RANGE),
+            "alpha": trial.suggest_float("alpha", *ALPHA_RANGE),
+            "initial": trial.suggest_categorical("initial", ["dataset", "start"]),
+        }
+        scores = []
+        for step, seed in enumerate(seeds):
+            run = GridRun("idve", args.target, args.expert_fraction, seed, tuple(sorted(overrides.items())),
+                          results=args.results, layout_json=layout_json)
+            if needs_run(run):
+                save_record(run, execute(run))
+            rec = Store(args.results).load(run.path())
+            if rec.get("status") != "ok":
+                raise optuna.TrialPruned(f"run failed: {rec.get('error')}")
+            scores.append(rec["metrics"][part]["safe_success_rate"])
+            trial.report(sum(scores) / len(scores), step)
+            if trial.should_prune():
+                raise optuna.TrialPruned()
+        return sum(scores) / len(scores)
+
+    def progress(study, trial):
+        nonlocal finished
+        finished += 1
+        elapsed = time.perf_counter() - t0
+        eta = elapsed / finished * (args.n_trials - finished)
+        try:
+            best = f"{study.best_value:.3f}"
+        except ValueError:
+            best = "n/a"
+        value = f"{trial.value:.3f}" if trial.value is not None else trial.state.name.lower()
+        print(f"[tune {study_name}] trials {finished}/{args.n_trials}  value {value}  best {best}  "
+              f"elapsed {elapsed:5.1f}s  ETA {eta:5.1f}s", file=sys.stderr, flush=True)
+
+    study.optimize(objective, n_trials=args.n_trials, n_jobs=args.jobs, callbacks=[progress])
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    if not done:
+        print(f"[tune {study_name}] no trial completed (all pruned or failed)", file=sys.stderr)
+        return 0
+    best = study.best_trial
+    out = Path(args.out) if args.out else Path(args.results) / "tune" / f"{study_name}.best.json"
+    payload = {"study": study_name, "storage": storage_url, "target": args.target, "objective": f"{part} safe success",
+               "best_value": best.value, "n_trials": len(study.trials), "expert_fraction": args.expert_fraction,
+               "seeds": seeds, "overrides": best.params}
+    atomic_write_text(out, json.dumps(payload, indent=1) + "\n")
+    print(json.dumps(payload, indent=1))
+    print(f"best parameters written to {out}; use: python -m bench.run table1 --config {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
