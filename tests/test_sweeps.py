@@ -1,0 +1,188 @@
+"""Orchestration: status counts, failures, resume after SIGKILL, determinism, Dask, optuna."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import bench.methods as methods
+from bench.run import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def cli(module, *args, timeout=600):
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def status(results, target, *extra):
+    r = cli("bench.run", "status", target, *extra, "--json", "--results", str(results))
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def records(results):
+    return sorted(Path(results).glob("runs/*/*/seed*/*/record.json"))
+
+
+def test_status_counts_done_missing_failed_corrupt(tmp_path):
+    res = tmp_path / "res"
+    assert status(res, "table6", "--seeds", "1") == {"total": 16, "done": 0, "missing": 16, "failed": 0, "corrupt": 0}
+    assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "out")]) == 0
+    recs = records(res)
+    assert len(recs) == 16
+    recs[0].write_text(recs[0].read_text()[:100])                     # truncated
+    rec = json.loads(recs[1].read_text())
+    rec["status"] = "failed"
+    recs[1].write_text(json.dumps(rec))
+    assert status(res, "table6", "--seeds", "1") == {"total": 16, "done": 14, "missing": 0, "failed": 1, "corrupt": 1}
+    # a rerun redoes exactly the two bad ones
+    r = cli("bench.run", "table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "out"))
+    assert "14 of 16 runs already recorded, skipped" in r.stderr
+    assert status(res, "table6", "--seeds", "1")["done"] == 16
+
+
+def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path, monkeypatch):
+    def broken(config, dataset):
+        raise FloatingPointError("loss turned NaN")
+
+    monkeypatch.setitem(methods.GRID_METHODS, "idve", methods.Method("idve", "IDVE", methods.GRID_METHODS["idve"].config,
+                                                                      broken))
+    res = tmp_path / "res"
+    assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "o")]) == 0
+    failed = [json.loads(p.read_text()) for p in records(res)]
+    bad = [r for r in failed if r["status"] == "failed"]
+    assert len(bad) == 4 and all(r["method"] == "idve" and "NaN" in r["error"] for r in bad)
+    assert sum(r["status"] == "ok" for r in failed) == 12
+
+
+def test_force_reruns_recorded_runs(tmp_path):
+    res = tmp_path / "res"
+    args = ["fig1", "--seeds", "1", "--results", str(res), "--out", str(tmp_path / "o")]
+    assert main(args) == 0
+    before = json.loads(records(res)[0].read_text())["wall_s"]
+    assert main(args + ["--force"]) == 0
+    after = json.loads(records(res)[0].read_text())
+    assert after["status"] == "ok" and after["wall_s"] != before
+
+
+def test_sigkill_halfway_then_resume_records_every_run_exactly_once(tmp_path):
+    res = tmp_path / "res"
+    args = ["fig8", "--seeds", "2", "--fractions", "0.3,0.6,1.0", "--results", str(res), "--out", str(tmp_path / "o")]
+    total = status(res, "fig8", *args[1:5])["total"]
+    proc = subprocess.Popen([sys.executable, "-m", "bench.run", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    while len(records(res)) < total // 3 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the sweep finished before it could be killed; make it longer"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    half = status(res, "fig8", *args[1:5])
+    assert 0 < half["done"] < total and half["corrupt"] == 0
+    r = cli("bench.run", *args)
+    assert r.returncode == 0, r.stderr
+    assert f"{half['done']} of {total} runs already recorded, skipped" in r.stderr
+    final = status(res, "fig8", *args[1:5])
+    assert final == {"total": total, "done": total, "missing": 0, "failed": 0, "corrupt": 0}
+    assert len(records(res)) == total
+
+
+def test_same_sweep_twice_gives_the_same_numbers(tmp_path):
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"out{k}"
+        assert main(["table6", "--seeds", "2", "--results", str(tmp_path / f"res{k}"), "--out", str(out)]) == 0
+        outs.append(out)
+    for name in ("table6.csv", "table6.md", "table6_stats.csv"):
+        assert (outs[0] / name).read_text() == (outs[1] / name).read_text()
+
+
+def test_dask_backend_on_a_local_cluster(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        res = tmp_path / "res"
+        code = main(["table6", "--seeds", "1", "--backend", "dask", "--scheduler", cluster.scheduler_address,
+                     "--results", str(res), "--out", str(tmp_path / "o")])
+        assert code == 0
+    assert status(res, "table6", "--seeds", "1")["done"] == 16
+    local = tmp_path / "local"
+    assert main(["table6", "--seeds", "1", "--results", str(local), "--out", str(tmp_path / "o2")]) == 0
+    assert (tmp_path / "o" / "table6.csv").read_text() == (tmp_path / "o2" / "table6.csv").read_text()
+
+
+def test_two_tuning_workers_share_one_study(tmp_path):
+    optuna = pytest.importorskip("optuna")
+    args = ["bench.tune", "setting1", "--n-trials", "3", "--seeds", "2", "--results", str(tmp_path), "--resume",
+            "--study", "shared"]
+    procs = [subprocess.Popen([sys.executable, "-m", *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    for p in procs:
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    study = optuna.load_study(study_name="shared", storage=f"sqlite:///{tmp_path}/optuna.db")
+    states = [t.state for t in study.trials]
+    assert len(states) == 6
+    assert all(s in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED) for s in states)
+    best = json.loads((tmp_path / "tune" / "shared.best.json").read_text())
+    assert set(best["overrides"]) == {"lam", "alpha", "initial"}
+    # the best-parameter file is a config bench.run accepts
+    r = cli("bench.run", "fig1", "--seeds", "1", "--config", str(tmp_path / "tune" / "shared.best.json"),
+            "--results", str(tmp_path / "res"), "--out", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    rec = json.loads(records(tmp_path / "res")[0].read_text())
+    assert rec["config"]["lam"] == pytest.approx(best["overrides"]["lam"])
+
+
+def test_journal_storage_and_resume(tmp_path):
+    journal = f"journal:{tmp_path}/study.log"
+    base = ["bench.tune", "setting2", "--seeds", "1", "--storage", journal, "--study", "j"]
+    assert cli(*base, "--n-trials", "2").returncode == 0
+    again = cli(*base, "--n-trials", "1")
+    assert again.returncode == 2 and "pass --resume" in again.stderr
+    assert cli(*base, "--n-trials", "1", "--resume").returncode == 0
+    import optuna
+
+    from bench.tune import open_storage
+
+    assert len(optuna.load_study(study_name="j", storage=open_storage(journal)).trials) == 3
+
+
+def _config(tmp_path, text):
+    p = tmp_path / "cfg.json"
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize("module, args, needle", [
+    ("bench.run", ["table1", "--backend", "spark"], "invalid choice: 'spark'"),
+    ("bench.run", ["table6", "--backend", "dask", "--scheduler", "tcp://127.0.0.1:1"], "cannot reach the Dask scheduler"),
+    ("bench.run", ["table6", "--backend", "dask"], "needs --scheduler"),
+    ("bench.run", ["status", "tabel1"], "unknown target 'tabel1'"),
+    ("bench.run", ["table1", "--config", "CFG:{\"lam\": 2}"], "lam: '2' is outside (0, 1)"),
+    ("bench.run", ["table1", "--config", "CFG:{\"lamda\": 0.5}"], "unknown key 'lamda'"),
+    ("bench.run", ["table1", "--config", "CFG:{not json"], "is not valid JSON"),
+    ("bench.run", ["table1", "--config", "CFG:{\"alpha\": \"inf\"}"], "alpha must be"),
+    ("bench.tune", ["setting9", "--n-trials", "2"], "unknown target 'setting9'"),
+    ("bench.tune", ["limited-speed-ant", "--n-trials", "2"], "not built yet"),
+    ("bench.tune", ["setting1", "--n-trials", "0"], "'0' is not a positive integer"),
+    ("bench.tune", ["setting1", "--n-trials", "1", "--seeds", "-3"], "'-3' is not a positive integer"),
+    ("bench.tune", ["setting1", "--n-trials", "1", "--expert-fraction", "0"], "'0' is outside (0, 1]"),
+    ("bench.tune", ["setting1", "--n-trials", "1", "--storage", "nosuchdb://x"], "cannot open optuna storage"),
+])
+def test_bad_input_one_line_exit_2_nothing_written(module, args, needle, tmp_path):
+    args = [_config(tmp_path, a[4:]) if a.startswith("CFG:") else a for a in args]
+    res, out = tmp_path / "res", tmp_path / "out"
+    extra = ["--results", str(res)] + (["--out", str(out)] if module == "bench.run" else [])
+    r = cli(module, *args, *extra, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not out.exists() and not list(Path(tmp_path).glob("res/runs/**/record.json"))
