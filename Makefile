@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-all table1 table6 all clean-results
+.PHONY: setup test test-all table1 table6 all bench clean-results
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,3 +33,6 @@ all: $(STAMP)
 
 clean-results:
 	rm -rf results/runs
+
+bench: $(STAMP)
+	$(PY) benchmarks/gridworld_speed.py
