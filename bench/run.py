@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from bench import figures
+from bench import cli, figures
 from bench.gridworld import (
     GridRun, aggregate, execute, load_records, needs_run, save_record, status_counts,
 )
@@ -371,7 +371,7 @@ def load_config_file(path: str) -> dict:
         data = data["overrides"]
     if not isinstance(data, dict):
         raise UsageError(f"config file {path!r}: expected a JSON object of overrides")
-    checks = {"lam": _lam, "alpha": _alpha, "initial": _initial}
+    checks = {"lam": cli.lam, "alpha": cli.alpha, "initial": cli.initial}
     out = {}
     for key, value in data.items():
         if key not in checks:
@@ -383,77 +383,23 @@ def load_config_file(path: str) -> dict:
     return out
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
-    return v
-
-
-def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number in (0, 1]") from None
-    if not (0.0 < v <= 1.0):
-        raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 1]")
-    return v
-
-
-def _lam(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number in (0, 1)") from None
-    if not (0.0 < v < 1.0):
-        raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 1)")
-    return v
-
-
-def _initial(text: str) -> str:
-    if text not in ("dataset", "start"):
-        raise argparse.ArgumentTypeError(f"{text!r}: use 'dataset' or 'start'")
-    return text
-
-
-def _alpha(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number or -inf") from None
-    if math.isnan(v) or v == math.inf:
-        raise argparse.ArgumentTypeError(f"{text!r}: alpha must be a finite number or -inf")
-    return v
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Bad arguments give one line naming the bad value and what is allowed, exit code 2."""
-
-    def error(self, message):
-        print(f"error: {message}", file=sys.stderr)
-        sys.exit(2)
-
-
 def build_parser() -> argparse.ArgumentParser:
     lines = "\n".join(f"  {t.name:<10} {t.help} [{t.expected}]" for t in TARGETS.values())
-    p = OneLineParser(
+    p = cli.OneLineParser(
         prog="python -m bench.run", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Regenerate the paper's tables and figures beside its numbers.",
         epilog=f"targets (expected wall time on a 2-core machine, after set-up):\n{lines}")
     p.add_argument("target", choices=list(TARGETS) + ["status"], metavar="TARGET",
                    help="one of the targets below, or `status TARGET`")
     p.add_argument("what", nargs="?", help=argparse.SUPPRESS)
-    p.add_argument("--seeds", type=_positive_int, default=5, help="seeds 1..N (default 5, Table 4)")
-    p.add_argument("--jobs", type=_positive_int, default=2, help="joblib workers (default 2, one thread each)")
+    p.add_argument("--seeds", type=cli.positive_int, default=5, help="seeds 1..N (default 5, Table 4)")
+    p.add_argument("--jobs", type=cli.positive_int, default=2, help="joblib workers (default 2, one thread each)")
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
     p.add_argument("--results", default="results", help="results store (default results/)")
     p.add_argument("--out", default="paper", help="where tables and figures go (default paper/)")
-    p.add_argument("--lam", type=_lam, default=None, help="override lambda (0, 1) of IDVE and f-DVL")
-    p.add_argument("--alpha", type=_alpha, default=None, help="override IDVE's sparsity alpha (a number or -inf)")
-    p.add_argument("--fractions", type=lambda s: [_fraction(x) for x in s.split(",")], default=None,
+    p.add_argument("--lam", type=cli.lam, default=None, help="override lambda (0, 1) of IDVE and f-DVL")
+    p.add_argument("--alpha", type=cli.alpha, default=None, help="override IDVE's sparsity alpha (a number or -inf)")
+    p.add_argument("--fractions", type=lambda s: [cli.fraction(x) for x in s.split(",")], default=None,
                    help="fig8/fig9: comma-separated expert fractions (default 0.1,0.2,...,1.0)")
     p.add_argument("--config", help="JSON file of overrides ({\"lam\": .., \"alpha\": ..}), e.g. from bench.tune")
     p.add_argument("--backend", choices=BACKENDS, default="joblib", help="joblib (local, default) or dask")
@@ -461,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("gridworld target")
     g.add_argument("--layout", help="layout JSON file (or setting1..setting4)")
     g.add_argument("--methods", default=",".join(GRID_METHODS), help=f"comma-separated, from {','.join(GRID_METHODS)}")
-    g.add_argument("--expert-fraction", type=_fraction, default=1.0, help="share of expert transitions kept, (0, 1]")
+    g.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept, (0, 1]")
     g.add_argument("--json", nargs="?", const="-", help="gridworld: also write the JSON to this file; "
                    "status: print the counts as JSON")
     return p

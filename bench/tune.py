@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
+from bench import cli
 from bench.gridworld import GridRun, execute, needs_run, save_record
 from bench.store import Store, atomic_write_text
 from envs.gridworld import SETTINGS, LayoutError, get_layout
@@ -34,32 +34,6 @@ ALPHA_RANGE = (-10.0, 2.0)
 
 class TuneError(ValueError):
     pass
-
-
-class OneLineParser(argparse.ArgumentParser):
-    def error(self, message):
-        print(f"error: {message}", file=sys.stderr)
-        sys.exit(2)
-
-
-def _positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
-    return v
-
-
-def _fraction(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number in (0, 1]") from None
-    if not 0 < v <= 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 1]")
-    return v
 
 
 def open_storage(url: str, attempts: int = 4):
@@ -96,17 +70,17 @@ def _open_storage(url: str):
 
 
 def build_parser():
-    p = OneLineParser(prog="python -m bench.tune", description=__doc__.split("\n\n")[0],
+    p = cli.OneLineParser(prog="python -m bench.tune", description=__doc__.split("\n\n")[0],
                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("target", help="setting1..setting4, a layout JSON file (MuJoCo tasks: not available yet)")
-    p.add_argument("--n-trials", type=_positive_int, required=True, help="trials run by this process")
-    p.add_argument("--jobs", type=_positive_int, default=1, help="trials in parallel threads of this process")
+    p.add_argument("--n-trials", type=cli.positive_int, required=True, help="trials run by this process")
+    p.add_argument("--jobs", type=cli.positive_int, default=1, help="trials in parallel threads of this process")
     p.add_argument("--storage", help="optuna storage URL (default sqlite:///RESULTS/optuna.db; journal:PATH for a "
                                      "journal file)")
     p.add_argument("--study", help="study name (default idve-TARGET)")
     p.add_argument("--resume", action="store_true", help="continue the study if it exists")
-    p.add_argument("--seeds", type=_positive_int, default=5, help="seeds 1..K per trial (default 5)")
-    p.add_argument("--expert-fraction", type=_fraction, default=1.0, help="share of expert transitions kept")
+    p.add_argument("--seeds", type=cli.positive_int, default=5, help="seeds 1..K per trial (default 5)")
+    p.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept")
     p.add_argument("--sampler-seed", type=int, default=None, help="seed of the TPE sampler (default: random)")
     p.add_argument("--results", default="results", help="results store (default results/)")
     p.add_argument("--out", help="best-parameter config file (default RESULTS/tune/STUDY.best.json)")

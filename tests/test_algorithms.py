@@ -1,7 +1,6 @@
 """Contract over every tabular method, and the behaviour the paper claims."""
 
 import json
-import math
 
 import numpy as np
 import pytest
