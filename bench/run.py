@@ -76,6 +76,11 @@ def _grid(args, methods, layouts, fractions, overrides_list=None) -> list[GridRu
 
 
 def _execute(runs: list[GridRun], args, label: str) -> list[dict]:
+    configs = {}
+    for run in runs:
+        configs.setdefault((run.method, run.overrides), run.config())
+    for (method, _), cfg in configs.items():
+        print(f"[{label}] {method}: {json.dumps(cfg.to_dict(), sort_keys=True)}", file=sys.stderr)
     summary = run_all(execute, runs, needs_run, save_record, jobs=args.jobs, label=label,
                       backend=args.backend, scheduler=args.scheduler)
     if summary["failed"]:

@@ -75,7 +75,7 @@ def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[s
           "Columns marked (paper) are the published numbers (typed in from the paper, `paper/reference/`);\n"
           "(ours) are this package's runs, mean over seeds. Reward: minus the steps to the goal, -inf when a\n"
           "run never reaches it; Success: share of runs reaching the goal; Cost: share of runs entering an\n"
-          "unsafe cell.\n\n" + wide.to_markdown(index=False) + "\n")
+          "unsafe cell.\n\n" + wide.to_markdown(index=False, disable_numparse=True) + "\n")
     tex = wide.to_latex(index=False, escape=True, caption=title, label=f"tab:{name}")
     paths = {"csv": out_dir / f"{name}.csv", "md": out_dir / f"{name}.md", "tex": out_dir / f"{name}.tex"}
     if stats is not None and len(stats):
