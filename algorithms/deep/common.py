@@ -169,6 +169,17 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
             t.lerp_(s, tau)
 
 
+def make_adam(params, lr: float, fused: bool = False) -> torch.optim.Adam:
+    return torch.optim.Adam(params, lr=lr, fused=True) if fused else torch.optim.Adam(params, lr=lr)
+
+
+def autocast(precision: str, device: torch.device):
+    """bfloat16 autocast for ``precision == "bf16"`` (matrix products in bf16, reductions in fp32)."""
+    if precision not in ("fp32", "bf16"):
+        raise ValueError(f"precision {precision!r}: use 'fp32' or 'bf16'")
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+
 def linear_decay(optimizer: torch.optim.Optimizer, total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
     """Linear learning-rate decay to 0 over ``total_steps`` (Table 4)."""
     return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: max(0.0, 1.0 - step / max(1, total_steps)))

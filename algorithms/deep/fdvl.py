@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.deep.common import (
-    OfflineData, StackedGaussianActor, StackedValue, chi2_f_star_t, config_dict, l1_penalty, linear_decay,
-    seed_generators, soft_update,
+    OfflineData, StackedGaussianActor, StackedValue, autocast, chi2_f_star_t, config_dict, l1_penalty, linear_decay,
+    make_adam, seed_generators, soft_update,
 )
 
 
@@ -31,6 +31,8 @@ class FDVLConfig:
     l1: float = 1e-3                 # Table 4, on the value networks
     hidden: tuple = (256, 256)
     total_steps: int = 1_000_000     # for the linear learning-rate decay
+    precision: str = "fp32"          # "bf16": matrix products under bfloat16 autocast
+    fused_adam: bool = False         # one fused Adam kernel per optimiser
 
     def to_dict(self) -> dict:
         return config_dict(self)
@@ -75,9 +77,9 @@ class FDVL:
         self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
         self.v = StackedValue(k, obs_dim, gens, config.hidden, layer_norm=True).to(device)
         self.actor = StackedGaussianActor(k, obs_dim, act_dim, gens, config.hidden).to(device)
-        self.q_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=config.value_lr)
-        self.v_opt = torch.optim.Adam(self.v.parameters(), lr=config.value_lr)
-        self.pi_opt = torch.optim.Adam(self.actor.parameters(), lr=config.policy_lr)
+        self.q_opt = make_adam([*self.q1.parameters(), *self.q2.parameters()], config.value_lr, config.fused_adam)
+        self.v_opt = make_adam(self.v.parameters(), config.value_lr, config.fused_adam)
+        self.pi_opt = make_adam(self.actor.parameters(), config.policy_lr, config.fused_adam)
         self.schedulers = [linear_decay(o, config.total_steps) for o in (self.q_opt, self.v_opt, self.pi_opt)]
         self.batch_gens = seed_generators(self.seeds, "batches")
         self.step = 0
@@ -120,8 +122,9 @@ class FDVL:
 
     def update(self, data: OfflineData) -> dict:
         _, batch = data.mixed(self.cfg.batch_size, self.batch_gens)
-        out = self.update_reward(batch)
-        out.update(self.update_actor(batch, self.actor_weight(batch)))
+        with autocast(self.cfg.precision, self.device):
+            out = self.update_reward(batch)
+            out.update(self.update_actor(batch, self.actor_weight(batch)))
         self._tick()
         return out
 

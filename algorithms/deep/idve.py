@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.deep.common import (
-    OfflineData, StackedValue, chi2_w_star_t, l1_penalty, linear_decay, randint_per_seed, seed_generators,
+    OfflineData, StackedValue, autocast, chi2_w_star_t, l1_penalty, linear_decay, make_adam, randint_per_seed,
+    seed_generators,
 )
 from algorithms.deep.fdvl import FDVL, FDVLConfig, weighted_log_likelihood_loss
 
@@ -118,8 +119,8 @@ class IDVE(FDVL):
         gens = seed_generators(self.seeds, "cost-init")
         self.qc = StackedValue(k, obs_dim + act_dim, gens, config.hidden).to(device)
         self.vc = StackedValue(k, obs_dim, gens, config.hidden).to(device)
-        self.qc_opt = torch.optim.Adam(self.qc.parameters(), lr=config.cost_lr)
-        self.vc_opt = torch.optim.Adam(self.vc.parameters(), lr=config.cost_lr)
+        self.qc_opt = make_adam(self.qc.parameters(), config.cost_lr, config.fused_adam)
+        self.vc_opt = make_adam(self.vc.parameters(), config.cost_lr, config.fused_adam)
         # the cost side starts after the warm-up: its learning rate decays over the remaining steps
         self.cost_schedulers = [linear_decay(o, max(1, config.total_steps - config.warmup_steps))
                                 for o in (self.qc_opt, self.vc_opt)]
@@ -179,6 +180,10 @@ class IDVE(FDVL):
         return weight if mask is None else weight * mask
 
     def update(self, data: OfflineData) -> dict:
+        with autocast(self.cfg.precision, self.device):
+            return self._update(data)
+
+    def _update(self, data: OfflineData) -> dict:
         expert, batch = data.mixed(self.cfg.batch_size, self.batch_gens)
         if self.step < self.cfg.warmup_steps:           # line 2: offline-RL warm-up
             out = self.update_reward(batch)

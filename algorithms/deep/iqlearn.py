@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.deep.common import (
-    OfflineData, StackedGaussianActor, StackedValue, config_dict, linear_decay, seed_generators, soft_update,
+    OfflineData, StackedGaussianActor, StackedValue, autocast, config_dict, linear_decay, make_adam, seed_generators,
+    soft_update,
 )
 
 
@@ -28,6 +29,8 @@ class IQLearnConfig:
     tau: float = 0.005
     hidden: tuple = (256, 256)
     total_steps: int = 1_000_000
+    precision: str = "fp32"
+    fused_adam: bool = False
 
     def to_dict(self) -> dict:
         return config_dict(self)
@@ -52,8 +55,8 @@ class IQLearn:
         self.q = StackedValue(k, obs_dim + act_dim, gens, config.hidden).to(device)
         self.q_target = copy.deepcopy(self.q)
         self.actor = StackedGaussianActor(k, obs_dim, act_dim, gens, config.hidden).to(device)
-        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=config.critic_lr)
-        self.pi_opt = torch.optim.Adam(self.actor.parameters(), lr=config.policy_lr)
+        self.q_opt = make_adam(self.q.parameters(), config.critic_lr, config.fused_adam)
+        self.pi_opt = make_adam(self.actor.parameters(), config.policy_lr, config.fused_adam)
         self.schedulers = [linear_decay(o, config.total_steps) for o in (self.q_opt, self.pi_opt)]
         self.batch_gens = seed_generators(self.seeds, "batches")
         self.step = 0
@@ -63,6 +66,10 @@ class IQLearn:
         return q_net(obs, a) - self.cfg.temperature * logp
 
     def update(self, data: OfflineData) -> dict:
+        with autocast(self.cfg.precision, self.device):
+            return self._update(data)
+
+    def _update(self, data: OfflineData) -> dict:
         cfg = self.cfg
         e = data.sample("expert", cfg.batch_size, self.batch_gens)
         obs, act = e["observations"], e["actions"]

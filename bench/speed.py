@@ -1,0 +1,152 @@
+"""``python -m bench.speed``: how fast continuous IDVE updates on this machine (a benchmark).
+
+Measured in one run, on synthetic data with HalfCheetah's shapes (17-dim observations, 6-dim
+actions), the cost side active (after warm-up):
+
+* ``plain``: one seed, eager fp32 torch;
+* ``stacked``: K = 5 seeds stacked in one process (aggregate updates/s = K x updates/s);
+* every configuration of a small grid (K, bf16 autocast, fused Adam), the fastest reported as
+  ``best``;
+* the machine's fp32 and bf16 batched matrix-multiply rates for the shapes the networks use,
+  so that ``peak_fraction`` = the best configuration's achieved FLOP/s over the measured peak of
+  the precision it computes in. FLOPs per update are counted by torch's FlopCounterMode.
+
+Threads: one torch thread by default (``--threads``), as one joblib worker would use.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+OBS_DIM, ACT_DIM = 17, 6
+
+
+def synthetic(device, n=20_000, seed=0):
+    from algorithms.deep.common import OfflineData
+
+    rng = np.random.default_rng(seed)
+
+    def part():
+        return {"observations": rng.normal(size=(n, OBS_DIM)), "actions": np.tanh(rng.normal(size=(n, ACT_DIM))),
+                "rewards": rng.normal(size=n), "costs": np.zeros(n), "next_observations": rng.normal(size=(n, OBS_DIM)),
+                "terminals": np.zeros(n)}
+
+    return OfflineData(part(), part(), device)
+
+
+def make_agent(k, precision, fused, device):
+    from algorithms.deep.idve import IDVE, IDVEConfig
+
+    cfg = IDVEConfig(warmup_steps=0, precision=precision, fused_adam=fused, refresh_every=10**9)
+    return IDVE(cfg, OBS_DIM, ACT_DIM, list(range(1, k + 1)), device)
+
+
+def updates_per_s(agent, data, seconds: float) -> float:
+    for _ in range(5):
+        agent.update(data)
+    if agent.device.type == "cuda":
+        torch.cuda.synchronize()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        agent.update(data)
+        n += 1
+    if agent.device.type == "cuda":
+        torch.cuda.synchronize()
+    return n / (time.perf_counter() - t0)
+
+
+def flops_per_update(agent, data) -> float:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        agent.update(data)
+    return float(counter.get_total_flops())
+
+
+def matmul_rate(k, dtype, device, seconds: float, batch=256, width=256) -> float:
+    """FLOP/s of [K, batch, width] @ [K, width, width], the networks' hidden-layer product."""
+    a = torch.randn(k, batch, width, device=device, dtype=dtype)
+    b = torch.randn(k, width, width, device=device, dtype=dtype)
+    for _ in range(3):
+        torch.bmm(a, b)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        torch.bmm(a, b)
+        n += 1
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    return 2.0 * k * batch * width * width * n / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.speed", description=__doc__.split("\n\n")[0])
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--seconds", type=float, default=3.0, help="time per measurement (default 3 s)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--ks", default="5,10,20", help="stack sizes tried for the best configuration")
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    args = p.parse_args(argv)
+    from algorithms.deep.common import pick_device
+
+    torch.set_num_threads(args.threads)
+    device = pick_device(args.device)
+    data = synthetic(device)
+    log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
+
+    plain = updates_per_s(make_agent(1, "fp32", False, device), data, args.seconds)
+    log(f"plain (1 seed, fp32, eager): {plain:.1f} updates/s")
+    stacked_agent = make_agent(5, "fp32", False, device)
+    stacked = 5 * updates_per_s(stacked_agent, data, args.seconds)
+    log(f"stacked K=5: {stacked:.1f} aggregate updates/s ({stacked / plain:.2f}x plain)")
+
+    configs = []
+    for k in [int(x) for x in args.ks.split(",")]:
+        for precision in ("fp32", "bf16"):
+            for fused in (False, True):
+                try:
+                    agent = make_agent(k, precision, fused, device)
+                    rate = k * updates_per_s(agent, data, args.seconds)
+                    flops = flops_per_update(agent, data) / k
+                except (RuntimeError, ValueError) as exc:  # e.g. fused Adam unsupported here
+                    log(f"  K={k} {precision} fused={fused}: skipped ({str(exc).splitlines()[0]})")
+                    continue
+                configs.append({"k": k, "precision": precision, "fused_adam": fused, "aggregate_updates_per_s": rate,
+                                "flops_per_seed_update": flops})
+                log(f"  K={k:<3} {precision} fused={fused!s:<5}: {rate:8.1f} aggregate updates/s")
+    best = max(configs, key=lambda c: c["aggregate_updates_per_s"])
+    peak = {dt: matmul_rate(best["k"], dt, device, args.seconds)
+            for dt in (torch.float32, torch.bfloat16)}
+    peak_named = {"fp32": peak[torch.float32], "bf16": peak[torch.bfloat16]}
+    achieved = best["aggregate_updates_per_s"] * best["flops_per_seed_update"]
+    out = {
+        "plain_updates_per_s": plain,
+        "stacked_aggregate_updates_per_s": stacked,
+        "stacked_over_plain": stacked / plain,
+        "best_config": {k: best[k] for k in ("k", "precision", "fused_adam")},
+        "best_aggregate_updates_per_s": best["aggregate_updates_per_s"],
+        "best_over_plain": best["aggregate_updates_per_s"] / plain,
+        "peak_fraction": achieved / peak_named[best["precision"]],
+        "achieved_gflops": achieved / 1e9,
+        "peak_gflops": {k: v / 1e9 for k, v in peak_named.items()},
+        "flops_per_seed_update": best["flops_per_seed_update"],
+        "device": str(device), "threads": args.threads, "all_configs": configs,
+    }
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        log(f"best: {out['best_config']} {out['best_aggregate_updates_per_s']:.1f} aggregate updates/s "
+            f"= {out['best_over_plain']:.2f}x plain; {out['achieved_gflops']:.1f} GFLOP/s of a measured "
+            f"{out['peak_gflops'][best['precision']]:.1f} GFLOP/s {best['precision']} peak "
+            f"(peak_fraction {out['peak_fraction']:.2f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
