@@ -1,7 +1,8 @@
 """Environments and offline data of idve-bench.
 
-Importing ``envs`` registers the gymnasium id ``idve/Gridworld-v0`` (``gymnasium.make(
-"idve/Gridworld-v0", layout="setting1")``); registration is the only effect of the import.
+Importing ``envs`` registers the gymnasium ids ``idve/Gridworld-v0`` (``gymnasium.make(
+"idve/Gridworld-v0", layout="setting1")``) and ``idve/PointWall-v0`` (a 1-D toy with a wall);
+registration is the only effect of the import.
 """
 
 from envs.gridworld import (  # noqa: F401
@@ -9,6 +10,7 @@ from envs.gridworld import (  # noqa: F401
 )
 
 GRIDWORLD_ID = "idve/Gridworld-v0"
+POINT_WALL_ID = "idve/PointWall-v0"
 
 
 def _register() -> None:
@@ -19,6 +21,8 @@ def _register() -> None:
     if GRIDWORLD_ID not in gymnasium.registry:
         gymnasium.register(id=GRIDWORLD_ID, entry_point="envs.gridworld:GridworldEnv",
                            kwargs={"layout": "setting1"})
+    if POINT_WALL_ID not in gymnasium.registry:
+        gymnasium.register(id=POINT_WALL_ID, entry_point="envs.point:PointWallEnv")
 
 
 _register()

@@ -1,0 +1,73 @@
+"""The training loop of the continuous methods: K seeds of one method in one process.
+
+Evaluates every ``eval_every`` updates (cumulative reward, cost, feasible reward, violation
+rate, and the losses), checkpoints after each evaluation so that an interrupted run resumes
+exactly, and stops with a ``failed`` result naming the loss when one turns NaN.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Callable
+
+import torch
+
+from algorithms.deep.common import OfflineData, load_checkpoint, save_checkpoint
+from algorithms.deep.evaluate import evaluate
+from algorithms.deep.fdvl import FDVL, FDVLConfig
+from algorithms.deep.idve import IDVE, IDVE_WO_A, IDVE_WO_S, IDVEConfig
+from algorithms.deep.iqlearn import IQLearn, IQLearnConfig
+
+METHODS = {
+    "idve": (IDVE, IDVEConfig()),
+    "idve_wo_s": (IDVE, IDVE_WO_S),
+    "idve_wo_a": (IDVE, IDVE_WO_A),
+    "fdvl": (FDVL, FDVLConfig()),
+    "iqlearn": (IQLearn, IQLearnConfig()),
+}
+
+
+def default_config(method: str, **overrides):
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}: use one of {', '.join(METHODS)}")
+    cfg = METHODS[method][1]
+    fields = set(cfg.__dataclass_fields__)
+    return replace(cfg, **{k: v for k, v in overrides.items() if k in fields})
+
+
+def train(method: str, config, data: OfflineData, env_fn: Callable, seeds: list[int], steps: int, eval_every: int,
+          eval_episodes: int = 10, checkpoint: str | Path | None = None, device: torch.device | None = None,
+          log: Callable = lambda msg: print(msg, file=sys.stderr, flush=True), eval_max_steps: int | None = None) -> dict:
+    device = device or data.device
+    cls = METHODS[method][0]
+    agent = cls(config, data.obs_dim, data.act_dim, seeds, device)
+    history: list[dict] = []
+    ckpt = Path(checkpoint) if checkpoint else None
+    if ckpt is not None and ckpt.exists():
+        state = load_checkpoint(ckpt, device)
+        agent.load_state_dict(state["agent"])
+        history = state["history"]
+        log(f"[{method}] resumed at step {agent.step} from {ckpt}")
+    t0, start_step = time.perf_counter(), agent.step
+    losses: dict = {}
+    while agent.step < steps:
+        losses = agent.update(data)
+        bad = [k for k, v in losses.items() if not math.isfinite(v)]
+        if bad:
+            return {"status": "failed", "error": f"loss {bad[0]} turned {losses[bad[0]]} at step {agent.step}",
+                    "history": history, "agent": agent}
+        if agent.step % eval_every == 0 or agent.step == steps:
+            ev = evaluate(agent, env_fn, eval_episodes, seed=10_000, max_steps=eval_max_steps)
+            history.append({"step": agent.step, "eval": ev, "losses": losses})
+            if ckpt is not None:
+                save_checkpoint(ckpt, {"agent": agent.state_dict(), "history": history})
+            rate = (agent.step - start_step) / max(1e-9, time.perf_counter() - t0)
+            eta = (steps - agent.step) / max(rate, 1e-9)
+            m = ev["mean"]
+            log(f"[{method}] step {agent.step}/{steps}  reward {m['reward']:.1f}  cost {m['cost']:.1f}  "
+                f"violation {m['violation_rate']:.2f}  {rate:.1f} updates/s  ETA {eta:.0f}s")
+    return {"status": "ok", "history": history, "final": history[-1]["eval"] if history else None, "agent": agent}

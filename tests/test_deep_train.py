@@ -1,0 +1,102 @@
+"""The continuous training loop on a toy task: evaluations, exact resume, NaN stop."""
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+
+import envs
+from algorithms.deep.common import OfflineData
+from algorithms.deep.evaluate import evaluate, step_violates
+from algorithms.deep.train import default_config, train
+from envs.point import PointWallEnv
+
+SMALL = dict(hidden=(16, 16), batch_size=32, total_steps=40, warmup_steps=4, refresh_every=5, candidates=32,
+             violation_k=8, buffer_size=16)
+
+
+def rollouts(policy, episodes, seed):
+    env = PointWallEnv()
+    rng = np.random.default_rng(seed)
+    keys = {k: [] for k in OfflineData.KEYS}
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed * 1000 + ep)
+        done = False
+        while not done:
+            a = policy(obs, rng)
+            nxt, r, term, trunc, info = env.step(a)
+            for k, v in zip(OfflineData.KEYS, (obs, a, r, info["cost"], nxt, float(term))):
+                keys[k].append(v)
+            obs, done = nxt, term or trunc
+    return {k: np.asarray(v, dtype=np.float32) for k, v in keys.items()}
+
+
+@pytest.fixture(scope="module")
+def toy_data():
+    expert = rollouts(lambda o, rng: np.array([1.0], np.float32), 4, 1)             # runs right: safe
+    sub = rollouts(lambda o, rng: rng.uniform(-1, 1, size=1).astype(np.float32), 8, 2)
+    sub_left = rollouts(lambda o, rng: np.array([-1.0], np.float32), 4, 3)           # runs left: violates
+    sub = {k: np.concatenate([sub[k], sub_left[k]]) for k in sub}
+    return OfflineData(expert, sub, torch.device("cpu"))
+
+
+def test_point_wall_env_costs_and_checker():
+    env = PointWallEnv(wall_x=-0.25)
+    check_env(env)
+    env.reset(seed=0)
+    env.x = -0.2
+    _, r, _, _, info = env.step(np.array([-1.0]))        # x = -0.3 < -0.25
+    assert info["cost"] == 1.0 and r == pytest.approx(1.5 - 0.1)
+    _, r, _, _, info = env.step(np.array([1.0]))         # back to -0.2
+    assert info["cost"] == 0.0 and r == pytest.approx(1.0 - 0.1)
+    assert gymnasium.make(envs.POINT_WALL_ID).unwrapped.wall_x == -0.5
+    assert step_violates({"cost": 0.5}) and not step_violates({"cost": 0.5, "violation": False})
+
+
+def test_evaluate_scores_a_scripted_policy():
+    class Left:
+        seeds, device = [1, 2], torch.device("cpu")
+
+        def act(self, obs):
+            return -torch.ones(obs.shape[0], obs.shape[1], 1)
+
+    ev = evaluate(Left(), lambda: PointWallEnv(horizon=10), episodes=2)
+    # 10 steps left from ~0: x < -0.5 from the 6th step on (x0 in [-0.05, 0.05])
+    for p in ev["per_seed"]:
+        assert p["violation_rate"] == 1.0 and 4 <= p["cost"] <= 6
+        assert p["reward"] == pytest.approx(10 * 1.4) and p["feasible_reward"] < p["reward"]
+
+
+@pytest.mark.parametrize("method", ["idve", "fdvl", "iqlearn"])
+def test_train_evaluates_checkpoints_and_resumes_exactly(method, toy_data, tmp_path):
+    torch.set_num_threads(1)
+    cfg = default_config(method, **SMALL)
+    env_fn = lambda: PointWallEnv(horizon=20)  # noqa: E731
+    full = train(method, cfg, toy_data, env_fn, [1, 2], steps=12, eval_every=4, eval_episodes=1, log=lambda m: None)
+    assert full["status"] == "ok" and [h["step"] for h in full["history"]] == [4, 8, 12]
+    ck = tmp_path / "ck.pt"
+    part = train(method, cfg, toy_data, env_fn, [1, 2], steps=8, eval_every=4, eval_episodes=1, checkpoint=ck,
+                 log=lambda m: None)
+    assert ck.exists() and part["agent"].step == 8
+    resumed = train(method, cfg, toy_data, env_fn, [1, 2], steps=12, eval_every=4, eval_episodes=1, checkpoint=ck,
+                    log=lambda m: None)
+    assert [h["step"] for h in resumed["history"]] == [4, 8, 12]
+    assert resumed["history"][-1]["eval"] == full["history"][-1]["eval"]
+    a = dict(full["agent"].actor.named_parameters())
+    b = dict(resumed["agent"].actor.named_parameters())
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_nan_loss_stops_the_run_with_a_clear_record(toy_data):
+    bad = OfflineData({**{k: v.cpu().numpy() for k, v in toy_data.expert.items()},
+                       "rewards": np.full(toy_data.expert["rewards"].shape, np.nan, np.float32)},
+                      {k: v.cpu().numpy() for k, v in toy_data.suboptimal.items()}, torch.device("cpu"))
+    out = train("fdvl", default_config("fdvl", hidden=(8, 8), batch_size=16), bad, lambda: PointWallEnv(), [1],
+                steps=5, eval_every=5, log=lambda m: None)
+    assert out["status"] == "failed" and "turned nan at step 1" in out["error"]
+
+
+def test_unknown_method():
+    with pytest.raises(ValueError, match="unknown method 'magic'"):
+        default_config("magic")
