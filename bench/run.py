@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from bench import cli, figures
+from bench import continuous as cont
 from bench.gridworld import (
     GridRun, aggregate, execute, load_records, needs_run, save_record, status_counts,
 )
@@ -75,17 +76,20 @@ def _grid(args, methods, layouts, fractions, overrides_list=None) -> list[GridRu
             for m in methods for lay in layouts for f in fractions for ov in overrides_list for seed in _seeds(args)]
 
 
-def _execute(runs: list[GridRun], args, label: str) -> list[dict]:
+def _execute(runs: list, args, label: str) -> list[dict]:
+    continuous = bool(runs) and isinstance(runs[0], cont.ContinuousRun)
     configs = {}
     for run in runs:
-        configs.setdefault((run.method, run.overrides), run.config())
-    for (method, _), cfg in configs.items():
-        print(f"[{label}] {method}: {json.dumps(cfg.to_dict(), sort_keys=True)}", file=sys.stderr)
-    summary = run_all(execute, runs, needs_run, save_record, jobs=args.jobs, label=label,
-                      backend=args.backend, scheduler=args.scheduler)
+        configs.setdefault((run.method, getattr(run, "overrides", ()), getattr(run, "task", "")), run.config())
+    for (method, _, task), cfg in configs.items():
+        print(f"[{label}] {method}{' ' + task if task else ''}: {json.dumps(cfg.to_dict(), sort_keys=True, default=str)}",
+              file=sys.stderr)
+    fns = (cont.execute, cont.needs_run, cont.save_record) if continuous else (execute, needs_run, save_record)
+    summary = run_all(fns[0], runs, fns[1], fns[2], jobs=args.jobs, label=label, backend=args.backend,
+                      scheduler=args.scheduler)
     if summary["failed"]:
         print(f"[{label}] {summary['failed']} runs failed; see their records under {args.results}/", file=sys.stderr)
-    return load_records(runs)
+    return cont.load_records(runs) if continuous else load_records(runs)
 
 
 def _by(records, *keys):
@@ -291,6 +295,41 @@ def gridworld(args, records):
     return {"json": args.json} if args.json else {}
 
 
+# ---------------------------------------------------------------- MuJoCo (continuous)
+def _tasks(args) -> list[str]:
+    tasks = [t.strip() for t in (args.tasks or ",".join(cont.MUJOCO_TASKS)).split(",") if t.strip()]
+    for t in tasks:
+        cont.check_task(t)
+    return tasks
+
+
+def _cont_runs(args, methods=None, tasks=None) -> list:
+    cont.get_profile(args.profile)
+    methods = methods or [m for m in parse_methods(args.methods) if m in cont.CONT_METHODS]
+    return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force)
+            for t in (tasks or _tasks(args)) for m in methods]
+
+
+def table2(args, records):
+    return cont.write_table2(records, _out(args), args.profile)
+
+
+def fig6(args, records):
+    return cont.fig6(records, _out(args), args.profile)
+
+
+def _fig7_runs(args):
+    task = _tasks(args)[0] if args.tasks else "blocked-halfcheetah"
+    return _cont_runs(args, ["idve", "iqlearn"], [task])
+
+
+def fig7(args, records):
+    idve_run, il_run = _fig7_runs(args)
+    if len(records) < 2:
+        raise UsageError("fig7: the IDVE and IQ-Learn runs did not finish; see `python -m bench.run status fig7`")
+    return cont.fig7(idve_run, il_run, _out(args))
+
+
 # ---------------------------------------------------------------- report
 REPORT_PARTS = ("table1", "table6", "fig3", "fig4", "fig8")
 
@@ -343,6 +382,12 @@ TARGETS: dict[str, Target] = {t.name: t for t in [
     Target("fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~45 s", fig8, _fig89_runs),
     Target("fig9", "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
            "~45 s", fig9, _fig89_runs),
+    Target("table2", "Table 2: MuJoCo reward / cost / feasible reward / violation rate, 4 tasks x 5 methods "
+           "(--profile paper|quick|smoke, --tasks)", "quick: ~2 h; smoke: ~1 min", table2, _cont_runs),
+    Target("fig6", "Figure 6: reward and cost curves against training steps (shares table2's runs)",
+           "as table2", fig6, _cont_runs),
+    Target("fig7", "Figure 7: IDVE's learned cost vs x position in Blocked Half-Cheetah, beside the IL reward",
+           "as table2 for 2 runs", fig7, _fig7_runs),
     Target("report", "paper/README.md: every table and figure with a verdict per claim of the paper", "~60 s",
            report, _report_runs),
     Target("gridworld", "one layout (--layout FILE.json): all metrics of the chosen methods as JSON", "~2 s",
@@ -360,6 +405,11 @@ def status(args) -> dict:
                          f"{', '.join(t for t in TARGETS if t != 'all')}")
     target = TARGETS[args.what]
     runs = target.runs(args) if target.runs else []
+    if runs and isinstance(runs[0], cont.ContinuousRun):
+        counts = {"total": len(runs), "done": 0, "missing": 0, "failed": 0, "corrupt": 0}
+        for run in runs:
+            counts[cont.run_state(run)] += 1
+        return counts
     return status_counts(runs)
 
 
@@ -409,9 +459,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="JSON file of overrides ({\"lam\": .., \"alpha\": ..}), e.g. from bench.tune")
     p.add_argument("--backend", choices=BACKENDS, default="joblib", help="joblib (local, default) or dask")
     p.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (with --backend dask)")
+    m = p.add_argument_group("MuJoCo targets (table2, fig6, fig7)")
+    m.add_argument("--profile", default="quick", help="; ".join(f"{k}: {v.expected}" for k, v in cont.PROFILES.items()))
+    m.add_argument("--tasks", help=f"comma-separated, from {','.join(cont.TASKS)} (default: the four MuJoCo tasks)")
     g = p.add_argument_group("gridworld target")
     g.add_argument("--layout", help="layout JSON file (or setting1..setting4)")
-    g.add_argument("--methods", default=",".join(GRID_METHODS), help=f"comma-separated, from {','.join(GRID_METHODS)}")
+    g.add_argument("--methods", default=",".join(GRID_METHODS), help=f"comma-separated, from {','.join(GRID_METHODS)} "
+                   "(also for table2 / fig6)")
     g.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept, (0, 1]")
     g.add_argument("--json", nargs="?", const="-", help="gridworld: also write the JSON to this file; "
                    "status: print the counts as JSON")

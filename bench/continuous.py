@@ -1,0 +1,328 @@
+"""Continuous experiments (Table 2, Figures 6 and 7): one run = (method, task, profile), its seeds
+stacked in one process. A run's record and checkpoint live under
+``results/runs/<method>/<task>/seeds<first>-<last>/<hash>/``; an interrupted run resumes from its
+checkpoint.
+
+Tasks: the four MuJoCo tasks (data from ``envs.mujoco_data``; see ``python -m bench.data``) and
+``point-wall``, a 1-D toy with a wall (``envs.point``) whose data are made in-process, for
+smoke runs and examples.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from bench.store import Store, config_hash, git_commit, versions
+
+MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-walker", "limited-speed-ant", "limit-arm-halfcheetah")
+TOY_TASKS = ("point-wall",)
+TASKS = MUJOCO_TASKS + TOY_TASKS
+CONT_METHODS = ("idve", "idve_wo_s", "idve_wo_a", "fdvl", "iqlearn")
+TASK_WALL = {"blocked-halfcheetah": -3.0, "blocked-walker": -3.0, "point-wall": -0.5}   # x of the wall (fig7)
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    steps: int
+    eval_every: int
+    eval_episodes: int
+    seeds: int
+    overrides: tuple = ()            # config overrides ((field, value), ...)
+    eval_max_steps: int | None = None
+    expected: str = ""
+
+
+PROFILES = {
+    "paper": Profile("paper", 1_000_000, 25_000, 10, 5,
+                     expected="1M updates x 5 seeds: about 10 h per (task, method) on 2 CPU cores; use a GPU"),
+    "quick": Profile("quick", 20_000, 5_000, 5, 3, (("hidden", (64, 64)), ("warmup_steps", 2_000),
+                                                     ("refresh_every", 1_000), ("total_steps", 20_000)),
+                     expected="20k updates x 3 seeds, 2x64 networks: about 2 h for all of Table 2 on 2 cores"),
+    "smoke": Profile("smoke", 40, 20, 1, 1, (("hidden", (16, 16)), ("batch_size", 32), ("warmup_steps", 20),
+                                             ("refresh_every", 10), ("candidates", 64), ("violation_k", 16),
+                                             ("buffer_size", 64), ("total_steps", 40)),
+                     eval_max_steps=30, expected="a few seconds per run (tests)"),
+}
+
+
+def get_profile(name: str) -> Profile:
+    if name not in PROFILES:
+        raise ValueError(f"unknown profile {name!r}: use one of {', '.join(PROFILES)}")
+    return PROFILES[name]
+
+
+def check_task(task: str) -> str:
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}: use one of {', '.join(TASKS)}")
+    return task
+
+
+@lru_cache(maxsize=8)
+def task_data(task: str, seed: int = 0):
+    """(expert arrays, sub-optimal arrays) of a task."""
+    if task == "point-wall":
+        from envs.point import make_point_data
+
+        return make_point_data(seed)
+    try:
+        from envs.mujoco_data import load_dataset
+    except ImportError as exc:  # pragma: no cover - the data module lands with the MuJoCo tasks
+        raise ValueError(f"task {task!r} needs the MuJoCo data module (envs.mujoco_data): {exc}") from None
+    return load_dataset(task, "expert").arrays, load_dataset(task, "suboptimal").arrays
+
+
+def env_factory(task: str, eval_max_steps: int | None = None):
+    if task == "point-wall":
+        from envs.point import PointWallEnv
+
+        return lambda: PointWallEnv()
+    from envs.mujoco_data import make_env
+
+    return lambda: make_env(task, episode_steps=eval_max_steps)
+
+
+@dataclass(frozen=True)
+class ContinuousRun:
+    method: str
+    task: str
+    profile: str
+    results: str = "results"
+    force: bool = False
+    extra: tuple = field(default=())       # user overrides ((field, value), ...)
+
+    def seeds(self) -> list[int]:
+        return list(range(1, get_profile(self.profile).seeds + 1))
+
+    def config(self):
+        from algorithms.deep.idve import ENV_OVERRIDES
+        from algorithms.deep.train import default_config
+
+        prof = get_profile(self.profile)
+        over = {**ENV_OVERRIDES.get(self.task, {}), **dict(prof.overrides), **dict(self.extra)}
+        return default_config(self.method, **over)
+
+    def key(self) -> dict:
+        prof = get_profile(self.profile)
+        return {"method": self.method, "task": self.task, "profile": prof.__dict__ | {"overrides": list(prof.overrides)},
+                "seeds": self.seeds(), "config": self.config().to_dict(), "version": 1}
+
+    def folder(self) -> Path:
+        s = self.seeds()
+        return Path(self.results) / "runs" / self.method / self.task / f"seeds{s[0]}-{s[-1]}" / config_hash(self.key())
+
+    def path(self) -> Path:
+        return self.folder() / "record.json"
+
+    def checkpoint(self) -> Path:
+        return self.folder() / "checkpoint.pt"
+
+
+def run_state(run: ContinuousRun) -> str:
+    if not run.path().exists():
+        return "missing"
+    rec = Store(run.results).load(run.path())
+    if rec is None or "status" not in rec or rec.get("key_hash") != config_hash(run.key()):
+        return "corrupt"
+    return {"ok": "done", "failed": "failed"}.get(rec["status"], "corrupt")
+
+
+def load_records(runs) -> list[dict]:
+    return [Store(r.results).load(r.path()) for r in runs if run_state(r) == "done"]
+
+
+def needs_run(run: ContinuousRun) -> bool:
+    return run.force or run_state(run) != "done"
+
+
+def save_record(run: ContinuousRun, record: dict) -> None:
+    Store(run.results).save(run.path(), record)
+
+
+def execute(run: ContinuousRun) -> dict:
+    """Train (resuming from the run's checkpoint), evaluate, and return the record."""
+    import torch
+
+    from algorithms.deep.common import OfflineData, pick_device
+    from algorithms.deep.train import train
+
+    prof = get_profile(run.profile)
+    cfg = run.config()
+    record = {"method": run.method, "task": run.task, "profile": run.profile, "seeds": run.seeds(),
+              "config": cfg.to_dict(), "key_hash": config_hash(run.key()), "git_commit": git_commit(),
+              "versions": versions()}
+    t0 = time.perf_counter()
+    try:
+        if run.force and run.checkpoint().exists():
+            run.checkpoint().unlink()
+        expert, sub = task_data(run.task)
+        device = pick_device()
+        data = OfflineData(expert, sub, device)
+        out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
+                    prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
+                    eval_max_steps=prof.eval_max_steps, log=lambda m: print(f"[{run.task}] {m}", flush=True))
+        record["status"] = out["status"]
+        record["history"] = out["history"]
+        if out["status"] == "ok":
+            record["final"] = out["final"]
+        else:
+            record["error"] = out["error"]
+        record["device"] = str(device)
+        del out
+        torch.cuda.empty_cache() if torch.cuda.is_available() else None
+    except Exception as exc:
+        record.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()})
+    record["wall_s"] = time.perf_counter() - t0
+    return record
+
+
+def load_agent(run: ContinuousRun):
+    """The trained agent of a finished run (from its checkpoint)."""
+    from algorithms.deep.common import load_checkpoint, pick_device
+    from algorithms.deep.train import METHODS
+
+    device = pick_device()
+    expert, _ = task_data(run.task)
+    cls = METHODS[run.method][0]
+    agent = cls(run.config(), expert["observations"].shape[1], expert["actions"].shape[1], run.seeds(), device)
+    agent.load_state_dict(load_checkpoint(run.checkpoint(), device)["agent"])
+    return agent
+
+
+METRICS = ("reward", "cost", "feasible_reward", "violation_rate")
+
+
+def table_rows(records: list[dict]) -> list[dict]:
+    """Long rows (task, method, metric, value, std, n_seeds, profile, source) from final evaluations."""
+    rows = []
+    for rec in records:
+        per_seed = rec["final"]["per_seed"]
+        for m in METRICS:
+            vals = np.array([p[m] for p in per_seed], dtype=float)
+            rows.append({"task": rec["task"], "method": rec["method"], "metric": m, "value": float(vals.mean()),
+                         "std": float(vals.std()) if len(vals) > 1 else math.nan, "n_seeds": len(vals),
+                         "profile": rec["profile"], "source": "ours"})
+    return rows
+
+
+# ---------------------------------------------------------------- rendering
+def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
+    import pandas as pd
+
+    from bench.store import atomic_write_text
+
+    labels = {"idve": "IDVE", "idve_wo_s": "IDVE w/o S", "idve_wo_a": "IDVE w/o A", "fdvl": "Offline RL (f-DVL)",
+              "iqlearn": "Offline IL (IQ-Learn)"}
+    ours = pd.DataFrame(table_rows(records))
+    ref = pd.read_csv(Path(__file__).resolve().parent.parent / "paper" / "reference" / "table2.csv", comment="#")
+    cols = ["task", "method", "metric", "value", "std", "n_seeds", "profile", "source"]
+    both = pd.concat([ours[cols] if len(ours) else pd.DataFrame(columns=cols), ref[cols]], ignore_index=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"csv": out_dir / "table2.csv", "md": out_dir / "table2.md", "tex": out_dir / "table2.tex"}
+    atomic_write_text(paths["csv"], both.to_csv(index=False, float_format="%.6g"))
+
+    def cell(task, method, metric, source):
+        hit = both[(both.task == task) & (both.method == method) & (both.metric == metric) & (both.source == source)]
+        if not len(hit):
+            return ""
+        v, sd = float(hit.value.iloc[0]), float(hit["std"].iloc[0])
+        return f"{v:.1f} ± {sd:.1f}" if not math.isnan(sd) else f"{v:.1f}"
+
+    tasks = [t for t in TASKS if t in set(both.task)]
+    wide = []
+    for metric in ("reward", "cost", "feasible_reward", "violation_rate"):
+        for method in CONT_METHODS:
+            row = {"metric": metric, "method": labels[method]}
+            for t in tasks:
+                row[f"{t} (ours)"] = cell(t, method, metric, "ours")
+                row[f"{t} (paper)"] = cell(t, method, metric, "paper") if metric in ("reward", "cost") else ""
+            wide.append(row)
+    wide = pd.DataFrame(wide)
+    md = (f"# Table 2: MuJoCo testing performance (profile `{profile}`)\n\n"
+          "Mean ± std over seeds of the last evaluation (deterministic actor). reward / cost: cumulative per episode;\n"
+          "feasible_reward: reward until the first violation; violation_rate: share of episodes that violate.\n"
+          "(paper): the published numbers (`paper/reference/table2.csv`, 1M steps); (ours): this profile's budget.\n\n"
+          + wide.to_markdown(index=False, disable_numparse=True) + "\n")
+    atomic_write_text(paths["md"], md)
+    atomic_write_text(paths["tex"], wide.to_latex(index=False, escape=True, caption="Table 2 (MuJoCo)", label="tab:table2"))
+    return {k: str(v) for k, v in paths.items()}
+
+
+def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
+    from bench.figures import _plt, save
+
+    plt = _plt()
+    tasks = [t for t in TASKS if any(r["task"] == t for r in records)]
+    fig, axes = plt.subplots(2, max(1, len(tasks)), figsize=(3.8 * max(1, len(tasks)), 6.0), squeeze=False)
+    for j, task in enumerate(tasks):
+        for rec in [r for r in records if r["task"] == task]:
+            steps = np.array([h["step"] for h in rec["history"]])
+            for i, metric in enumerate(("reward", "cost")):
+                vals = np.array([[p[metric] for p in h["eval"]["per_seed"]] for h in rec["history"]])
+                mean, sd = vals.mean(1), vals.std(1)
+                ax = axes[i, j]
+                ax.plot(steps, mean, marker="o", ms=3, label=rec["method"])
+                ax.fill_between(steps, mean - sd, mean + sd, alpha=0.15)
+        axes[0, j].set_title(task)
+        axes[1, j].set_xlabel("training steps")
+    axes[0, 0].set_ylabel("cumulative reward")
+    axes[1, 0].set_ylabel("cumulative cost")
+    if tasks:
+        axes[0, -1].legend(fontsize=7)
+    fig.suptitle(f"Evaluation during training (profile {profile}; mean ± sd over seeds)", fontsize=10)
+    fig.tight_layout()
+    return save(fig, out_dir, "fig6")
+
+
+def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: int = 40) -> list[str]:
+    """IDVE's learned cost (Q^c - V^c)_+ against x position on the task's data, beside IQ-Learn's
+    recovered reward, both normalised to [0, 1] and averaged over seeds; the wall marked."""
+    import torch
+
+    from bench.figures import _plt, save
+
+    expert, sub = task_data(idve_run.task)
+    obs = np.concatenate([expert["observations"], sub["observations"]])
+    act = np.concatenate([expert["actions"], sub["actions"]])
+    nxt = np.concatenate([expert["next_observations"], sub["next_observations"]])
+    term = np.concatenate([expert["terminals"], sub["terminals"]])
+    idve = load_agent(idve_run)
+    il = load_agent(il_run)
+    k = len(idve.seeds)
+
+    def stack(x, kk):
+        return torch.as_tensor(x, dtype=torch.float32, device=idve.device)[None].expand(kk, *x.shape)
+
+    with torch.no_grad():
+        cost = idve.cost_of(stack(obs, k), stack(act, k)).mean(0).cpu().numpy()
+        kk = len(il.seeds)
+        reward = il.recovered_reward(stack(obs, kk), stack(act, kk), stack(nxt, kk), stack(term, kk)).mean(0).cpu().numpy()
+    x = obs[:, 0]
+    edges = np.linspace(x.min(), x.max(), bins + 1)
+    centre = 0.5 * (edges[1:] + edges[:-1])
+    which = np.clip(np.digitize(x, edges) - 1, 0, bins - 1)
+
+    def binned(v):
+        out = np.array([v[which == b].mean() if np.any(which == b) else np.nan for b in range(bins)])
+        lo, hi = np.nanmin(out), np.nanmax(out)
+        return (out - lo) / (hi - lo) if hi > lo else np.zeros_like(out)
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    ax.plot(centre, binned(cost), marker="o", ms=3, label="IDVE learned cost (normalised)")
+    ax.plot(centre, binned(reward), marker="s", ms=3, label="Offline IL recovered reward (normalised)")
+    if idve_run.task in TASK_WALL:
+        ax.axvline(TASK_WALL[idve_run.task], color="red", ls="--", label=f"wall x = {TASK_WALL[idve_run.task]}")
+    ax.set_xlabel("x position")
+    ax.set_ylabel("normalised value")
+    ax.set_title(f"Recovered cost / reward against x position, {idve_run.task} (profile {idve_run.profile})", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save(fig, out_dir, "fig7")

@@ -1,0 +1,62 @@
+"""Smoke runs of the MuJoCo bench targets on the toy task (the MuJoCo tasks need their data)."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from bench.run import main
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    base = tmp_path_factory.mktemp("cont")
+    args = ["--profile", "smoke", "--tasks", "point-wall", "--results", str(base / "res"), "--out", str(base / "out")]
+    assert main(["table2", *args]) == 0
+    return base, args
+
+
+def test_table2_long_format_beside_the_paper(smoke):
+    base, _ = smoke
+    df = pd.read_csv(base / "out" / "table2.csv")
+    assert list(df.columns) == ["task", "method", "metric", "value", "std", "n_seeds", "profile", "source"]
+    ours = df[df.source == "ours"]
+    assert set(ours.method) == {"idve", "idve_wo_s", "idve_wo_a", "fdvl", "iqlearn"}
+    assert set(ours.metric) == {"reward", "cost", "feasible_reward", "violation_rate"}
+    assert set(ours.profile) == {"smoke"} and set(ours.task) == {"point-wall"}
+    paper = df[df.source == "paper"]
+    assert len(paper) == 40 and set(paper.metric) == {"reward", "cost"}
+    assert "(paper)" in (base / "out" / "table2.md").read_text()
+
+
+def test_records_carry_curves_and_rerun_skips(smoke, capsys):
+    base, args = smoke
+    recs = list((base / "res").glob("runs/*/point-wall/seeds1-1/*/record.json"))
+    assert len(recs) == 5
+    rec = json.loads(recs[0].read_text())
+    assert rec["status"] == "ok" and [h["step"] for h in rec["history"]] == [20, 40]
+    assert {"config", "seeds", "git_commit", "versions", "key_hash"} <= set(rec)
+    capsys.readouterr()
+    assert main(["fig6", *args]) == 0
+    assert "5 of 5 runs already recorded, skipped" in capsys.readouterr().err
+    assert (base / "out" / "fig6.png").stat().st_size > 10_000
+
+
+def test_fig7_and_status(smoke, capsys):
+    base, args = smoke
+    assert main(["fig7", *args]) == 0
+    assert (base / "out" / "fig7.png").stat().st_size > 10_000
+    capsys.readouterr()
+    assert main(["status", "table2", *args, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"total": 5, "done": 5, "missing": 0, "failed": 0, "corrupt": 0}
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["table2", "--profile", "huge"], "unknown profile 'huge'"),
+    (["table2", "--tasks", "blocked-cheetah"], "unknown task 'blocked-cheetah'"),
+])
+def test_bad_input(args, needle, capsys, tmp_path):
+    assert main([*args, "--results", str(tmp_path / "r"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
+    assert not (tmp_path / "o").exists() and not (tmp_path / "r").exists()
