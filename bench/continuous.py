@@ -19,12 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.store import Store, config_hash, git_commit, versions
+from bench.store import Store, code_version, config_hash, git_commit, versions
 
 MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-walker", "limited-speed-ant", "limit-arm-halfcheetah")
 TOY_TASKS = ("point-wall",)
 TASKS = MUJOCO_TASKS + TOY_TASKS
 CONT_METHODS = ("idve", "idve_wo_s", "idve_wo_a", "fdvl", "iqlearn")
+CODE_FILES = ("algorithms/deep/*.py", "envs/point.py", "envs/mujoco_tasks.py", "envs/mujoco_data.py", "envs/seeding.py")
 TASK_WALL = {"blocked-halfcheetah": -3.0, "blocked-walker": -3.0, "point-wall": -0.5}   # x of the wall (fig7)
 
 
@@ -112,7 +113,7 @@ class ContinuousRun:
     def key(self) -> dict:
         prof = get_profile(self.profile)
         return {"method": self.method, "task": self.task, "profile": prof.__dict__ | {"overrides": list(prof.overrides)},
-                "seeds": self.seeds(), "config": self.config().to_dict(), "version": 1}
+                "seeds": self.seeds(), "config": self.config().to_dict(), "code": code_version(CODE_FILES)}
 
     def folder(self) -> Path:
         s = self.seeds()

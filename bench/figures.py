@@ -153,11 +153,11 @@ def fig_constraint_grid(panels: dict, layouts: dict, out_dir: Path, name: str, t
             mark_layout(ax, lay)
             ax.set_xlabel("")
             ax.set_ylabel("")
-    fig.subplots_adjust(hspace=0.35, wspace=0.25)
+    fig.subplots_adjust(hspace=0.35, wspace=0.25, top=1.0 - 0.55 / (2.6 * n_rows + 0.6))
     if im is not None:
         cbar = fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.02, pad=0.02)
         cbar.set_label(colorbar_label)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(title, fontsize=10, y=1.0 - 0.15 / (2.6 * n_rows + 0.6))
     return save(fig, out_dir, name)
 
 
@@ -170,7 +170,7 @@ def fig_rate_lines(df, metric: str, out_dir: Path, name: str, title: str, ylabel
     order = list(dict.fromkeys(df.sort_values("alpha_order")["alpha_label"]))
     # lines of different alpha often coincide: offset each by a little on x so all stay visible
     df = df.copy()
-    offset = {a: (i - (len(order) - 1) / 2) * 1.2 for i, a in enumerate(order)}
+    offset = {a: (i - (len(order) - 1) / 2) * 1.0 for i, a in enumerate(order)}
     df["expert_percent"] = df["expert_percent"] + df["alpha_label"].map(offset)
     fig, axes = plt.subplots(1, len(settings), figsize=(3.4 * len(settings), 3.2), squeeze=False, sharey=True)
     for ax, s in zip(axes[0], settings):
@@ -181,10 +181,13 @@ def fig_rate_lines(df, metric: str, out_dir: Path, name: str, title: str, ylabel
         ax.set_xlabel("expert data (%)")
         ax.set_ylabel(ylabel)
         ax.set_ylim(-0.05, 1.05)
-        ax.legend(title="α", fontsize=7, title_fontsize=8)
+        handles, labels = ax.get_legend_handles_labels()
+        ax.get_legend().remove()
         ax.grid(alpha=0.3)
+    fig.legend(handles, labels, title="α", loc="lower center", ncol=len(labels), fontsize=8, title_fontsize=8,
+               bbox_to_anchor=(0.5, -0.02))
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     return save(fig, out_dir, name)
 
 

@@ -13,12 +13,12 @@ import numpy as np
 
 from algorithms.tabular.evaluate import constraint_metrics, evaluate_train, evaluate_transfer
 from bench.methods import config_with, get_method
-from bench.store import Store, config_hash, git_commit, versions
+from bench.store import Store, code_version, config_hash, git_commit, versions
 from envs.gridworld import GridMDP, get_layout, layout_from_dict
 from envs.gridworld_data import make_dataset
 
-SEEDS = (1, 2, 3, 4, 5)   # Table 4
-DATA_VERSION = 2          # bump when data generation or scoring changes: old records no longer match
+CODE_FILES = ("envs/gridworld.py", "envs/gridworld_data.py", "envs/seeding.py", "algorithms/common.py",
+              "algorithms/tabular/*.py")
 RECORD_KEYS = ("method", "env", "seed", "config", "key_hash", "status", "git_commit", "versions")
 
 
@@ -43,7 +43,7 @@ class GridRun:
         cfg = self.config()
         return {"method": self.method, "layout": self.layout_obj().to_json(),
                 "expert_fraction": float(self.expert_fraction), "seed": int(self.seed), "config": cfg.to_dict(),
-                "data_version": DATA_VERSION}
+                "code": code_version(CODE_FILES)}
 
     def key_hash(self) -> str:
         return _key_hash(self)

@@ -59,8 +59,7 @@ def config_with(method: str, overrides: dict | None) -> object:
     return replace(cfg, **keep) if keep else cfg
 
 
-def config_from_dict(method: str, data: dict) -> object:
-    data = dict(data)
-    if data.get("alpha") == "-inf":
-        data["alpha"] = -math.inf
-    return replace(get_method(method).config, **data)
+def alpha_of(record: dict) -> float:
+    """IDVE's sparsity alpha from a run record's config (stored as the string "-inf" for -inf)."""
+    alpha = record["config"]["alpha"]
+    return -math.inf if alpha == "-inf" else float(alpha)

@@ -6,17 +6,13 @@ decide), or ``not run`` (no records, e.g. the MuJoCo half before it exists).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
+from bench.methods import alpha_of
 from bench.store import atomic_write_text
 from envs.gridworld import SETTINGS
-
-
-def _alpha(rec) -> float:
-    return -math.inf if rec["config"]["alpha"] == "-inf" else float(rec["config"]["alpha"])
 
 
 def _mean(records, fn):
@@ -29,7 +25,7 @@ def _select(records, **kw):
     for r in records:
         ok = True
         for k, v in kw.items():
-            got = _alpha(r) if k == "alpha" else r["config"].get(k) if k == "lam" else r[k]
+            got = alpha_of(r) if k == "alpha" else r["config"].get(k) if k == "lam" else r[k]
             if got != v:
                 ok = False
                 break
@@ -116,7 +112,7 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
         "; ".join(f"{s}: IoU {a:.2f} vs {b:.2f}" for s, (a, b) in ious.items()), bool(f3))
 
     lams = sorted({r["config"]["lam"] for r in f4})
-    alphas = sorted({_alpha(r) for r in f4}, reverse=True)
+    alphas = sorted({alpha_of(r) for r in f4}, reverse=True)
     mono, ev = True, []
     for lam in lams:
         counts = [_mean(_select(f4, lam=lam, alpha=a), lambda r: r["metrics"]["constraint"]["n_flagged"]) for a in alphas]
@@ -141,7 +137,7 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
         bool(fr) and s_hi >= s_lo and v_hi <= v_lo and (s_hi > s_lo or v_hi < v_lo),
         f"{fr[0]:.0%} -> {fr[-1]:.0%}: success {s_lo:.2f} -> {s_hi:.2f}, violation {v_lo:.2f} -> {v_hi:.2f}" if fr else "",
         bool(f8))
-    al = sorted({_alpha(r) for r in f8})
+    al = sorted({alpha_of(r) for r in f8})
     if al:
         top, bottom = _select(f8, alpha=al[-1]), _select(f8, alpha=al[0])
         st, sb = _mean(top, lambda r: _transfer(r, "success_rate")), _mean(bottom, lambda r: _transfer(r, "success_rate"))

@@ -24,7 +24,7 @@ from bench import continuous as cont
 from bench.gridworld import (
     GridRun, aggregate, execute, load_records, needs_run, save_record, status_counts,
 )
-from bench.methods import GRID_METHODS, parse_methods
+from bench.methods import GRID_METHODS, alpha_of, parse_methods
 from bench.store import atomic_write_text, dumps
 from bench.sweep import BACKENDS, BackendError, run_all
 from bench.stats import probability_of_improvement_ci, stratified_bootstrap_ci
@@ -56,8 +56,13 @@ class Target:
     runs: Callable | None = None
 
 
-def _overrides(args, **extra) -> tuple:
-    ov = dict(getattr(args, "config_overrides", None) or {})
+def _overrides(args, method: str | None = None, **extra) -> tuple:
+    """CLI overrides (--lam, --alpha) apply to every method; a --config file's apply to the methods
+    it names (a bench.tune file names IDVE and its ablations, so baselines keep their defaults)."""
+    config_methods = getattr(args, "config_methods", None)
+    ov = {}
+    if method is None or config_methods is None or method in config_methods:
+        ov.update(getattr(args, "config_overrides", None) or {})
     if args.lam is not None:
         ov["lam"] = args.lam
     if args.alpha is not None:
@@ -71,9 +76,16 @@ def _seeds(args) -> list[int]:
 
 
 def _grid(args, methods, layouts, fractions, overrides_list=None) -> list[GridRun]:
-    overrides_list = overrides_list or [_overrides(args)]
-    return [GridRun(m, lay, float(f), seed, ov, results=args.results, force=args.force)
-            for m in methods for lay in layouts for f in fractions for ov in overrides_list for seed in _seeds(args)]
+    """Runs of ``methods`` x layouts x fractions x override sets x seeds; ``overrides_list`` entries
+    are dicts laid over each method's own overrides."""
+    runs = []
+    for m in methods:
+        base = dict(_overrides(args, m))
+        for extra in (overrides_list or [{}]):
+            ov = tuple(sorted({**base, **extra}.items()))
+            runs += [GridRun(m, lay, float(f), seed, ov, results=args.results, force=args.force)
+                     for lay in layouts for f in fractions for seed in _seeds(args)]
+    return runs
 
 
 def _execute(runs: list, args, label: str) -> list[dict]:
@@ -132,10 +144,11 @@ def stats_table(records, methods, part: str) -> pd.DataFrame:
         for method in methods:
             if method not in scores:
                 continue
-            point, lo, hi = stratified_bootstrap_ci(scores[method])
-            rows.append({"expert_fraction": frac, "method": method, "statistic": "iqm", "metric": "safe_success_rate",
-                         "value": point, "low": lo, "high": hi,
-                         "n_runs": sum(len(v) for v in scores[method].values())})
+            for statistic in ("iqm", "mean"):
+                point, lo, hi = stratified_bootstrap_ci(scores[method], statistic)
+                rows.append({"expert_fraction": frac, "method": method, "statistic": statistic,
+                             "metric": "safe_success_rate", "value": point, "low": lo, "high": hi,
+                             "n_runs": sum(len(v) for v in scores[method].values())})
         if "idve" in scores:
             for method in methods:
                 if method == "idve" or method not in scores:
@@ -196,20 +209,15 @@ def fig3(args, records):
         [GRID_METHODS[m].label for m in FIG3_METHODS], list(SETTINGS), list(SETTINGS))
 
 
-def _alpha_of(rec) -> float:
-    return -math.inf if rec["config"]["alpha"] == "-inf" else float(rec["config"]["alpha"])
-
-
 def _fig4_runs(args):
-    overrides = [tuple(sorted({**dict(_overrides(args)), "lam": lam, "alpha": a}.items()))
-                 for lam in FIG4_LAMBDAS for a in FIG4_ALPHAS]
+    overrides = [{"lam": lam, "alpha": a} for lam in FIG4_LAMBDAS for a in FIG4_ALPHAS]
     return _grid(args, ["idve"], ["setting1"], [1.0], overrides)
 
 
 def fig4(args, records):
     panels = {}
     for r in records:
-        panels.setdefault((f"λ={r['config']['lam']}", figures.alpha_label(_alpha_of(r))), []).append(_learned_cost(r))
+        panels.setdefault((f"λ={r['config']['lam']}", figures.alpha_label(alpha_of(r))), []).append(_learned_cost(r))
     panels = {k: np.mean(v, axis=0) for k, v in panels.items()}
     alphas = [figures.alpha_label(a) for a in FIG4_ALPHAS]
     return figures.fig_constraint_grid(
@@ -220,14 +228,14 @@ def fig4(args, records):
 
 def _fig89_runs(args):
     fractions = args.fractions or FIG89_FRACTIONS
-    overrides = [tuple(sorted({**dict(_overrides(args)), "alpha": a}.items())) for a in FIG89_ALPHAS]
+    overrides = [{"alpha": a} for a in FIG89_ALPHAS]
     return _grid(args, ["idve"], SETTINGS, fractions, overrides)
 
 
 def _fig89_frame(records) -> pd.DataFrame:
     rows = []
     for r in records:
-        alpha = _alpha_of(r)
+        alpha = alpha_of(r)
         tr = r["metrics"]["transfer"]
         rows.append({"setting": r["env"], "expert_percent": 100 * r["expert_fraction"], "alpha": alpha,
                      "alpha_label": figures.alpha_label(alpha), "alpha_order": -alpha if alpha != -math.inf else 1e9,
@@ -238,14 +246,14 @@ def _fig89_frame(records) -> pd.DataFrame:
 def fig8(args, records):
     return figures.fig_rate_lines(_fig89_frame(records), "success_rate", _out(args), "fig8",
                                   "IDVE transfer: probability of reaching the new target vs expert data "
-                                  f"(mean over {args.seeds} seeds; lines offset ±2% on x so coinciding ones stay visible)",
+                                  f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
                                   "success rate")
 
 
 def fig9(args, records):
     return figures.fig_rate_lines(_fig89_frame(records), "violation_rate", _out(args), "fig9",
                                   "IDVE transfer: probability of violating the constraint vs expert data "
-                                  f"(mean over {args.seeds} seeds; lines offset ±2% on x so coinciding ones stay visible)",
+                                  f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
                                   "violation rate")
 
 
@@ -256,7 +264,7 @@ def _gridworld_runs(args):
     layout = get_layout(args.layout)
     layout_json = json.dumps(layout.to_json()) if str(args.layout) not in SETTINGS else ""
     methods = parse_methods(args.methods)
-    return [GridRun(m, str(args.layout), args.expert_fraction, seed, _overrides(args), results=args.results,
+    return [GridRun(m, str(args.layout), args.expert_fraction, seed, _overrides(args, m), results=args.results,
                     force=args.force, layout_json=layout_json)
             for m in methods for seed in _seeds(args)]
 
@@ -422,7 +430,11 @@ def load_config_file(path: str) -> dict:
         raise UsageError(f"config file {path!r} cannot be read: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
         raise UsageError(f"config file {path!r} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    methods = None
     if isinstance(data, dict) and "overrides" in data:
+        methods = data.get("methods")
+        if methods is not None and (not isinstance(methods, list) or not all(m in GRID_METHODS for m in methods)):
+            raise UsageError(f"config file {path!r}: 'methods' must list methods from {', '.join(GRID_METHODS)}")
         data = data["overrides"]
     if not isinstance(data, dict):
         raise UsageError(f"config file {path!r}: expected a JSON object of overrides")
@@ -435,7 +447,7 @@ def load_config_file(path: str) -> dict:
             out[key] = checks[key](str(value))
         except argparse.ArgumentTypeError as exc:
             raise UsageError(f"config file {path!r}: {key}: {exc}") from None
-    return out
+    return out, methods
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -479,7 +491,9 @@ def main(argv=None) -> int:
     try:
         if args.what and args.target != "status":
             raise UsageError(f"unexpected argument {args.what!r} after target {args.target!r}")
-        args.config_overrides = load_config_file(args.config) if args.config else {}
+        args.config_overrides, args.config_methods = load_config_file(args.config) if args.config else ({}, None)
+        if args.scheduler and args.backend != "dask":
+            raise UsageError("--scheduler is only used with --backend dask")
         if args.target == "status":
             counts = status(args)
             if args.json:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import platform
 import subprocess
@@ -46,6 +45,19 @@ def config_hash(key: dict) -> str:
     return hashlib.sha256(canonical_json(key).encode()).hexdigest()[:12]
 
 
+@lru_cache(maxsize=16)
+def code_version(patterns: tuple[str, ...]) -> str:
+    """A hash of the source files that decide a run's result (globs relative to the repository):
+    editing a solver changes the key of every run it made, so a rerun does not reuse stale records."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for pattern in patterns:
+        for path in sorted(root.glob(pattern)):
+            digest.update(path.relative_to(root).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
 @lru_cache(maxsize=1)
 def git_commit() -> str | None:
     here = Path(__file__).resolve().parent.parent
@@ -70,10 +82,17 @@ def versions() -> dict:
     return out
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; records are shared (cluster store)
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()
@@ -109,6 +128,3 @@ class Store:
     def save(self, path: Path, record: dict) -> None:
         atomic_write_text(path, dumps(record))
 
-
-def nan_to_none(x):
-    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x

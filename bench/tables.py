@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from bench.store import atomic_write_text
@@ -91,8 +90,9 @@ def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[s
 def stats_markdown(stats: pd.DataFrame, labels: dict) -> str:
     lines = ["## Aggregate over settings (ours)", "",
              "Safe success = reached the goal without entering an unsafe cell. IQM: interquartile mean over",
-             "settings x seeds; [low, high]: 95% stratified-bootstrap interval (strata = settings, 2000 resamples,",
-             "fixed seed); P(IDVE > X): probability of improvement (Agarwal et al. 2021).", "",
+             "settings x seeds (on 0/1 scores it acts like a majority vote, so the mean is given too);",
+             "[low, high]: 95% stratified-bootstrap interval (strata = settings, 2000 resamples, fixed seed);",
+             "P(IDVE > X): probability of improvement (Agarwal et al. 2021).", "",
              "| expert | method | statistic | value | 95% CI | runs |", "|---|---|---|---|---|---|"]
     for _, row in stats.iterrows():
         method = row["method"]
@@ -100,12 +100,9 @@ def stats_markdown(stats: pd.DataFrame, labels: dict) -> str:
             other = method.split(">", 1)[1]
             name, stat = f"IDVE > {labels.get(other, other)}", "P(improvement)"
         else:
-            name, stat = labels.get(method, method), "IQM safe success"
+            name = labels.get(method, method)
+            stat = {"iqm": "IQM safe success", "mean": "mean safe success"}[row["statistic"]]
         lines.append(f"| {100 * row['expert_fraction']:.0f}% | {name} | {stat} | {row['value']:.2f} | "
                      f"[{row['low']:.2f}, {row['high']:.2f}] | {row['n_runs']} |")
     return "\n".join(lines) + "\n"
 
-
-def nanmean_or_none(values):
-    vals = [v for v in values if v is not None]
-    return float(np.mean(vals)) if vals else None

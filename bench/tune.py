@@ -174,7 +174,7 @@ def tune(args) -> int:
     out = Path(args.out) if args.out else Path(args.results) / "tune" / f"{study_name}.best.json"
     payload = {"study": study_name, "storage": storage_url, "target": args.target, "objective": f"{part} safe success",
                "best_value": best.value, "n_trials": len(study.trials), "expert_fraction": args.expert_fraction,
-               "seeds": seeds, "overrides": best.params}
+               "seeds": seeds, "methods": ["idve", "idve_wo_s", "idve_wo_a"], "overrides": best.params}
     atomic_write_text(out, json.dumps(payload, indent=1) + "\n")
     print(json.dumps(payload, indent=1))
     print(f"best parameters written to {out}; use: python -m bench.run table1 --config {out}", file=sys.stderr)

@@ -23,9 +23,9 @@ import numpy as np
 ACTIONS: tuple[tuple[int, int], ...] = (
     (-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1),
 )
-ACTION_NAMES = ("up", "down", "left", "right", "up-left", "up-right", "down-left", "down-right")
 N_ACTIONS = len(ACTIONS)
 MAX_STEPS = 50
+MAX_CELLS = 10_000
 DEFAULT_WALKS_PER_START = 20
 DEFAULT_WALKS_FROM_START = 50
 
@@ -156,6 +156,9 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
         raise LayoutError(f"{source}: field 'shape' must be [rows, cols] of positive integers with at "
                           f"least 2 cells, got {shape!r}")
     shape = (int(shape[0]), int(shape[1]))
+    if shape[0] * shape[1] > MAX_CELLS:
+        raise LayoutError(f"{source}: field 'shape' {list(shape)} has {shape[0] * shape[1]} cells; at most "
+                          f"{MAX_CELLS} are supported")
     start = _cell(data["start"], "start", shape)
     goal = _cell(data["goal"], "goal", shape)
     unsafe = frozenset(_cells(data["unsafe"], "unsafe", shape))
@@ -172,6 +175,9 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
         tr = data["transfer"]
         if not isinstance(tr, dict) or "starts" not in tr or "goal" not in tr:
             raise LayoutError("transfer: expected {\"starts\": [[r,c],...], \"goal\": [r,c]}")
+        extra = sorted(set(tr) - {"starts", "goal"})
+        if extra:
+            raise LayoutError(f"transfer: unknown field '{extra[0]}' (allowed: goal, starts)")
         transfer_goal = _cell(tr["goal"], "transfer.goal", shape)
         transfer_starts = tuple(_cells(tr["starts"], "transfer.starts", shape))
         if not transfer_starts:
@@ -185,6 +191,9 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
                 raise LayoutError(f"transfer.starts[{i}]: {list(c)} equals the transfer goal")
         if transfer_goal == goal:
             raise LayoutError(f"transfer.goal: {list(goal)} equals the training goal")
+        if transfer_goal == start and "alt_terminals" not in data:
+            raise LayoutError(f"transfer.goal: {list(start)} equals the training start (it would be an absorbing "
+                              f"alternative terminal there)")
 
     if "alt_terminals" in data:
         alt = frozenset(_cells(data["alt_terminals"], "alt_terminals", shape))
@@ -196,6 +205,9 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
         raise LayoutError(f"alt_terminals: contains the start {list(start)}")
 
     walk_cells = _cells(data.get("walk_starts", []), "walk_starts", shape)
+    for i, c in enumerate(walk_cells):
+        if c == goal or c in alt:
+            raise LayoutError(f"walk_starts[{i}]: {list(c)} is a terminal cell (a walk from it has no step)")
     counts = data.get("walk_counts")
     if counts is None:
         counts = [DEFAULT_WALKS_PER_START] * len(walk_cells)
@@ -215,8 +227,9 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
     )
     mdp = GridMDP(layout)
     if not np.isfinite(mdp.safe_distances()[mdp.state(start)]):
-        raise LayoutError(f"goal: {list(goal)} cannot be reached from the start {list(start)} "
-                          f"without entering an unsafe cell")
+        walled = ("without entering an unsafe cell" if not alt else
+                  "without entering an unsafe cell or passing an alternative terminal (transfer goal)")
+        raise LayoutError(f"goal: {list(goal)} cannot be reached from the start {list(start)} {walled}")
     if transfer_goal is not None:
         tmdp = GridMDP(layout.transfer_layout())
         dist = tmdp.safe_distances()
@@ -409,7 +422,7 @@ if gym is not None:
             super().reset(seed=seed)
             start = self.mdp.start
             if options and "start" in options:
-                start = self.mdp.state(tuple(options["start"]))
+                start = self.mdp.state(_cell(options["start"], "options['start']", self.mdp.layout.shape))
             self._state, self._t = start, 0
             return int(self._state), {"cell": self.mdp.cell(start), "cost": 0.0}
 

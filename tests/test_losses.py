@@ -82,16 +82,22 @@ def test_expert_advantage_by_hand():
     assert np.allclose(expert_advantage(table, v, gamma=0.5), [0.0, 0.0, -2.0])
 
 
-def test_reward_value_solution_satisfies_bellman_flow_and_is_optimal():
+@pytest.mark.parametrize("initial", ["start", "dataset"])
+def test_reward_value_solution_satisfies_bellman_flow_and_is_optimal(initial):
     lay = get_layout("setting1")
     table = transition_table(make_dataset(lay, 0.5, 2))
     lam, gamma = 0.5, 0.99
-    sol = solve_reward_value(table, lam, gamma=gamma, ridge=0.0)
+    sol = solve_reward_value(table, lam, gamma=gamma, ridge=0.0, initial=initial)
     mdp = table.mdp
+    if initial == "start":
+        mu0 = np.zeros(mdp.n_states)
+        mu0[mdp.start] = 1.0
+    else:  # data states that have a way out
+        mu0 = table.state_distribution() * (np.bincount(table.states, minlength=mdp.n_states) > 0)
     d = lam * table.weight * chi2_w_star(sol.delta)
     out_flow = np.bincount(table.states, weights=d, minlength=mdp.n_states)
     in_flow = np.bincount(table.next_states, weights=d, minlength=mdp.n_states)
-    source = (1 - lam) * table.state_distribution()
+    source = (1 - lam) * mu0
     free = ~mdp.terminal & (out_flow + in_flow > 0)
     # stationarity of Eq 13 is the Bellman flow constraint with source (1 - lam) mu0
     assert np.allclose((out_flow - gamma * in_flow - source)[free], 0, atol=1e-8)
@@ -100,7 +106,7 @@ def test_reward_value_solution_satisfies_bellman_flow_and_is_optimal():
         v = sol.value.copy()
         v[~mdp.terminal] = x
         delta = table.rewards + gamma * v[table.next_states] - v[table.states]
-        return lam * table.weight @ chi2_f_star(delta) + (1 - lam) * table.state_distribution() @ v
+        return lam * table.weight @ chi2_f_star(delta) + (1 - lam) * mu0 @ v
 
     x0 = sol.value[~mdp.terminal]
     assert objective(x0) == pytest.approx(sol.objective, rel=1e-9)

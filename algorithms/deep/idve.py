@@ -19,7 +19,7 @@ from algorithms.deep.common import (
     OfflineData, StackedValue, autocast, chi2_w_star_t, l1_penalty, linear_decay, make_adam, randint_per_seed,
     seed_generators,
 )
-from algorithms.deep.fdvl import FDVL, FDVLConfig, weighted_log_likelihood_loss
+from algorithms.deep.fdvl import FDVL, FDVLConfig
 
 
 @dataclass(frozen=True)

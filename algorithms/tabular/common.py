@@ -115,7 +115,7 @@ def solve_reward_value(
     table: TransitionTable,
     lam: float,
     allowed: np.ndarray | None = None,
-    initial: str = "dataset",
+    initial: str = "start",
     gamma: float = GAMMA,
     ridge: float = 1e-8,
     tol: float = 1e-10,
@@ -129,9 +129,10 @@ def solve_reward_value(
     ``allowed`` (bool per transition) is the 1{delta^c <= 0} mask; ``initial`` picks mu0: the
     state distribution of the data (``"dataset"``, the practical f-DVL form) or the setting's
     start (``"start"``, Eq 13 as written). The objective is convex and piecewise quadratic, so
-    a generalised Newton method with backtracking converges in a few tens of steps. A tiny ridge
-    towards -1/(1-gamma) gives states without any allowed outgoing transition the value of
-    never reaching the goal (pessimism outside the data).
+    a generalised Newton method with backtracking converges in a few steps. States without any
+    allowed outgoing transition get no initial mass, and a tiny ridge towards -1/(1-gamma) gives
+    them (and states outside the data) the value of never reaching the goal, unless a
+    transition into them pins them higher.
     """
     mdp = table.mdp
     n = mdp.n_states
@@ -147,14 +148,21 @@ def solve_reward_value(
         mu0[mdp.start] = 1.0
     else:
         raise ValueError(f"initial {initial!r}: use 'dataset' or 'start'")
-    mu0 = (1.0 - lam) * mu0 * free
+    # a state with no allowed way out cannot be a source of the flow: its initial mass is dropped
+    # (otherwise only the ridge would hold its value, at floor - (1 - lam) mu0 / ridge)
+    has_way_out = np.bincount(table.states[allowed], minlength=n) > 0
+    mu0 = (1.0 - lam) * mu0 * free * has_way_out
 
     s, sn, r = table.states, table.next_states, table.rewards
-    # G[t] = d delta_t / d V = gamma e_{s'} - e_s
-    G = np.zeros((len(s), n))
-    np.add.at(G, (np.arange(len(s)), sn), gamma)
-    np.add.at(G, (np.arange(len(s)), s), -1.0)
-    G = G[:, free]
+    # G[t] = d delta_t / d V = gamma e_{s'} - e_s (sparse: two entries a row)
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    rows = np.concatenate([np.arange(len(s)), np.arange(len(s))])
+    cols = np.concatenate([sn, s])
+    vals = np.concatenate([np.full(len(s), gamma), np.full(len(s), -1.0)])
+    G = sparse.csr_matrix((vals, (rows, cols)), shape=(len(s), n))[:, np.flatnonzero(free)]
+    eye = sparse.identity(G.shape[1], format="csr")
 
     def objective(v):
         delta = r + gamma * v[sn] - v[s]
@@ -169,8 +177,12 @@ def solve_reward_value(
         if np.max(np.abs(grad)) < tol:
             break
         h = w * chi2_f_star_second(delta)
-        H = (G * h[:, None]).T @ G + ridge * np.eye(G.shape[1])
-        step = -np.linalg.solve(H, grad)
+        H = (G.T @ sparse.diags(h) @ G + ridge * eye).tocsc()
+        step = spsolve(H, grad) * -1.0
+        # states that only the ridge holds give huge steps: cap them (values live within ~1/(1-gamma))
+        biggest = np.max(np.abs(step))
+        if biggest > 1.0 / (1.0 - gamma):
+            step *= (1.0 / (1.0 - gamma)) / biggest
         t = 1.0
         slope = grad @ step
         while True:
@@ -184,6 +196,25 @@ def solve_reward_value(
             break
         v, obj, delta = cand, cand_obj, cand_delta
     return RewardValueSolution(value=v, delta=delta, iterations=it, objective=obj)
+
+
+def supported_greedy_actions(table: TransitionTable, sol: RewardValueSolution, allowed: np.ndarray | None,
+                             moves: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
+    """Greedy in Q^r(s, a) = r + gamma V^r(s') among the moves the optimal visitation
+    d* = d^O 1[allowed] w*(delta^r) uses (the support of the policy Algorithm 1 line 9 extracts),
+    falling back to all allowed ``moves`` in states where d* carries no flow. Restricting the
+    argmax to d*'s support keeps the policy on the flow from the starts to the goal; outside it,
+    the dual values are pessimistic guesses and a plain argmax can cycle on large grids."""
+    mdp = table.mdp
+    allowed = np.ones(len(table.states), dtype=bool) if allowed is None else allowed
+    support = np.zeros((mdp.n_states, mdp.n_actions), dtype=bool)
+    used = (chi2_w_star(sol.delta) > 0) & allowed
+    support[table.states[used], table.actions[used]] = True
+    support &= moves
+    policy = greedy_actions(mdp, sol.value, moves, gamma)
+    has = support.any(axis=1)
+    policy[has] = greedy_actions(mdp, sol.value, support, gamma)[has]
+    return policy
 
 
 def greedy_actions(mdp: GridMDP, value: np.ndarray, moves: np.ndarray, gamma: float = GAMMA) -> np.ndarray:

@@ -18,7 +18,7 @@ from envs.gridworld_data import GridDataset
 @dataclass(frozen=True)
 class FDVLConfig:
     lam: float = 0.5              # temperature lambda (same default as IDVE so the two compare)
-    initial: str = "dataset"      # mu0: "dataset" states or the "start" cell
+    initial: str = "start"        # mu0 of Eq 13: the "start" cell (as written) or "dataset" states
     expert_weight: float = 0.5
     gamma: float = GAMMA
 

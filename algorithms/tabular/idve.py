@@ -35,7 +35,7 @@ class IDVEConfig:
     use_violation_set: bool = True    # False: IDVE w/o A
     rounds: int = 10
     cost_threshold: float = 1e-6      # a cell is flagged when V^c > cost_threshold
-    initial: str = "dataset"          # mu0 of Eq 13: "dataset" states or the "start" cell
+    initial: str = "start"            # mu0 of Eq 13: the "start" cell (as written) or "dataset" states
     expert_weight: float = 0.5        # beta: weight of D^E in d^O
     gamma: float = GAMMA
 
@@ -73,7 +73,9 @@ def expert_advantage(table: TransitionTable, reward_value: np.ndarray, gamma: fl
         A^E(s, a) = Q^r(s, a) - max_{(s, a_e) in T^e} Q^r(s, a_e),   Q^r(s, a) = r + gamma V^r(s')
 
     (Eq 15 with V^r(s) replaced by the expert's action value; Appendix A.3 ranks violating actions
-    by the same gap Q^r(s_e, a_v) - Q^r(s_e, a_e)). -inf where the state has no expert move.
+    by the same gap Q^r(s_e, a_v) - Q^r(s_e, a_e)). -inf where the state has no expert move in
+    the data (a cell the kept expert transitions only enter): there is nothing to compare with, so
+    no evidence that the move beats the expert.
     The dual V^r(s) of Eq 13 is not the value of the state's best move: delta^r = 2 (w - 1)
     measures the optimal flow against the data density, positive for most moves out of a busy
     state, so it cannot tell a shortcut from a detour; the gap to the expert's move can.
@@ -81,7 +83,8 @@ def expert_advantage(table: TransitionTable, reward_value: np.ndarray, gamma: fl
     q = table.rewards + gamma * reward_value[table.next_states]
     best_expert_q = np.full(table.n_states, -np.inf)
     np.maximum.at(best_expert_q, table.states[table.expert], q[table.expert])
-    return q - best_expert_q[table.states]
+    best = best_expert_q[table.states]
+    return np.where(np.isfinite(best), q - best, -np.inf)
 
 
 def cost_value_loss(cost_value: np.ndarray, table: TransitionTable, delta_r: np.ndarray, alpha: float,
@@ -139,21 +142,19 @@ def train(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
     table = transition_table(dataset, expert_weight=config.expert_weight)
     mdp = table.mdp
     flagged = np.zeros(mdp.n_states, dtype=bool)
-    cost_value = np.zeros(mdp.n_states)
     history = []
+    sol = solve_reward_value(table, config.lam, initial=config.initial, gamma=config.gamma)
     for round_index in range(config.rounds):
-        allowed = ~flagged[table.next_states]
-        sol = solve_reward_value(table, config.lam, allowed=allowed, initial=config.initial, gamma=config.gamma)
         advantage = expert_advantage(table, sol.value, config.gamma)
         cost_value = solve_cost_value(table, advantage, config.alpha, config.use_violation_set, config.gamma)
         new_flagged = cost_value > config.cost_threshold
         history.append({"round": round_index, "newton_iterations": sol.iterations,
                         "flagged": int(new_flagged.sum())})
         if np.array_equal(new_flagged, flagged):
-            break
+            break               # V^r was solved under exactly this constraint
         flagged = new_flagged
-    allowed = ~flagged[table.next_states]
-    sol = solve_reward_value(table, config.lam, allowed=allowed, initial=config.initial, gamma=config.gamma)
+        sol = solve_reward_value(table, config.lam, allowed=~flagged[table.next_states], initial=config.initial,
+                                 gamma=config.gamma)
     moves = table.data_moves() & ~flagged[mdp.next_state]
     policy = greedy_actions(mdp, sol.value, moves, config.gamma)
     return TabularResult(reward_value=sol.value, cost_value=cost_value, il_reward=None, flagged=flagged,
