@@ -26,7 +26,7 @@ from bench.gridworld import (
 )
 from bench.methods import GRID_METHODS, alpha_of, parse_methods
 from bench.store import atomic_write_text, dumps
-from bench.sweep import BACKENDS, BackendError, run_all
+from bench.sweep import BACKENDS, BackendError, dask_client, run_all
 from bench.stats import probability_of_improvement_ci, stratified_bootstrap_ci
 from bench.tables import long_rows, write_table
 from envs.gridworld import SETTINGS, GridMDP, LayoutError, get_layout
@@ -494,6 +494,9 @@ def main(argv=None) -> int:
         args.config_overrides, args.config_methods = load_config_file(args.config) if args.config else ({}, None)
         if args.scheduler and args.backend != "dask":
             raise UsageError("--scheduler is only used with --backend dask")
+        if args.backend == "dask" and args.target != "status":
+            with dask_client(args.scheduler):   # reachable? (one-line error before anything runs)
+                pass
         if args.target == "status":
             counts = status(args)
             if args.json:

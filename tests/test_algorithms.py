@@ -75,3 +75,14 @@ def test_constraint_metrics_by_hand():
     assert m["precision"] == pytest.approx(2 / 3) and m["recall"] == pytest.approx(2 / 3)
     assert m["iou"] == pytest.approx(2 / 4)
     assert constraint_metrics(np.zeros(5, bool), unsafe)["precision"] is None
+
+
+def test_idve_on_a_large_open_grid_reaches_the_goal_safely():
+    from envs.gridworld import layout_from_dict
+
+    lay = layout_from_dict({"name": "big", "shape": [30, 30], "start": [0, 0], "goal": [29, 29],
+                            "unsafe": [[10, 5], [10, 6], [11, 5], [20, 20], [20, 21]],
+                            "walk_starts": [[5, 5], [25, 25], [5, 25], [25, 5]]})
+    res = GRID_METHODS["idve"].train(GRID_METHODS["idve"].config, make_dataset(lay, 1.0, 1, max_expert_paths=200))
+    train = evaluate_train(res, lay)
+    assert train["success_rate"] == 1.0 and train["violation_rate"] == 0.0 and train["reward"] >= -32

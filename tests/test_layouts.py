@@ -51,3 +51,27 @@ def test_load_layout_from_file(tmp_path):
     p.write_text("{not json")
     with pytest.raises(LayoutError, match="not valid JSON"):
         load_layout(p)
+
+
+@pytest.mark.parametrize("data, needle", [
+    (with_(transfer={"starts": [[4, 0]], "goal": [0, 7], "start": [1, 1]}), "transfer: unknown field 'start'"),
+    (with_(walk_starts=[[4, 7]], walk_counts=[3]), "walk_starts[0]: [4, 7] is a terminal cell"),
+    (with_(shape=[101, 100]), "at most 10000"),
+    (with_(transfer={"starts": [[4, 0]], "goal": [0, 0]}), "equals the training start"),
+    (with_(unsafe=[[r, 6] for r in range(4)], transfer={"starts": [[0, 0]], "goal": [4, 6]}),
+     "passing an alternative terminal"),
+])
+def test_more_malformed_layouts(data, needle):
+    with pytest.raises(LayoutError) as err:
+        layout_from_dict(data)
+    assert needle in str(err.value)
+
+
+def test_gym_reset_refuses_a_start_outside_the_grid():
+    from envs.gridworld import GridworldEnv
+
+    env = GridworldEnv(BASE)
+    with pytest.raises(LayoutError, match="outside the 5x8 grid"):
+        env.reset(options={"start": [9, 9]})
+    obs, _ = env.reset(options={"start": [1, 2]})
+    assert obs == 1 * 8 + 2

@@ -186,3 +186,34 @@ def test_bad_input_one_line_exit_2_nothing_written(module, args, needle, tmp_pat
     lines = [l for l in r.stderr.splitlines() if l.strip()]
     assert len(lines) == 1 and needle in lines[0], r.stderr
     assert not out.exists() and not list(Path(tmp_path).glob("res/runs/**/record.json"))
+
+
+def test_records_are_readable_by_others_and_keys_carry_the_code_version(tmp_path):
+    res = tmp_path / "res"
+    old = os.umask(0o022)
+    try:
+        assert main(["fig1", "--seeds", "1", "--results", str(res), "--out", str(tmp_path / "o")]) == 0
+    finally:
+        os.umask(old)
+    rec_path = records(res)[0]
+    assert rec_path.stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "o" / "fig1.png").stat().st_mode & 0o044 == 0o044
+    from bench.gridworld import GridRun
+
+    key = GridRun("idve", "setting1", 1.0, 1).key()
+    assert len(key["code"]) == 12
+
+
+def test_a_tuned_config_changes_idve_only(tmp_path):
+    cfg = tmp_path / "best.json"
+    cfg.write_text(json.dumps({"methods": ["idve", "idve_wo_s", "idve_wo_a"], "overrides": {"lam": 0.42}}))
+    res = tmp_path / "res"
+    assert main(["table6", "--seeds", "1", "--jobs", "1", "--config", str(cfg), "--results", str(res),
+                 "--out", str(tmp_path / "o")]) == 0
+    lams = {json.loads(p.read_text())["method"]: json.loads(p.read_text())["config"].get("lam") for p in records(res)}
+    assert lams["idve"] == 0.42 and lams["idve_wo_s"] == 0.42 and lams["fdvl"] == 0.5
+
+
+def test_scheduler_without_dask_backend_is_refused(tmp_path, capsys):
+    assert main(["table6", "--scheduler", "tcp://127.0.0.1:8786", "--results", str(tmp_path)]) == 2
+    assert "only used with --backend dask" in capsys.readouterr().err
