@@ -226,3 +226,39 @@ def save_checkpoint(path: str | Path, state: dict) -> None:
 
 def load_checkpoint(path: str | Path, device: torch.device) -> dict:
     return torch.load(path, map_location=device, weights_only=False)
+
+
+class StackedAgent:
+    """State handling shared by the seed-stacked agents: subclasses set ``cfg``, ``seeds``,
+    ``schedulers``, ``batch_gens`` and ``step`` and list their ``modules()`` and ``optimizers()``."""
+
+    def modules(self) -> dict:
+        raise NotImplementedError
+
+    def optimizers(self) -> dict:
+        raise NotImplementedError
+
+    def extra_state(self) -> dict:
+        return {}
+
+    def load_extra_state(self, state: dict) -> None:
+        pass
+
+    def state_dict(self) -> dict:
+        return {"config": self.cfg.to_dict(), "seeds": self.seeds, "step": self.step,
+                "modules": {k: m.state_dict() for k, m in self.modules().items()},
+                "optimizers": {k: o.state_dict() for k, o in self.optimizers().items()},
+                "schedulers": [s.state_dict() for s in self.schedulers],
+                "batch_gens": [g.get_state() for g in self.batch_gens], "extra": self.extra_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, m in self.modules().items():
+            m.load_state_dict(state["modules"][k])
+        for k, o in self.optimizers().items():
+            o.load_state_dict(state["optimizers"][k])
+        for s, st in zip(self.schedulers, state["schedulers"]):
+            s.load_state_dict(st)
+        for g, st in zip(self.batch_gens, state["batch_gens"]):
+            g.set_state(st)
+        self.step = state["step"]
+        self.load_extra_state(state.get("extra", {}))

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.deep.common import (
-    OfflineData, StackedGaussianActor, StackedValue, autocast, chi2_f_star_t, config_dict, l1_penalty, linear_decay,
+    OfflineData, StackedAgent, StackedGaussianActor, StackedValue, autocast, chi2_f_star_t, config_dict, l1_penalty, linear_decay,
     make_adam, seed_generators, soft_update,
 )
 
@@ -63,7 +63,7 @@ def weighted_log_likelihood_loss(log_prob: torch.Tensor, weight: torch.Tensor) -
     return -(weight.detach() * log_prob).mean(-1).sum()
 
 
-class FDVL:
+class FDVL(StackedAgent):
     """K seeds of f-DVL trained together (one seed per slice of every parameter tensor)."""
 
     name = "fdvl"
@@ -145,28 +145,3 @@ class FDVL:
 
     def optimizers(self) -> dict:
         return {"q_opt": self.q_opt, "v_opt": self.v_opt, "pi_opt": self.pi_opt}
-
-    def state_dict(self) -> dict:
-        return {"config": self.cfg.to_dict(), "seeds": self.seeds, "step": self.step,
-                "modules": {k: m.state_dict() for k, m in self.modules().items()},
-                "optimizers": {k: o.state_dict() for k, o in self.optimizers().items()},
-                "schedulers": [s.state_dict() for s in self.schedulers],
-                "batch_gens": [g.get_state() for g in self.batch_gens], "extra": self.extra_state()}
-
-    def load_state_dict(self, state: dict) -> None:
-        for k, m in self.modules().items():
-            m.load_state_dict(state["modules"][k])
-        for k, o in self.optimizers().items():
-            o.load_state_dict(state["optimizers"][k])
-        for s, st in zip(self.schedulers, state["schedulers"]):
-            s.load_state_dict(st)
-        for g, st in zip(self.batch_gens, state["batch_gens"]):
-            g.set_state(st)
-        self.step = state["step"]
-        self.load_extra_state(state["extra"])
-
-    def extra_state(self) -> dict:
-        return {}
-
-    def load_extra_state(self, state: dict) -> None:
-        pass

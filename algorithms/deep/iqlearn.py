@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.deep.common import (
-    OfflineData, StackedGaussianActor, StackedValue, autocast, config_dict, linear_decay, make_adam, seed_generators,
+    OfflineData, StackedAgent, StackedGaussianActor, StackedValue, autocast, config_dict, linear_decay, make_adam, seed_generators,
     soft_update,
 )
 
@@ -45,7 +45,7 @@ def iq_loss(q: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, terminal: to
     return (-r_hat + (v - gamma * v_next) + r_hat.pow(2) / (4.0 * alpha)).mean(-1).sum()
 
 
-class IQLearn:
+class IQLearn(StackedAgent):
     name = "iqlearn"
 
     def __init__(self, config: IQLearnConfig, obs_dim: int, act_dim: int, seeds: list[int], device: torch.device):
@@ -108,21 +108,3 @@ class IQLearn:
 
     def optimizers(self) -> dict:
         return {"q_opt": self.q_opt, "pi_opt": self.pi_opt}
-
-    def state_dict(self) -> dict:
-        return {"config": self.cfg.to_dict(), "seeds": self.seeds, "step": self.step,
-                "modules": {k: m.state_dict() for k, m in self.modules().items()},
-                "optimizers": {k: o.state_dict() for k, o in self.optimizers().items()},
-                "schedulers": [s.state_dict() for s in self.schedulers],
-                "batch_gens": [g.get_state() for g in self.batch_gens]}
-
-    def load_state_dict(self, state: dict) -> None:
-        for k, m in self.modules().items():
-            m.load_state_dict(state["modules"][k])
-        for k, o in self.optimizers().items():
-            o.load_state_dict(state["optimizers"][k])
-        for s, st in zip(self.schedulers, state["schedulers"]):
-            s.load_state_dict(st)
-        for g, st in zip(self.batch_gens, state["batch_gens"]):
-            g.set_state(st)
-        self.step = state["step"]

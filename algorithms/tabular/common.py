@@ -198,30 +198,14 @@ def solve_reward_value(
     return RewardValueSolution(value=v, delta=delta, iterations=it, objective=obj)
 
 
-def supported_greedy_actions(table: TransitionTable, sol: RewardValueSolution, allowed: np.ndarray | None,
-                             moves: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
-    """Greedy in Q^r(s, a) = r + gamma V^r(s') among the moves the optimal visitation
-    d* = d^O 1[allowed] w*(delta^r) uses (the support of the policy Algorithm 1 line 9 extracts),
-    falling back to all allowed ``moves`` in states where d* carries no flow. Restricting the
-    argmax to d*'s support keeps the policy on the flow from the starts to the goal; outside it,
-    the dual values are pessimistic guesses and a plain argmax can cycle on large grids."""
-    mdp = table.mdp
-    allowed = np.ones(len(table.states), dtype=bool) if allowed is None else allowed
-    support = np.zeros((mdp.n_states, mdp.n_actions), dtype=bool)
-    used = (chi2_w_star(sol.delta) > 0) & allowed
-    support[table.states[used], table.actions[used]] = True
-    support &= moves
-    policy = greedy_actions(mdp, sol.value, moves, gamma)
-    has = support.any(axis=1)
-    policy[has] = greedy_actions(mdp, sol.value, support, gamma)[has]
-    return policy
+def masked_argmax(scores: np.ndarray, moves: np.ndarray) -> np.ndarray:
+    """argmax over the allowed ``moves`` [S, A] of ``scores`` [S, A] (ties: lowest action index);
+    -1 where a state has no allowed move."""
+    best = np.argmax(np.where(moves, scores, -np.inf), axis=1)
+    best[~moves.any(axis=1)] = -1
+    return best
 
 
 def greedy_actions(mdp: GridMDP, value: np.ndarray, moves: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
-    """argmax_a r(s, a) + gamma V(s') over the allowed ``moves`` [S, A] (ties: lowest action
-    index); -1 where a state has no allowed move."""
-    q = mdp.reward + gamma * value[mdp.next_state]
-    q = np.where(moves, q, -np.inf)
-    best = np.argmax(q, axis=1)
-    best[~moves.any(axis=1)] = -1
-    return best
+    """argmax_a r(s, a) + gamma V(s') over the allowed ``moves`` [S, A]; -1 where none."""
+    return masked_argmax(mdp.reward + gamma * value[mdp.next_state], moves)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from algorithms.tabular.common import GAMMA, TabularResult
+from algorithms.tabular.common import GAMMA, TabularResult, greedy_actions
 from envs.gridworld import MAX_STEPS, GridLayout, GridMDP
 
 
@@ -54,10 +54,7 @@ def plan_with_constraint(layout: GridLayout, flagged: np.ndarray, gamma: float =
     mdp = GridMDP(layout)
     allowed = ~flagged[mdp.next_state] & (mdp.next_state != np.arange(mdp.n_states)[:, None])
     value = mdp.value_iteration(mdp.reward, gamma=gamma, moves=allowed)
-    q = np.where(allowed, mdp.reward + gamma * value[mdp.next_state], -np.inf)
-    policy = np.argmax(q, axis=1)
-    policy[~allowed.any(axis=1)] = -1
-    return mdp, policy
+    return mdp, greedy_actions(mdp, value, allowed, gamma)
 
 
 def evaluate_transfer(result: TabularResult, layout: GridLayout) -> dict | None:

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.special import logsumexp, softmax
 
-from algorithms.tabular.common import GAMMA, TabularResult, greedy_actions, transition_table
+from algorithms.tabular.common import GAMMA, TabularResult, masked_argmax, transition_table
 from envs.gridworld_data import GridDataset
 
 
@@ -84,12 +84,8 @@ def train(config: IQLearnConfig, dataset: GridDataset) -> TabularResult:
     normalised = (il_reward - il_reward.min()) / span if span > 0 else np.ones_like(il_reward)
     flagged = (normalised < config.flag_threshold) & ~mdp.terminal
     moves = table.data_moves()
-    # greedy in the soft Q over the moves seen in the data
-    qmask = np.where(moves, q, -np.inf)
-    policy = np.argmax(qmask, axis=1)
-    policy[~moves.any(axis=1)] = -1
+    policy = masked_argmax(q, moves)     # greedy in the soft Q over the moves seen in the data
     return TabularResult(reward_value=v, cost_value=None, il_reward=il_reward, flagged=flagged, moves=moves,
                          policy=policy, info={"lbfgs_iterations": int(res.nit), "converged": bool(res.success)})
 
 
-__all__ = ["IQLearnConfig", "train", "iq_loss", "greedy_actions"]
