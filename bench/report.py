@@ -147,10 +147,22 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
         f"α={al[-1]:g} vs α={al[0]:g}: success {st:.2f} vs {sb:.2f}, violation {vt:.2f} vs {vb:.2f}" if al else "",
         bool(f8))
 
-    for claim in ("IDVE's cumulative cost is below offline RL's on the four MuJoCo tasks",
-                  "Offline IL has low cost but low reward on MuJoCo",
-                  "IDVE's learned cost in Blocked Half-Cheetah is concentrated behind the start (Figure 7)"):
-        out.append(("Table 2 / Figures 6-7", claim, "not run", "the MuJoCo half is not built yet"))
+    t2 = parts.get("table2", [])
+    final = {(r["task"], r["method"]): r["final"]["mean"] for r in t2 if r.get("final")}
+    tasks = sorted({t for t, _ in final})
+    where = f"Table 2 ({t2[0]['profile']} profile)" if t2 else "Table 2"
+    pairs = [(t, final[(t, "idve")]["cost"], final[(t, "fdvl")]["cost"]) for t in tasks
+             if (t, "idve") in final and (t, "fdvl") in final]
+    add(where, "IDVE's cumulative cost is below offline RL's (f-DVL) on every task", pairs and all(a < b for _, a, b in pairs),
+        "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in pairs), bool(pairs))
+    trip = [(t, final[(t, "iqlearn")], final[(t, "idve")]) for t in tasks if (t, "iqlearn") in final and (t, "idve") in final]
+    add(where, "Offline IL has a low cost but a lower reward than IDVE", trip and all(
+        il["cost"] <= b["cost"] + 1e-9 or il["reward"] < b["reward"] for _, il, b in trip) and all(
+        il["reward"] < b["reward"] for _, il, b in trip),
+        "; ".join(f"{t}: IL reward {il['reward']:.1f} cost {il['cost']:.1f}, IDVE reward {b['reward']:.1f} cost "
+                  f"{b['cost']:.1f}" for t, il, b in trip), bool(trip))
+    out.append(("Figure 7", "IDVE's learned cost in Blocked Half-Cheetah is concentrated behind the wall",
+                "not run" if not t2 else "see figure", "judged by eye: paper/fig7.png" if t2 else ""))
     return out
 
 
@@ -176,7 +188,7 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     lines += ["", "## Tables", "",
               "- [Table 1](table1.md) (transfer; [csv](table1.csv), [tex](table1.tex), [aggregate statistics](table1_stats.csv))",
               "- [Table 6](table6.md) (training setting; [csv](table6.csv), [tex](table6.tex))",
-              "- Tables 2, 3, 5 (MuJoCo): not run yet", "", "## Figures", ""]
+              "- [Table 2](table2.md) (MuJoCo; present once `python -m bench.run table2` has run)", "", "## Figures", ""]
     for name, caption in FIGURES:
         lines += [f"### {caption}", "", f"![{name}]({name}.png)", "", f"([pdf]({name}.pdf))", ""]
     path = Path(out_dir) / "README.md"

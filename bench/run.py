@@ -356,6 +356,10 @@ def report(args, records):
     from bench.report import write_report
 
     parts = {name: load_records(TARGETS[name].runs(args)) for name in REPORT_PARTS}
+    try:   # the MuJoCo table only where its records exist (the report never starts those runs)
+        parts["table2"] = cont.load_records(_cont_runs(args))
+    except ValueError:
+        parts["table2"] = []
     return write_report(parts, _out(args), args)
 
 

@@ -60,3 +60,11 @@ def test_bad_input(args, needle, capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
     assert not (tmp_path / "o").exists() and not (tmp_path / "r").exists()
+
+
+def test_report_judges_the_mujoco_claims_from_table2_records(smoke):
+    base, args = smoke
+    assert main(["report", "--seeds", "1", "--fractions", "1.0", *args]) == 0
+    text = (base / "out" / "README.md").read_text()
+    row = [line for line in text.splitlines() if "below offline RL" in line][0]
+    assert "not run" not in row and "point-wall" in row
