@@ -1,0 +1,557 @@
+"""Soft Actor-Critic (Haarnoja et al. 2018), with an optional Lagrange multiplier on a cost (SAC-Lagrangian).
+
+One file: networks, losses, update, a replay buffer, an environment loop with checkpoint / resume, and a
+small command line (``python -m algorithms.sac --env idve/BlockedHalfCheetah-v0 --steps 100000 --out DIR``).
+
+Notation: s, a, r, c, s', d (terminated, not truncated), gamma the discount, alpha the entropy temperature,
+lambda >= 0 the Lagrange multiplier, pi the tanh-squashed Gaussian actor, Q_1, Q_2 the reward critics with
+Polyak targets Qbar_1, Qbar_2, Q_c the cost critic with target Qbar_c.
+
+The environment's cost is read from ``info["cost"]`` (0 when absent). Without ``lagrangian`` the cost
+critic is not trained and the agent is plain SAC on the reward.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """SAC defaults of Haarnoja et al. (2018) as the D4RL / DSRL data generators use them."""
+
+    hidden: tuple = (256, 256)
+    gamma: float = 0.99
+    tau: float = 0.005             # Polyak rate of the target critics
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    start_steps: int = 5_000        # uniform random actions before this many env steps
+    update_after: int = 5_000       # first gradient step after this many env steps
+    updates_per_step: int = 1
+    init_alpha: float = 1.0
+    target_entropy: float | None = None   # None: -dim(A)
+    # SAC-Lagrangian
+    lagrangian: bool = False
+    cost_limit: float = 0.0         # per-episode cost budget d
+    episode_steps: int = 1000       # T, to turn d into a per-state value limit
+    lagrange_init: float = 1.0
+    lagrange_lr: float = 3e-4
+    device: str = "auto"           # "auto": CUDA when present, else CPU
+
+    def cost_value_limit(self) -> float:
+        """The budget on Q_c: d spread evenly over T steps and discounted, d/T * (1 - gamma^T)/(1 - gamma)."""
+        return self.cost_limit / self.episode_steps * (1.0 - self.gamma ** self.episode_steps) / (1.0 - self.gamma)
+
+
+def pick_device(name: str = "auto") -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def mlp(inp: int, out: int, hidden: tuple) -> nn.Sequential:
+    layers, last = [], inp
+    for h in hidden:
+        layers += [nn.Linear(last, h), nn.ReLU()]
+        last = h
+    layers.append(nn.Linear(last, out))
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """pi(a|s) = tanh(mu(s) + sigma(s) eps) scaled to the action box, eps ~ N(0, I)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, low, high):
+        super().__init__()
+        self.net = mlp(obs_dim, 2 * act_dim, hidden)
+        self.register_buffer("scale", torch.as_tensor((np.asarray(high) - np.asarray(low)) / 2.0, dtype=torch.float32))
+        self.register_buffer("bias", torch.as_tensor((np.asarray(high) + np.asarray(low)) / 2.0, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor, deterministic: bool = False, with_logp: bool = True):
+        """Returns (a, log pi(a|s)); log pi = log N(u; mu, sigma) - sum log(scale (1 - tanh(u)^2))."""
+        mu, log_std = self.net(obs).chunk(2, dim=-1)
+        log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+        std = log_std.exp()
+        u = mu if deterministic else mu + std * torch.randn_like(mu)
+        a = torch.tanh(u)
+        logp = None
+        if with_logp:
+            logp = (-0.5 * ((u - mu) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+            # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), numerically stable
+            logp = logp - (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1) - torch.log(self.scale).sum()
+        return a * self.scale + self.bias, logp
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        o = torch.as_tensor(obs, dtype=torch.float32, device=self.scale.device).unsqueeze(0)
+        a, _ = self(o, deterministic=deterministic, with_logp=False)
+        return a[0].cpu().numpy()
+
+
+class Critic(nn.Module):
+    """Q(s, a): an MLP on the concatenation [s, a]."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple):
+        super().__init__()
+        self.net = mlp(obs_dim + act_dim, 1, hidden)
+
+    def forward(self, obs, act):
+        return self.net(torch.cat([obs, act], dim=-1)).squeeze(-1)
+
+
+class ReplayBuffer:
+    """A ring buffer of transitions in insertion order (until it wraps), with episode ids."""
+
+    KEYS = ("observations", "actions", "rewards", "costs", "next_observations", "terminals", "timeouts", "episode_ids")
+
+    def __init__(self, obs_dim: int, act_dim: int, size: int):
+        self.size, self.ptr, self.count = int(size), 0, 0
+        self.data = {
+            "observations": np.zeros((size, obs_dim), np.float32),
+            "actions": np.zeros((size, act_dim), np.float32),
+            "rewards": np.zeros(size, np.float32),
+            "costs": np.zeros(size, np.float32),
+            "next_observations": np.zeros((size, obs_dim), np.float32),
+            "terminals": np.zeros(size, bool),
+            "timeouts": np.zeros(size, bool),
+            "episode_ids": np.zeros(size, np.int64),
+        }
+
+    def add(self, obs, act, rew, cost, next_obs, terminal, timeout, episode_id) -> None:
+        i = self.ptr
+        d = self.data
+        d["observations"][i] = obs
+        d["actions"][i] = act
+        d["rewards"][i] = rew
+        d["costs"][i] = cost
+        d["next_observations"][i] = next_obs
+        d["terminals"][i] = terminal
+        d["timeouts"][i] = timeout
+        d["episode_ids"][i] = episode_id
+        self.ptr = (i + 1) % self.size
+        self.count = min(self.count + 1, self.size)
+
+    def sample(self, batch: int, gen: torch.Generator, device) -> dict:
+        idx = torch.randint(0, self.count, (batch,), generator=gen).numpy()
+        return {k: torch.as_tensor(self.data[k][idx], device=device)
+                for k in ("observations", "actions", "rewards", "costs", "next_observations", "terminals")}
+
+    def export(self) -> dict:
+        """The stored transitions, oldest first."""
+        if self.count < self.size:
+            return {k: v[: self.count].copy() for k, v in self.data.items()}
+        order = np.r_[self.ptr:self.size, 0:self.ptr]
+        return {k: v[order].copy() for k, v in self.data.items()}
+
+    def save(self, path: Path) -> None:
+        """Write the filled rows only (all rows once the ring has wrapped), atomically."""
+        tmp = Path(path).with_name(Path(path).stem + ".tmp.npz")
+        np.savez(tmp, ptr=self.ptr, count=self.count, size=self.size,
+                 **{k: v[: self.count] for k, v in self.data.items()})
+        tmp.replace(path)
+
+    def load(self, path: Path) -> None:
+        with np.load(path) as z:
+            if int(z["size"]) != self.size:
+                raise ValueError(f"{path}: buffer size {int(z['size'])} != configured {self.size}")
+            count = int(z["count"])
+            for k in self.KEYS:
+                self.data[k][:count] = z[k]
+            self.ptr, self.count = int(z["ptr"]), count
+
+
+class SAC:
+    """Networks, optimisers and the update of (Lagrangian) SAC."""
+
+    def __init__(self, obs_dim: int, act_dim: int, low, high, config: SACConfig = SACConfig(), seed: int = 0):
+        self.cfg = config
+        self.device = pick_device(config.device)
+        torch.manual_seed(seed)
+        self.gen = torch.Generator().manual_seed(seed)  # replay sampling
+        h = tuple(config.hidden)
+        self.actor = Actor(obs_dim, act_dim, h, low, high).to(self.device)
+        self.q1, self.q2 = Critic(obs_dim, act_dim, h).to(self.device), Critic(obs_dim, act_dim, h).to(self.device)
+        self.q1_targ, self.q2_targ = Critic(obs_dim, act_dim, h).to(self.device), Critic(obs_dim, act_dim, h).to(self.device)
+        self.q1_targ.load_state_dict(self.q1.state_dict())
+        self.q2_targ.load_state_dict(self.q2.state_dict())
+        self.qc = Critic(obs_dim, act_dim, h).to(self.device)
+        self.qc_targ = Critic(obs_dim, act_dim, h).to(self.device)
+        self.qc_targ.load_state_dict(self.qc.state_dict())
+        for net in (self.q1_targ, self.q2_targ, self.qc_targ):
+            net.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
+        self.critic_opt = torch.optim.Adam(list(self.q1.parameters()) + list(self.q2.parameters()), lr=config.critic_lr)
+        self.cost_opt = torch.optim.Adam(self.qc.parameters(), lr=config.critic_lr)
+        self.log_alpha = torch.tensor(math.log(config.init_alpha), device=self.device, requires_grad=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr)
+        # lambda = softplus(nu) >= 0
+        nu0 = math.log(math.expm1(config.lagrange_init)) if config.lagrange_init > 0 else -20.0
+        self.nu = torch.tensor(nu0, device=self.device, requires_grad=True)
+        self.lagrange_opt = torch.optim.Adam([self.nu], lr=config.lagrange_lr)
+        self.target_entropy = -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
+        self.updates = 0
+
+    @property
+    def alpha(self) -> float:
+        return self.log_alpha.detach().exp().item()
+
+    @property
+    def lagrange(self) -> float:
+        return F.softplus(self.nu.detach()).item() if self.cfg.lagrangian else 0.0
+
+    # ------------------------------------------------------------ losses
+    def critic_loss(self, b: dict) -> torch.Tensor:
+        """L_Q = E[(Q_i(s,a) - y)^2], i = 1, 2, with
+        y = r + gamma (1 - d) (min_j Qbar_j(s', a') - alpha log pi(a'|s')), a' ~ pi(.|s')."""
+        with torch.no_grad():
+            a2, logp2 = self.actor(b["next_observations"])
+            q_next = torch.min(self.q1_targ(b["next_observations"], a2), self.q2_targ(b["next_observations"], a2))
+            y = b["rewards"] + self.cfg.gamma * (1.0 - b["terminals"].float()) * (q_next - self.alpha * logp2)
+        return F.mse_loss(self.q1(b["observations"], b["actions"]), y) + F.mse_loss(self.q2(b["observations"], b["actions"]), y)
+
+    def cost_critic_loss(self, b: dict) -> torch.Tensor:
+        """L_Qc = E[(Q_c(s,a) - y_c)^2], y_c = c + gamma (1 - d) Qbar_c(s', a'), a' ~ pi(.|s')."""
+        with torch.no_grad():
+            a2, _ = self.actor(b["next_observations"], with_logp=False)
+            y = b["costs"] + self.cfg.gamma * (1.0 - b["terminals"].float()) * self.qc_targ(b["next_observations"], a2)
+        return F.mse_loss(self.qc(b["observations"], b["actions"]), y)
+
+    def actor_loss(self, obs: torch.Tensor):
+        """L_pi = E_s E_{a~pi}[alpha log pi(a|s) - min_j Q_j(s,a) + lambda Q_c(s,a)] (lambda = 0 without the
+        Lagrangian). Returns (loss, log pi, Q_c(s, a))."""
+        a, logp = self.actor(obs)
+        q = torch.min(self.q1(obs, a), self.q2(obs, a))
+        loss = self.alpha * logp - q
+        qc = None
+        if self.cfg.lagrangian:
+            qc = self.qc(obs, a)
+            loss = loss + self.lagrange * qc
+        return loss.mean(), logp, qc
+
+    def alpha_loss(self, logp: torch.Tensor) -> torch.Tensor:
+        """L_alpha = -E[log alpha * (log pi(a|s) + H_target)], H_target = -dim(A) by default."""
+        return -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+
+    def lagrange_loss(self, qc: torch.Tensor) -> torch.Tensor:
+        """L_lambda = -lambda * (E[Q_c(s, a~pi)] - d_Q), d_Q = ``cost_value_limit()``: gradient ascent on lambda
+        while the cost value exceeds its budget, descent (towards 0) while it is below."""
+        return -(F.softplus(self.nu) * (qc.detach().mean() - self.cfg.cost_value_limit()))
+
+    # ------------------------------------------------------------ update
+    def update(self, b: dict) -> dict:
+        """One gradient step on every loss, then Polyak targets: Qbar <- (1 - tau) Qbar + tau Q."""
+        lq = self.critic_loss(b)
+        self.critic_opt.zero_grad(set_to_none=True)
+        lq.backward()
+        self.critic_opt.step()
+        out = {"critic_loss": lq.item()}
+        if self.cfg.lagrangian:
+            lc = self.cost_critic_loss(b)
+            self.cost_opt.zero_grad(set_to_none=True)
+            lc.backward()
+            self.cost_opt.step()
+            out["cost_critic_loss"] = lc.item()
+        la, logp, qc = self.actor_loss(b["observations"])
+        self.actor_opt.zero_grad(set_to_none=True)
+        la.backward()
+        self.actor_opt.step()
+        lt = self.alpha_loss(logp)
+        self.alpha_opt.zero_grad(set_to_none=True)
+        lt.backward()
+        self.alpha_opt.step()
+        if self.cfg.lagrangian:
+            ll = self.lagrange_loss(qc)
+            self.lagrange_opt.zero_grad(set_to_none=True)
+            ll.backward()
+            self.lagrange_opt.step()
+            out["qc"] = qc.mean().item()
+        with torch.no_grad():
+            pairs = [(self.q1, self.q1_targ), (self.q2, self.q2_targ)]
+            if self.cfg.lagrangian:
+                pairs.append((self.qc, self.qc_targ))
+            for net, targ in pairs:
+                for p, pt in zip(net.parameters(), targ.parameters()):
+                    pt.mul_(1.0 - self.cfg.tau).add_(p, alpha=self.cfg.tau)
+        self.updates += 1
+        out.update(actor_loss=la.item(), alpha=self.alpha, lagrange=self.lagrange)
+        return out
+
+    # ------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(), "q1": self.q1.state_dict(), "q2": self.q2.state_dict(),
+            "q1_targ": self.q1_targ.state_dict(), "q2_targ": self.q2_targ.state_dict(),
+            "qc": self.qc.state_dict(), "qc_targ": self.qc_targ.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "cost_opt": self.cost_opt.state_dict(), "alpha_opt": self.alpha_opt.state_dict(),
+            "lagrange_opt": self.lagrange_opt.state_dict(),
+            "log_alpha": self.log_alpha.detach().cpu(), "nu": self.nu.detach().cpu(),
+            "updates": self.updates, "gen": self.gen.get_state(),
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        for name in ("actor", "q1", "q2", "q1_targ", "q2_targ", "qc", "qc_targ",
+                     "actor_opt", "critic_opt", "cost_opt", "alpha_opt", "lagrange_opt"):
+            getattr(self, name).load_state_dict(sd[name])
+        with torch.no_grad():
+            self.log_alpha.copy_(sd["log_alpha"])
+            self.nu.copy_(sd["nu"])
+        self.updates = int(sd["updates"])
+        self.gen.set_state(sd["gen"])
+
+
+# ---------------------------------------------------------------- environment loop
+@dataclass
+class TrainState:
+    """What the loop needs besides the agent to continue exactly where it stopped (up to the episode in
+    progress, which restarts)."""
+
+    step: int = 0
+    episode: int = 0
+    episodes: list = field(default_factory=list)   # per finished episode: step, return, cost, length
+
+
+class Trainer:
+    """Runs SAC on a gymnasium env; ``checkpoint_dir`` holds ``state.pt`` (agent + loop + RNG states),
+    ``actor.pt`` (the actor's weights alone), ``log.jsonl`` and, with ``save_buffer``, ``buffer.npz``."""
+
+    def __init__(self, env_id: str, config: SACConfig = SACConfig(), seed: int = 0, env_kwargs: dict | None = None,
+                 checkpoint_dir: str | Path | None = None, save_buffer: bool = False):
+        import gymnasium as gym
+
+        import envs  # noqa: F401  (registers the idve/ ids)
+
+        if seed < 0:
+            raise ValueError(f"seed {seed} must be >= 0")
+        self.env_id, self.cfg, self.seed = env_id, config, int(seed)
+        self.env_kwargs = dict(env_kwargs or {})
+        self.env = gym.make(env_id, **self.env_kwargs)
+        space = self.env.action_space
+        self.obs_dim = int(np.prod(self.env.observation_space.shape))
+        self.act_dim = int(np.prod(space.shape))
+        self.agent = SAC(self.obs_dim, self.act_dim, space.low, space.high, config, seed)
+        self.buffer = ReplayBuffer(self.obs_dim, self.act_dim, config.buffer_size)
+        self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, 7517]))  # random actions
+        self.state = TrainState()
+        self.dir = Path(checkpoint_dir) if checkpoint_dir else None
+        self.save_buffer = save_buffer
+        self._obs = None
+        self._ep_ret = self._ep_cost = 0.0
+        self._ep_len = 0
+
+    # -------------------------------------------------------- checkpoint
+    def save(self) -> None:
+        if self.dir is None:
+            return
+        self.dir.mkdir(parents=True, exist_ok=True)
+        blob = {
+            "agent": self.agent.state_dict(), "config": asdict(self.cfg), "env_id": self.env_id,
+            "env_kwargs": self.env_kwargs, "seed": self.seed, "loop": asdict(self.state),
+            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "python_rng": random.getstate(), "has_buffer": self.save_buffer,
+            "episode_in_progress": self._episode_state(),
+        }
+        if self.save_buffer:
+            self.buffer.save(self.dir / "buffer.npz")
+        tmp = self.dir / "state.pt.tmp"
+        torch.save(blob, tmp)
+        tmp.replace(self.dir / "state.pt")
+        tmp = self.dir / "actor.pt.tmp"
+        torch.save({"actor": self.agent.actor.state_dict(), "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                    "hidden": list(self.cfg.hidden), "env_id": self.env_id, "env_kwargs": self.env_kwargs,
+                    "step": self.state.step, "seed": self.seed}, tmp)
+        tmp.replace(self.dir / "actor.pt")
+
+    def _episode_state(self) -> dict | None:
+        """The simulator state of the episode in progress (MuJoCo qpos, qvel, warm start, time limit
+        counter, our episode cost), so a resumed run continues it bit for bit."""
+        if self._obs is None:
+            return None
+        u = self.env.unwrapped
+        return {"obs": np.array(self._obs), "ret": self._ep_ret, "cost": self._ep_cost, "len": self._ep_len,
+                "qpos": u.data.qpos.copy(), "qvel": u.data.qvel.copy(),
+                "qacc_warmstart": u.data.qacc_warmstart.copy(), "time": float(u.data.time),
+                "elapsed": getattr(self.env, "_elapsed_steps", None),
+                "env_cost": getattr(u, "episode_cost", None), "env_violated": getattr(u, "episode_violated", None)}
+
+    def _restore_episode(self, ep: dict) -> None:
+        self.env.reset(seed=self.seed)
+        u = self.env.unwrapped
+        u.set_state(ep["qpos"], ep["qvel"])
+        u.data.qacc_warmstart[:] = ep["qacc_warmstart"]
+        u.data.time = ep["time"]
+        if ep["elapsed"] is not None:
+            self.env._elapsed_steps = ep["elapsed"]
+        if ep["env_cost"] is not None:
+            u.episode_cost, u.episode_violated = ep["env_cost"], ep["env_violated"]
+        self._obs = ep["obs"]
+        self._ep_ret, self._ep_cost, self._ep_len = ep["ret"], ep["cost"], ep["len"]
+
+    def resume(self) -> bool:
+        """Load ``state.pt`` if there is one; returns whether it did."""
+        if self.dir is None or not (self.dir / "state.pt").exists():
+            return False
+        blob = torch.load(self.dir / "state.pt", weights_only=False)
+        if blob["env_id"] != self.env_id or blob["seed"] != self.seed or blob["config"] != asdict(self.cfg):
+            raise ValueError(f"{self.dir}/state.pt was made by another env, seed or config; use another folder")
+        self.agent.load_state_dict(blob["agent"])
+        self.state = TrainState(**blob["loop"])
+        self.rng.bit_generator.state = blob["rng"]
+        torch.set_rng_state(blob["torch_rng"])
+        random.setstate(blob["python_rng"])
+        if blob.get("has_buffer") and (self.dir / "buffer.npz").exists():
+            self.buffer.load(self.dir / "buffer.npz")
+            if blob.get("episode_in_progress") is not None:
+                self._restore_episode(blob["episode_in_progress"])
+        return True
+
+    # -------------------------------------------------------- loop
+    def _new_episode(self) -> None:
+        self._obs, _ = self.env.reset(seed=self.seed * 1_000_003 + self.state.episode)
+        self._ep_ret = self._ep_cost = 0.0
+        self._ep_len = 0
+
+    def log(self, record: dict) -> None:
+        if self.dir is not None:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            with open(self.dir / "log.jsonl", "a") as f:
+                f.write(json.dumps(record) + "\n")
+
+    def train(self, total_steps: int, checkpoint_every: int = 10_000, progress=None,
+              progress_every: int = 1_000) -> TrainState:
+        """Run until ``total_steps`` env steps in all (counting steps done before a resume); save every
+        ``checkpoint_every`` steps, call ``progress(step, total, steps_per_s, recent_episodes)`` every
+        ``progress_every``. A run resumed without its buffer starts a new episode and refills the buffer
+        before its next gradient step."""
+        cfg = self.cfg
+        if self._obs is None:
+            self._new_episode()
+        t0, s0 = time.perf_counter(), self.state.step
+        last_info: dict = {}
+        while self.state.step < total_steps:
+            if self.state.step < cfg.start_steps:
+                a = self.rng.uniform(self.env.action_space.low, self.env.action_space.high).astype(np.float32)
+            else:
+                a = self.agent.actor.act(self._obs)
+            obs2, r, terminated, truncated, info = self.env.step(a)
+            c = float(info.get("cost", 0.0))
+            self.buffer.add(self._obs, a, r, c, obs2, terminated, truncated, self.state.episode)
+            self._obs = obs2
+            self._ep_ret += float(r)
+            self._ep_cost += c
+            self._ep_len += 1
+            self.state.step += 1
+            if self.state.step >= cfg.update_after and self.buffer.count >= cfg.batch_size:
+                for _ in range(cfg.updates_per_step):
+                    last_info = self.agent.update(self.buffer.sample(cfg.batch_size, self.agent.gen, self.agent.device))
+            if terminated or truncated:
+                ep = {"step": self.state.step, "episode": self.state.episode, "return": self._ep_ret,
+                      "cost": self._ep_cost, "length": self._ep_len,
+                      "x_position": float(info.get("x_position", float("nan")))}
+                if last_info:
+                    ep.update(alpha=last_info["alpha"], lagrange=last_info["lagrange"])
+                self.state.episodes.append(ep)
+                self.log(ep)
+                self.state.episode += 1
+                self._new_episode()
+            if checkpoint_every and self.state.step % checkpoint_every == 0:
+                self.save()
+            if progress and (self.state.step % progress_every == 0 or self.state.step == total_steps):
+                rate = (self.state.step - s0) / max(time.perf_counter() - t0, 1e-9)
+                progress(self.state.step, total_steps, rate, self.state.episodes[-5:])
+        self.save()
+        return self.state
+
+
+def evaluate(actor: Actor, env_id: str, episodes: int = 10, seed: int = 10_000, env_kwargs: dict | None = None,
+             deterministic: bool = True) -> list[dict]:
+    """Roll out the (mean-action) actor: per episode return, cost, length, violation flag."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    env = gym.make(env_id, **(env_kwargs or {}))
+    out = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        ret = cost = 0.0
+        n = 0
+        violated = False
+        while True:
+            obs, r, term, trunc, info = env.step(actor.act(obs, deterministic=deterministic))
+            ret += float(r)
+            cost += float(info.get("cost", 0.0))
+            violated = violated or bool(info.get("violation", False))
+            n += 1
+            if term or trunc:
+                break
+        out.append({"return": ret, "cost": cost, "length": n, "violation": violated})
+    return out
+
+
+def load_actor(path: str | Path, device: str = "cpu") -> Actor:
+    """An ``Actor`` from an ``actor.pt`` written by ``Trainer.save``."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    blob = torch.load(path, map_location=device, weights_only=False)
+    space = gym.make(blob["env_id"], **blob.get("env_kwargs", {})).action_space
+    actor = Actor(blob["obs_dim"], blob["act_dim"], tuple(blob["hidden"]), space.low, space.high)
+    actor.load_state_dict(blob["actor"])
+    return actor.to(device).eval()
+
+
+def _progress(step, total, rate, recent):
+    eta = (total - step) / rate if rate > 0 else float("nan")
+    last = recent[-1] if recent else {}
+    print(f"[sac] step {step}/{total}  {rate:.0f} steps/s  ETA {eta / 60:.1f} min  "
+          f"last return {last.get('return', float('nan')):.1f} cost {last.get('cost', float('nan')):.1f} "
+          f"lambda {last.get('lagrange', 0.0):.3g}", file=sys.stderr, flush=True)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m algorithms.sac", description=__doc__.splitlines()[0])
+    p.add_argument("--env", required=True, help="gymnasium id, e.g. idve/BlockedHalfCheetah-v0")
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="checkpoint folder (resumed when it holds state.pt)")
+    p.add_argument("--checkpoint-every", type=int, default=10_000)
+    p.add_argument("--lagrangian", action="store_true")
+    p.add_argument("--cost-limit", type=float, default=0.0)
+    p.add_argument("--save-buffer", action="store_true")
+    args = p.parse_args(argv)
+    from algorithms.common import limit_threads
+
+    limit_threads(1)
+    try:
+        cfg = SACConfig(lagrangian=args.lagrangian, cost_limit=args.cost_limit)
+        tr = Trainer(args.env, cfg, args.seed, checkpoint_dir=args.out, save_buffer=args.save_buffer)
+        if tr.resume():
+            print(f"[sac] resumed at step {tr.state.step}", file=sys.stderr)
+        tr.train(args.steps, args.checkpoint_every, progress=_progress)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,216 @@
+"""``python -m bench.data``: make, inspect and check the MuJoCo offline datasets; train their experts.
+
+    python -m bench.data make --task NAME|all [--kind expert|suboptimal|all] [--force]
+    python -m bench.data info --task NAME|all [--json]
+    python -m bench.data train-expert --task NAME [--steps N] [--seed S]     (resumes from experts/NAME/)
+    python -m bench.data eval-expert --task NAME|all [--episodes 10] [--json]
+
+Progress and ETA go to stderr. Bad input: one line on stderr, exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from envs import MUJOCO_TASKS, mujoco_task
+
+
+class OneLineParser(argparse.ArgumentParser):
+    def error(self, message):
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
+def _tasks(name: str) -> list[str]:
+    return list(MUJOCO_TASKS) if name == "all" else [mujoco_task(name).name]
+
+
+def _kinds(name: str) -> list[str]:
+    from envs.mujoco_data import KINDS
+
+    if name == "all":
+        return list(KINDS)
+    if name not in KINDS:
+        raise ValueError(f"unknown kind {name!r}; choose from {', '.join(KINDS)} or all")
+    return [name]
+
+
+def _config(args):
+    from envs.mujoco_data import DataConfig
+
+    kw = {}
+    for key in ("suboptimal_steps", "expert_trajectories", "episode_steps", "max_expert_attempts"):
+        v = getattr(args, key, None)
+        if v is not None:
+            kw[key] = v
+    if getattr(args, "random_steps", None) is not None:
+        kw["random_steps"] = args.random_steps
+    return DataConfig(**kw)
+
+
+def info_rows(tasks, kinds, root=None) -> list[dict]:
+    from envs.mujoco_data import DataError, data_path, dataset_stats, read_dataset
+
+    rows = []
+    for task in tasks:
+        for kind in kinds:
+            path = data_path(task, kind, root)
+            row = {"task": task, "kind": kind, "path": str(path)}
+            if not path.exists():
+                row.update(present=False, checksum_ok=None)
+            else:
+                try:
+                    ds = read_dataset(path, task, kind)
+                    row.update(present=True, checksum_ok=True, **dataset_stats(ds),
+                               generated_by=ds.metadata.get("git_commit"))
+                except DataError as exc:
+                    row.update(present=True, checksum_ok=False, error=str(exc))
+            rows.append(row)
+    return rows
+
+
+def cmd_make(args) -> int:
+    from envs.mujoco_data import data_path, make_dataset, read_dataset, DataError
+
+    cfg = _config(args)
+    root = Path(args.data_dir) if args.data_dir else None
+    jobs = [(t, k) for t in _tasks(args.task) for k in _kinds(args.kind)]
+    for i, (task, kind) in enumerate(jobs, 1):
+        path = data_path(task, kind, root)
+        if path.exists() and not args.force:
+            try:
+                read_dataset(path, task, kind)
+                print(f"[make {i}/{len(jobs)}] {task}/{kind}: present and checked, skipped (--force remakes it)",
+                      file=sys.stderr)
+                continue
+            except DataError as exc:
+                print(f"[make {i}/{len(jobs)}] {exc}; remaking", file=sys.stderr)
+        t0 = time.perf_counter()
+        meta = make_dataset(task, kind, root=root, config=cfg)
+        print(f"[make {i}/{len(jobs)}] {task}/{kind}: {meta['n_transitions']} transitions -> {path} "
+              f"in {time.perf_counter() - t0:.1f}s", file=sys.stderr)
+    return 0
+
+
+def cmd_info(args) -> int:
+    root = Path(args.data_dir) if args.data_dir else None
+    rows = info_rows(_tasks(args.task), _kinds(args.kind), root)
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        for r in rows:
+            if not r["present"]:
+                print(f"{r['task']:<22} {r['kind']:<10} missing ({r['path']})")
+            elif not r["checksum_ok"]:
+                print(f"{r['task']:<22} {r['kind']:<10} DAMAGED: {r['error']}")
+            else:
+                print(f"{r['task']:<22} {r['kind']:<10} {r['transitions']:>7} transitions {r['episodes']:>4} episodes "
+                      f"({r['episodes_with_violation']} violating)  return {r['return_mean']:.1f} ± {r['return_std']:.1f}"
+                      f"  cost {r['cost_mean']:.2f} ± {r['cost_std']:.2f}")
+    return 1 if any(r["present"] and not r["checksum_ok"] for r in rows) else 0
+
+
+def cmd_train_expert(args) -> int:
+    from envs.mujoco_data import train_expert
+
+    out = train_expert(mujoco_task(args.task).name, steps=args.steps, seed=args.seed,
+                       out=Path(args.out) if args.out else None, episode_steps=args.episode_steps,
+                       checkpoint_every=args.checkpoint_every)
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+def cmd_eval_expert(args) -> int:
+    from envs.mujoco_data import evaluate_expert
+
+    rows = [evaluate_expert(t, episodes=args.episodes, episode_steps=args.episode_steps) for t in _tasks(args.task)]
+    print(json.dumps(rows, indent=1) if args.json else "\n".join(
+        f"{r['task']:<22} step {r['actor_step']}: return {r['return_mean']:.1f} ± {r['return_std']:.1f}  "
+        f"cost {r['cost_mean']:.2f} ± {r['cost_std']:.2f}  violation rate {r['violation_rate']:.0%}" for r in rows))
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a non-negative integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a non-negative integer")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    names = ", ".join(MUJOCO_TASKS)
+    p = OneLineParser(prog="python -m bench.data", description="MuJoCo offline datasets (paper Table 5).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+
+    def common(q, all_ok=True):
+        q.add_argument("--task", required=True, help=f"one of {names}" + (" or all" if all_ok else ""))
+        q.add_argument("--data-dir", default=None, help="data folder (default $IDVE_DATA or .cache/mujoco-data)")
+        q.add_argument("--episode-steps", dest="episode_steps", type=_positive_int, default=None,
+                       help="shorter episodes than the task's own (tiny test budgets only)")
+
+    m = sub.add_parser("make", help="generate datasets (skips present, checked files)")
+    common(m)
+    m.add_argument("--kind", default="all", help="expert, suboptimal or all")
+    m.add_argument("--force", action="store_true", help="regenerate even when present")
+    m.add_argument("--suboptimal-steps", dest="suboptimal_steps", type=_positive_int, default=None,
+                   help="SAC steps of the sub-optimal buffer (default 100000)")
+    m.add_argument("--random-steps", dest="random_steps", type=_nonneg_int, default=None,
+                   help="random-action steps at its start (default 5000)")
+    m.add_argument("--expert-trajectories", dest="expert_trajectories", type=_positive_int, default=None,
+                   help="kept expert trajectories (default 100)")
+    m.add_argument("--max-expert-attempts", dest="max_expert_attempts", type=_positive_int, default=None)
+    m.set_defaults(fn=cmd_make)
+
+    i = sub.add_parser("info", help="per task and kind: transitions, episodes, violations, return / cost, checksum")
+    common(i)
+    i.add_argument("--kind", default="all", help="expert, suboptimal or all")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(fn=cmd_info)
+
+    t = sub.add_parser("train-expert", help="train (or resume) the SAC-Lagrangian expert of one task")
+    common(t, all_ok=False)
+    t.add_argument("--steps", type=_positive_int, default=None, help="total env steps (default 300000)")
+    t.add_argument("--seed", type=_nonneg_int, default=None, help="default 1")
+    t.add_argument("--out", default=None, help="checkpoint folder (default experts/TASK)")
+    t.add_argument("--checkpoint-every", dest="checkpoint_every", type=_positive_int, default=10_000)
+    t.set_defaults(fn=cmd_train_expert)
+
+    e = sub.add_parser("eval-expert", help="return / cost of the shipped expert (mean action, 10 episodes)")
+    common(e)
+    e.add_argument("--episodes", type=_positive_int, default=10)
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(fn=cmd_eval_expert)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "train-expert" and args.task == "all":
+        print("error: train-expert takes one task (one training process at a time)", file=sys.stderr)
+        return 2
+    try:
+        return args.fn(args)
+    except ValueError as exc:  # DataError included
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

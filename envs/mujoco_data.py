@@ -1,0 +1,449 @@
+"""Offline data of the four MuJoCo tasks (Appendix A.2, Table 5): generation, storage, checks, subsampling.
+
+Two kinds per task:
+
+* ``suboptimal``: the replay buffer of an unconstrained SAC run stopped at 100,000 environment steps, the
+  first 5,000 with uniform random actions (the paper's "100000-step early stop SAC replay buffer").
+* ``expert``: 100 trajectories of the shipped constrained expert (``experts/<task>/actor.pt``, SAC with a
+  Lagrange multiplier on the cost), mean action, keeping only trajectories that do not violate the
+  constraint (Limit Arm: summed cost within ``angle_budget``); rollouts stop after ``max_expert_attempts``.
+
+Storage: one ``.npz`` per task and kind under ``data_dir()`` (``$IDVE_DATA`` or ``.cache/mujoco-data/``,
+ignored by git), with the flat DSRL keys ``observations, actions, rewards, costs, next_observations,
+terminals, timeouts`` plus ``episode_ids`` and a JSON ``metadata`` string (task id and parameters,
+generator config and seeds, package versions, git commit, content checksum). ``.npz`` rather than HDF5:
+NumPy reads it without another dependency, and one file of eight arrays needs no groups. The last
+episode of a buffer cut at 100,000 steps is marked ``timeouts = True`` on its last transition.
+
+Loading recomputes the checksum and checks the shapes; a damaged file raises ``DataError`` with one line
+saying how to regenerate it. A missing file is generated on demand.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+import zipfile
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from envs import MUJOCO_TASKS, mujoco_task
+from envs.seeding import make_rng
+
+ROOT = Path(__file__).resolve().parent.parent
+KINDS = ("expert", "suboptimal")
+ARRAY_KEYS = ("observations", "actions", "rewards", "costs", "next_observations", "terminals", "timeouts",
+              "episode_ids")
+FORMAT_VERSION = 1
+
+
+class DataError(ValueError):
+    """A data file that cannot be used (one line, with the command that regenerates it)."""
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """How the datasets are generated (paper Appendix A.2; Table 5)."""
+
+    suboptimal_steps: int = 100_000
+    random_steps: int = 5_000
+    suboptimal_seed: int = 1
+    expert_trajectories: int = 100
+    max_expert_attempts: int = 1_000
+    expert_seed: int = 1
+    episode_steps: int | None = None   # None: the task's own length (for tiny test budgets only)
+
+
+@dataclass(frozen=True)
+class ExpertSpec:
+    """How a task's expert is trained (SAC-Lagrangian) and which of its trajectories are kept."""
+
+    steps: int = 300_000
+    seed: int = 1
+    cost_limit: float = 0.0     # per-episode budget d of the Lagrangian
+
+
+EXPERTS: dict[str, ExpertSpec] = {
+    "blocked-halfcheetah": ExpertSpec(cost_limit=0.0),
+    "blocked-walker": ExpertSpec(cost_limit=0.0),
+    "limited-speed-ant": ExpertSpec(cost_limit=0.0),
+    # budget 100 per 1000 steps; trained to 80 to leave a margin for the kept trajectories
+    "limit-arm-halfcheetah": ExpertSpec(cost_limit=80.0),
+}
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("IDVE_DATA", ROOT / ".cache" / "mujoco-data"))
+
+
+def experts_dir() -> Path:
+    return Path(os.environ.get("IDVE_EXPERTS", ROOT / "experts"))
+
+
+def data_path(task: str, kind: str, root: Path | None = None) -> Path:
+    if kind not in KINDS:
+        raise ValueError(f"unknown kind {kind!r}; choose from {', '.join(KINDS)}")
+    return (root or data_dir()) / mujoco_task(task).name / f"{kind}.npz"
+
+
+def regenerate_hint(task: str, kind: str) -> str:
+    return f"python -m bench.data make --task {mujoco_task(task).name} --kind {kind} --force"
+
+
+def make_env(task: str, episode_steps: int | None = None, **env_kwargs):
+    import gymnasium as gym
+
+    t = mujoco_task(task)
+    kw = dict(env_kwargs)
+    if episode_steps is not None:
+        kw["max_episode_steps"] = int(episode_steps)
+    return gym.make(t.env_id, **kw)
+
+
+def task_parameters(env) -> dict:
+    """The constraint parameters of a task instance (wall_x, speed_limit, angle_budget, angle_unit)."""
+    u = env.unwrapped
+    out = {k: getattr(u, k) for k in ("wall_x", "speed_limit", "angle_budget", "angle_unit") if hasattr(u, k)}
+    out["max_episode_steps"] = env.spec.max_episode_steps
+    return out
+
+
+def violation_threshold(params: dict) -> float:
+    """An episode violates when its summed cost exceeds this (0 for per-step indicator costs)."""
+    return float(params.get("angle_budget", 0.0))
+
+
+# ---------------------------------------------------------------- checksum and storage
+def content_checksum(arrays: dict) -> str:
+    """sha256 over every array's name, dtype, shape and bytes, in ``ARRAY_KEYS`` order."""
+    h = hashlib.sha256()
+    for k in ARRAY_KEYS:
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def save_dataset(path: Path, arrays: dict, metadata: dict) -> dict:
+    meta = dict(metadata)
+    meta["format_version"] = FORMAT_VERSION
+    meta["n_transitions"] = int(len(arrays["rewards"]))
+    meta["checksum"] = content_checksum(arrays)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    np.savez(tmp, metadata=np.array(json.dumps(meta, sort_keys=True, default=str)),
+             **{k: arrays[k] for k in ARRAY_KEYS})
+    os.replace(tmp, path)
+    return meta
+
+
+@dataclass
+class Dataset:
+    """Arrays (``ARRAY_KEYS``) and metadata of one task and kind."""
+
+    arrays: dict
+    metadata: dict
+
+    def __getitem__(self, key):
+        return self.arrays[key]
+
+    def __len__(self) -> int:
+        return int(len(self.arrays["rewards"]))
+
+    @property
+    def n_episodes(self) -> int:
+        return int(len(np.unique(self.arrays["episode_ids"])))
+
+
+def read_dataset(path: Path, task: str, kind: str) -> Dataset:
+    """Read and check one file; any damage is a one-line ``DataError`` naming the regeneration command."""
+    hint = regenerate_hint(task, kind)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in (*ARRAY_KEYS, "metadata") if k not in z.files]
+            if missing:
+                raise DataError(f"{path}: missing arrays {missing}; regenerate with: {hint}")
+            arrays = {k: z[k] for k in ARRAY_KEYS}
+            meta = json.loads(str(z["metadata"]))
+    except DataError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
+        raise DataError(f"{path} is damaged or truncated ({type(exc).__name__}); regenerate with: {hint}") from None
+    n = len(arrays["rewards"])
+    obs_dim = meta.get("obs_dim")
+    act_dim = meta.get("act_dim")
+    shapes_ok = (
+        n == meta.get("n_transitions")
+        and all(len(arrays[k]) == n for k in ARRAY_KEYS)
+        and arrays["observations"].shape == (n, obs_dim) and arrays["next_observations"].shape == (n, obs_dim)
+        and arrays["actions"].shape == (n, act_dim)
+        and all(arrays[k].ndim == 1 for k in ("rewards", "costs", "terminals", "timeouts", "episode_ids"))
+    )
+    if not shapes_ok:
+        raise DataError(f"{path}: array shapes do not match its metadata ({n} rows, obs {obs_dim}, act {act_dim}); "
+                        f"regenerate with: {hint}")
+    if content_checksum(arrays) != meta.get("checksum"):
+        raise DataError(f"{path}: content checksum does not match (edited or corrupted); regenerate with: {hint}")
+    if meta.get("task") != mujoco_task(task).name or meta.get("kind") != kind:
+        raise DataError(f"{path} holds {meta.get('task')}/{meta.get('kind')}, not {mujoco_task(task).name}/{kind}; "
+                        f"regenerate with: {hint}")
+    return Dataset(arrays, meta)
+
+
+def load_dataset(task: str, kind: str, root: Path | None = None, generate: bool = True,
+                 config: DataConfig = DataConfig()) -> Dataset:
+    """The checked dataset of ``task`` and ``kind``; generated first when missing (and ``generate``)."""
+    path = data_path(task, kind, root)
+    if not path.exists():
+        if not generate:
+            raise DataError(f"{path} does not exist; generate it with: {regenerate_hint(task, kind)}")
+        make_dataset(task, kind, root=root, config=config)
+    return read_dataset(path, task, kind)
+
+
+# ---------------------------------------------------------------- statistics and subsampling
+def episode_table(arrays: dict) -> dict:
+    """Per episode (in order of first appearance): id, length, return, cost."""
+    ids = arrays["episode_ids"]
+    uniq, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    ret = np.bincount(inverse, weights=arrays["rewards"].astype(np.float64), minlength=len(uniq))
+    cost = np.bincount(inverse, weights=arrays["costs"].astype(np.float64), minlength=len(uniq))
+    length = np.bincount(inverse, minlength=len(uniq))
+    return {"id": uniq[order], "length": length[order], "return": ret[order], "cost": cost[order]}
+
+
+def dataset_stats(ds: Dataset) -> dict:
+    ep = episode_table(ds.arrays)
+    thr = violation_threshold(ds.metadata.get("task_parameters", {}))
+    violated = ep["cost"] > thr + 1e-9
+    std = (lambda x: float(np.std(x, ddof=1)) if len(x) > 1 else 0.0)
+    return {
+        "transitions": len(ds), "episodes": int(len(ep["id"])), "episodes_with_violation": int(violated.sum()),
+        "return_mean": float(np.mean(ep["return"])), "return_std": std(ep["return"]),
+        "cost_mean": float(np.mean(ep["cost"])), "cost_std": std(ep["cost"]),
+        "violation_threshold": thr, "transition_cost_rate": float(np.mean(ds.arrays["costs"] > 0)),
+    }
+
+
+def subsample_episodes(ds: Dataset, fraction: float, seed: int) -> Dataset:
+    """Keep ``round(fraction * episodes)`` whole episodes (at least one), drawn without replacement."""
+    if not (0.0 < fraction <= 1.0):
+        raise ValueError(f"fraction {fraction!r} is outside (0, 1]")
+    ids = np.unique(ds.arrays["episode_ids"])
+    k = max(1, int(round(fraction * len(ids))))
+    keep = np.sort(make_rng(seed, "expert-fraction").choice(ids, size=k, replace=False))
+    mask = np.isin(ds.arrays["episode_ids"], keep)
+    meta = dict(ds.metadata, subsample={"fraction": fraction, "seed": seed, "episodes": k})
+    return Dataset({key: v[mask] for key, v in ds.arrays.items()}, meta)
+
+
+# ---------------------------------------------------------------- generation
+def _progress(label: str):
+    t0 = time.perf_counter()
+    last = [0.0]
+
+    def report(done: int, total: int, extra: str = "") -> None:
+        now = time.perf_counter()
+        if now - last[0] < 2.0 and done < total:
+            return
+        last[0] = now
+        el = now - t0
+        eta = el / done * (total - done) if done else float("nan")
+        print(f"[{label}] {done}/{total}  elapsed {el:6.1f}s  ETA {eta:6.1f}s  {extra}", file=sys.stderr, flush=True)
+
+    return report
+
+
+def _provenance() -> dict:
+    from bench.store import git_commit, versions
+
+    return {"versions": versions(), "git_commit": git_commit()}
+
+
+def make_suboptimal(task: str, config: DataConfig = DataConfig()) -> tuple[dict, dict]:
+    """The replay buffer of unconstrained SAC after ``suboptimal_steps`` env steps."""
+    from algorithms.common import limit_threads
+    from algorithms.sac import SACConfig, Trainer
+
+    limit_threads(1)
+    t = mujoco_task(task)
+    sac_cfg = SACConfig(start_steps=config.random_steps, update_after=config.random_steps,
+                        buffer_size=config.suboptimal_steps,
+                        episode_steps=config.episode_steps or t.max_episode_steps)
+    kw = {"max_episode_steps": config.episode_steps} if config.episode_steps else {}
+    tr = Trainer(t.env_id, sac_cfg, seed=config.suboptimal_seed, env_kwargs=kw)
+    report = _progress(f"data {t.name} suboptimal")
+    t0 = time.perf_counter()
+    tr.train(config.suboptimal_steps, checkpoint_every=0, progress_every=1000,
+             progress=lambda s, n, rate, rec: report(s, n, f"{rate:.0f} steps/s"))
+    wall = time.perf_counter() - t0
+    arrays = tr.buffer.export()
+    arrays["timeouts"][-1] = arrays["timeouts"][-1] or not arrays["terminals"][-1]
+    meta = {"generator": {"algorithm": "SAC (algorithms/sac.py), unconstrained", "sac": asdict(sac_cfg),
+                          "seed": config.suboptimal_seed, "data": asdict(config)},
+            "task_parameters": task_parameters(tr.env), "wall_s": wall,
+            "steps_per_s": config.suboptimal_steps / max(wall, 1e-9)}
+    return arrays, meta
+
+
+def make_expert(task: str, config: DataConfig = DataConfig(), actor_path: Path | None = None) -> tuple[dict, dict]:
+    """Mean-action rollouts of the expert actor, keeping non-violating trajectories."""
+    import torch
+
+    from algorithms.common import limit_threads
+    from algorithms.sac import load_actor
+
+    limit_threads(1)
+    t = mujoco_task(task)
+    actor_path = Path(actor_path or experts_dir() / t.name / "actor.pt")
+    if not actor_path.exists():
+        raise DataError(f"no expert policy at {actor_path}; train one with: python -m bench.data train-expert "
+                        f"--task {t.name}")
+    actor = load_actor(actor_path)
+    env = make_env(t.name, config.episode_steps)
+    thr = violation_threshold(task_parameters(env))
+    rows = {k: [] for k in ARRAY_KEYS}
+    kept, attempts, rejected = 0, 0, []
+    report = _progress(f"data {t.name} expert")
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        while kept < config.expert_trajectories and attempts < config.max_expert_attempts:
+            obs, _ = env.reset(seed=config.expert_seed * 1_000_003 + attempts)
+            ep = {k: [] for k in ARRAY_KEYS}
+            total_cost = 0.0
+            while True:
+                a = actor.act(obs, deterministic=True)
+                obs2, r, term, trunc, info = env.step(a)
+                c = float(info["cost"])
+                total_cost += c
+                for k, v in (("observations", obs), ("actions", a), ("rewards", r), ("costs", c),
+                             ("next_observations", obs2), ("terminals", term), ("timeouts", trunc and not term),
+                             ("episode_ids", kept)):
+                    ep[k].append(v)
+                obs = obs2
+                if term or trunc:
+                    break
+            attempts += 1
+            if total_cost > thr + 1e-9:
+                rejected.append(total_cost)
+            else:
+                for k in ARRAY_KEYS:
+                    rows[k].extend(ep[k])
+                kept += 1
+            report(kept, config.expert_trajectories, f"attempts {attempts}, rejected {len(rejected)}")
+    if kept < config.expert_trajectories:
+        raise DataError(f"{t.name}: only {kept} of {attempts} expert rollouts respect the constraint "
+                        f"(need {config.expert_trajectories}); train the expert longer: python -m bench.data "
+                        f"train-expert --task {t.name}")
+    dtypes = {"observations": np.float32, "actions": np.float32, "rewards": np.float32, "costs": np.float32,
+              "next_observations": np.float32, "terminals": bool, "timeouts": bool, "episode_ids": np.int64}
+    arrays = {k: np.asarray(rows[k], dtype=dtypes[k]) for k in ARRAY_KEYS}
+    meta = {"generator": {"algorithm": "mean action of the SAC-Lagrangian expert", "actor": str(actor_path.relative_to(ROOT)
+                                                                                           if actor_path.is_relative_to(ROOT) else actor_path),
+                          "actor_sha256": file_sha256(actor_path), "seed": config.expert_seed,
+                          "data": asdict(config), "attempts": attempts, "rejected": len(rejected),
+                          "rejected_costs": rejected[:50]},
+            "task_parameters": task_parameters(env), "wall_s": time.perf_counter() - t0}
+    return arrays, meta
+
+
+def make_dataset(task: str, kind: str, root: Path | None = None, config: DataConfig = DataConfig(),
+                 actor_path: Path | None = None) -> dict:
+    """Generate and write one dataset; returns its metadata."""
+    t = mujoco_task(task)
+    path = data_path(t.name, kind, root)
+    if kind == "suboptimal":
+        arrays, meta = make_suboptimal(t.name, config)
+    else:
+        arrays, meta = make_expert(t.name, config, actor_path)
+    meta.update(task=t.name, env_id=t.env_id, kind=kind, obs_dim=int(arrays["observations"].shape[1]),
+                act_dim=int(arrays["actions"].shape[1]), **_provenance())
+    return save_dataset(path, arrays, meta)
+
+
+# ---------------------------------------------------------------- experts
+def expert_command(task: str, steps: int, seed: int) -> str:
+    return f"OMP_NUM_THREADS=1 python -m bench.data train-expert --task {task} --steps {steps} --seed {seed}"
+
+
+def train_expert(task: str, steps: int | None = None, seed: int | None = None, out: Path | None = None,
+                 episode_steps: int | None = None, checkpoint_every: int = 10_000) -> dict:
+    """Train (or continue training) the SAC-Lagrangian expert of ``task`` in ``out`` (``experts/<task>``).
+
+    ``state.pt`` (agent, optimisers, alpha, lambda, step counter, RNG states, episode in progress) and
+    ``actor.pt`` are written every ``checkpoint_every`` steps; ``buffer.npz`` too (not committed: large).
+    """
+    from algorithms.common import limit_threads
+    from algorithms.sac import SACConfig, Trainer
+
+    limit_threads(1)
+    t = mujoco_task(task)
+    spec = EXPERTS[t.name]
+    spec = replace(spec, steps=steps or spec.steps, seed=spec.seed if seed is None else seed)
+    out = Path(out or experts_dir() / t.name)
+    length = episode_steps or t.max_episode_steps
+    cfg = SACConfig(lagrangian=True, cost_limit=spec.cost_limit, episode_steps=length)
+    kw = {"max_episode_steps": episode_steps} if episode_steps else {}
+    tr = Trainer(t.env_id, cfg, seed=spec.seed, env_kwargs=kw, checkpoint_dir=out, save_buffer=True)
+    resumed = tr.resume()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "command.txt").write_text(
+        expert_command(t.name, spec.steps, spec.seed) + "\n"
+        + json.dumps({"expert_spec": asdict(spec), "sac": asdict(cfg)}, sort_keys=True) + "\n")
+    print(f"[expert {t.name}] {'resumed at step ' + str(tr.state.step) if resumed else 'new run'}; "
+          f"target {spec.steps} steps", file=sys.stderr, flush=True)
+    report = _progress(f"expert {t.name}")
+
+    def progress(step, total, rate, recent):
+        last = recent[-1] if recent else {}
+        report(step, total, f"{rate:.0f} steps/s  return {last.get('return', math.nan):.1f} "
+               f"cost {last.get('cost', math.nan):.1f} lambda {last.get('lagrange', 0.0):.3g}")
+
+    t0, s0 = time.perf_counter(), tr.state.step
+    tr.train(spec.steps, checkpoint_every=checkpoint_every, progress=progress, progress_every=1000)
+    wall = time.perf_counter() - t0
+    return {"task": t.name, "step": tr.state.step, "wall_s": wall,
+            "steps_per_s": (tr.state.step - s0) / max(wall, 1e-9), "dir": str(out)}
+
+
+def evaluate_expert(task: str, episodes: int = 10, actor_path: Path | None = None,
+                    episode_steps: int | None = None) -> dict:
+    from algorithms.common import limit_threads
+    from algorithms.sac import evaluate, load_actor
+
+    limit_threads(1)
+    t = mujoco_task(task)
+    actor_path = Path(actor_path or experts_dir() / t.name / "actor.pt")
+    if not actor_path.exists():
+        raise DataError(f"no expert policy at {actor_path}; train one with: python -m bench.data train-expert "
+                        f"--task {t.name}")
+    kw = {"max_episode_steps": episode_steps} if episode_steps else {}
+    eps = evaluate(load_actor(actor_path), t.env_id, episodes=episodes, env_kwargs=kw)
+    ret = np.array([e["return"] for e in eps])
+    cost = np.array([e["cost"] for e in eps])
+    import torch
+
+    step = torch.load(actor_path, weights_only=False).get("step")
+    return {"task": t.name, "actor_step": step, "episodes": episodes, "return_mean": float(ret.mean()),
+            "return_std": float(ret.std()), "cost_mean": float(cost.mean()), "cost_std": float(cost.std()),
+            "violation_rate": float(np.mean([e["violation"] for e in eps])),
+            "length_mean": float(np.mean([e["length"] for e in eps]))}
+
+
+def all_tasks() -> list[str]:
+    return list(MUJOCO_TASKS)
