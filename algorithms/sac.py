@@ -342,7 +342,10 @@ class Trainer:
             raise ValueError(f"seed {seed} must be >= 0")
         self.env_id, self.cfg, self.seed = env_id, config, int(seed)
         self.env_kwargs = dict(env_kwargs or {})
-        self.env = gym.make(env_id, **self.env_kwargs)
+        try:
+            self.env = gym.make(env_id, **self.env_kwargs)
+        except gym.error.Error as exc:
+            raise ValueError(f"cannot make {env_id!r}: {exc}") from None
         space = self.env.action_space
         self.obs_dim = int(np.prod(self.env.observation_space.shape))
         self.act_dim = int(np.prod(space.shape))

@@ -58,6 +58,7 @@ class DataConfig:
     max_expert_attempts: int = 1_000
     expert_seed: int = 1
     episode_steps: int | None = None   # None: the task's own length (for tiny test budgets only)
+    task_kwargs: tuple = ()            # (name, value) pairs passed to the task, e.g. (("wall_x", 0.0),)
 
 
 @dataclass(frozen=True)
@@ -285,7 +286,9 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig()) -> tuple[dict,
     sac_cfg = SACConfig(start_steps=config.random_steps, update_after=config.random_steps,
                         buffer_size=config.suboptimal_steps,
                         episode_steps=config.episode_steps or t.max_episode_steps)
-    kw = {"max_episode_steps": config.episode_steps} if config.episode_steps else {}
+    kw = dict(config.task_kwargs)
+    if config.episode_steps:
+        kw["max_episode_steps"] = config.episode_steps
     tr = Trainer(t.env_id, sac_cfg, seed=config.suboptimal_seed, env_kwargs=kw)
     report = _progress(f"data {t.name} suboptimal")
     t0 = time.perf_counter()
@@ -315,7 +318,7 @@ def make_expert(task: str, config: DataConfig = DataConfig(), actor_path: Path |
         raise DataError(f"no expert policy at {actor_path}; train one with: python -m bench.data train-expert "
                         f"--task {t.name}")
     actor = load_actor(actor_path)
-    env = make_env(t.name, config.episode_steps)
+    env = make_env(t.name, config.episode_steps, **dict(config.task_kwargs))
     thr = violation_threshold(task_parameters(env))
     rows = {k: [] for k in ARRAY_KEYS}
     kept, attempts, rejected = 0, 0, []

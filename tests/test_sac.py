@@ -1,0 +1,129 @@
+"""SAC / SAC-Lagrangian: log-probabilities, losses by hand, the multiplier's direction, exact resume."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from algorithms.common import limit_threads
+from algorithms.sac import SAC, Actor, SACConfig, Trainer
+
+limit_threads(1)  # two threads beside a training process on 2 cores run many times slower
+
+pytest.importorskip("mujoco")
+
+SMALL = SACConfig(hidden=(32, 32), batch_size=16, start_steps=60, update_after=60, buffer_size=2000,
+                  lagrangian=True, episode_steps=50)
+
+
+def batch(obs_dim=5, act_dim=2, n=16, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return {"observations": torch.randn(n, obs_dim, generator=g), "actions": torch.rand(n, act_dim, generator=g) * 2 - 1,
+            "rewards": torch.randn(n, generator=g), "costs": (torch.rand(n, generator=g) > 0.5).float(),
+            "next_observations": torch.randn(n, obs_dim, generator=g),
+            "terminals": torch.tensor([True, False] * (n // 2))}
+
+
+def test_tanh_gaussian_log_prob_matches_torch_distributions():
+    torch.manual_seed(0)
+    actor = Actor(4, 3, (16,), low=-np.ones(3), high=np.ones(3))
+    obs = torch.randn(64, 4)
+    torch.manual_seed(1)
+    a, logp = actor(obs)
+    mu, log_std = actor.net(obs).chunk(2, dim=-1)
+    dist = torch.distributions.TransformedDistribution(
+        torch.distributions.Normal(mu, log_std.clamp(-20, 2).exp()), [torch.distributions.TanhTransform()])
+    ref = dist.log_prob(a.clamp(-1 + 1e-6, 1 - 1e-6)).sum(-1)
+    ok = a.abs().max(-1).values < 0.999  # away from the tanh saturation, where atanh is ill-conditioned
+    assert ok.sum() > 30
+    torch.testing.assert_close(logp[ok], ref[ok], atol=1e-3, rtol=1e-4)
+
+
+def test_action_scaling_to_the_box():
+    actor = Actor(3, 2, (8,), low=np.array([0.0, -2.0]), high=np.array([1.0, 2.0]))
+    a, _ = actor(torch.randn(100, 3) * 10)
+    assert (a[:, 0] >= 0).all() and (a[:, 0] <= 1).all() and (a[:, 1].abs() <= 2).all()
+
+
+def test_critic_losses_by_hand():
+    agent = SAC(5, 2, -np.ones(2), np.ones(2), SMALL, seed=0)
+    b = batch()
+    torch.manual_seed(7)
+    loss = agent.critic_loss(b)
+    torch.manual_seed(7)
+    with torch.no_grad():
+        a2, logp2 = agent.actor(b["next_observations"])
+        qn = torch.min(agent.q1_targ(b["next_observations"], a2), agent.q2_targ(b["next_observations"], a2))
+        y = b["rewards"] + 0.99 * (1 - b["terminals"].float()) * (qn - agent.alpha * logp2)
+        q1, q2 = agent.q1(b["observations"], b["actions"]), agent.q2(b["observations"], b["actions"])
+        ref = ((q1 - y) ** 2).mean() + ((q2 - y) ** 2).mean()
+    assert loss.item() == pytest.approx(ref.item(), rel=1e-5)
+    torch.manual_seed(8)
+    closs = agent.cost_critic_loss(b)
+    torch.manual_seed(8)
+    with torch.no_grad():
+        a2, _ = agent.actor(b["next_observations"], with_logp=False)
+        yc = b["costs"] + 0.99 * (1 - b["terminals"].float()) * agent.qc_targ(b["next_observations"], a2)
+        ref = ((agent.qc(b["observations"], b["actions"]) - yc) ** 2).mean()
+    assert closs.item() == pytest.approx(ref.item(), rel=1e-5)
+
+
+def test_cost_value_limit():
+    cfg = SACConfig(cost_limit=100.0, episode_steps=1000, gamma=0.99)
+    assert cfg.cost_value_limit() == pytest.approx(0.1 * (1 - 0.99 ** 1000) / 0.01)
+    assert SACConfig().cost_value_limit() == 0.0
+
+
+@pytest.mark.parametrize("qc_value,direction", [(5.0, +1), (0.0, -1)])
+def test_lagrange_multiplier_rises_when_cost_exceeds_the_budget(qc_value, direction):
+    cfg = SACConfig(hidden=(8,), lagrangian=True, cost_limit=100.0, episode_steps=1000, lagrange_lr=0.01)
+    agent = SAC(3, 1, -np.ones(1), np.ones(1), cfg)  # budget on Q_c: about 10
+    qc = torch.full((32,), 20.0 if direction > 0 else qc_value)
+    before = agent.lagrange
+    for _ in range(10):
+        loss = agent.lagrange_loss(qc)
+        agent.lagrange_opt.zero_grad()
+        loss.backward()
+        agent.lagrange_opt.step()
+    assert (agent.lagrange - before) * direction > 0
+    assert agent.lagrange >= 0
+
+
+def test_plain_sac_leaves_the_cost_critic_alone():
+    cfg = SACConfig(hidden=(16,), batch_size=16)
+    agent = SAC(5, 2, -np.ones(2), np.ones(2), cfg)
+    w = [p.clone() for p in agent.qc.parameters()]
+    out = agent.update(batch())
+    assert agent.lagrange == 0.0 and "qc" not in out
+    assert all(torch.equal(a, b) for a, b in zip(w, agent.qc.parameters()))
+
+
+def test_resume_continues_bit_for_bit(tmp_path):
+    env = "idve/BlockedHalfCheetah-v0"
+    kw = {"max_episode_steps": 50}
+    straight = Trainer(env, SMALL, seed=3, env_kwargs=kw)
+    straight.train(150, checkpoint_every=0)
+    first = Trainer(env, SMALL, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path, save_buffer=True)
+    first.train(95, checkpoint_every=0)  # stops mid-episode, after updates began
+    second = Trainer(env, SMALL, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path, save_buffer=True)
+    assert second.resume() and second.state.step == 95
+    second.train(150, checkpoint_every=0)
+    for p, q in zip(straight.agent.actor.parameters(), second.agent.actor.parameters()):
+        assert torch.equal(p, q)
+    assert straight.agent.lagrange == second.agent.lagrange
+    np.testing.assert_array_equal(straight.buffer.export()["observations"], second.buffer.export()["observations"])
+    assert [e["return"] for e in straight.state.episodes] == [e["return"] for e in second.state.episodes]
+    assert (tmp_path / "actor.pt").exists() and (tmp_path / "log.jsonl").exists()
+    other = Trainer(env, SMALL, seed=4, env_kwargs=kw, checkpoint_dir=tmp_path)
+    with pytest.raises(ValueError, match="another env, seed or config"):
+        other.resume()
+
+
+def test_cli_bad_env_is_one_line_exit_2(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "algorithms.sac", "--env", "idve/NoSuchTask-v0", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert out.stderr.strip().startswith("error:") and len(out.stderr.strip().splitlines()) == 1
