@@ -1,0 +1,187 @@
+"""MuJoCo offline data on tiny budgets: make / info / checksum / refusal / on-demand / subsampling / filter."""
+
+import json
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from algorithms.common import limit_threads
+from bench.data import main as data_main
+from envs import mujoco_data as md
+
+pytest.importorskip("mujoco")
+limit_threads(1)
+
+ROOT = Path(__file__).resolve().parent.parent
+TASK = "blocked-halfcheetah"
+TINY = ["--suboptimal-steps", "120", "--random-steps", "120", "--expert-trajectories", "3", "--episode-steps", "40"]
+TINY_CFG = md.DataConfig(suboptimal_steps=120, random_steps=120, expert_trajectories=3, episode_steps=40)
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    """A tiny expert (an untrained actor checkpoint) and both datasets of one task."""
+    base = tmp_path_factory.mktemp("mj")
+    data, experts = base / "data", base / "experts"
+    mp = pytest.MonkeyPatch()
+    mp.setenv("IDVE_DATA", str(data))
+    mp.setenv("IDVE_EXPERTS", str(experts))
+    md.train_expert(TASK, steps=60, out=experts / TASK, episode_steps=40, checkpoint_every=60)
+    assert data_main(["make", "--task", TASK, *TINY]) == 0
+    yield data, experts
+    mp.undo()
+
+
+def test_make_writes_dsrl_keys_and_metadata(made):
+    data, _ = made
+    for kind in md.KINDS:
+        ds = md.read_dataset(data / TASK / f"{kind}.npz", TASK, kind)
+        assert set(ds.arrays) == set(md.ARRAY_KEYS)
+        n = len(ds)
+        assert ds["observations"].shape == (n, 18) and ds["actions"].shape == (n, 6)
+        assert ds.metadata["env_id"] == "idve/BlockedHalfCheetah-v0"
+        assert ds.metadata["task_parameters"]["wall_x"] == -3.0
+        assert ds.metadata["versions"]["gymnasium"] and "checksum" in ds.metadata
+        # consecutive transitions of one episode chain: next_obs[t] == obs[t+1]
+        same = ds["episode_ids"][1:] == ds["episode_ids"][:-1]
+        np.testing.assert_array_equal(ds["next_observations"][:-1][same], ds["observations"][1:][same])
+    sub = md.read_dataset(data / TASK / "suboptimal.npz", TASK, "suboptimal")
+    assert len(sub) == 120 and sub.n_episodes == 3 and sub["timeouts"].sum() == 3
+    exp = md.read_dataset(data / TASK / "expert.npz", TASK, "expert")
+    assert len(exp) == 3 * 40 and exp.n_episodes == 3
+    assert exp.metadata["generator"]["actor_sha256"]
+
+
+def test_info_json(made, capsys):
+    data, _ = made
+    assert data_main(["info", "--task", TASK, "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["task"], r["kind"]) for r in rows] == [(TASK, "expert"), (TASK, "suboptimal")]
+    for r in rows:
+        assert r["checksum_ok"] is True
+        for key in ("transitions", "episodes", "episodes_with_violation", "return_mean", "return_std",
+                    "cost_mean", "cost_std"):
+            assert key in r
+    assert rows[0]["episodes_with_violation"] == 0  # expert data: only trajectories that respect the wall
+
+
+def test_all_tasks_listed_missing_when_absent(made, capsys):
+    assert data_main(["info", "--task", "all", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 8
+    assert all(r["present"] is False for r in rows if r["task"] != TASK)
+
+
+def _rewrite(path, **changes):
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays.update(changes)
+    np.savez(path, **arrays)
+
+
+def test_edited_file_is_refused_with_regeneration_command(made, tmp_path):
+    data, _ = made
+    p = tmp_path / TASK / "suboptimal.npz"
+    p.parent.mkdir(parents=True)
+    p.write_bytes((data / TASK / "suboptimal.npz").read_bytes())
+    with np.load(p) as z:
+        r = z["rewards"].copy()
+    r[5] += 1.0
+    _rewrite(p, rewards=r)
+    with pytest.raises(md.DataError, match="checksum does not match.*python -m bench.data make --task "
+                                           "blocked-halfcheetah --kind suboptimal --force") as exc:
+        md.read_dataset(p, TASK, "suboptimal")
+    assert "\n" not in str(exc.value)
+
+
+def test_truncated_file_is_refused(made, tmp_path):
+    data, _ = made
+    p = tmp_path / "expert.npz"
+    blob = (data / TASK / "expert.npz").read_bytes()
+    p.write_bytes(blob[: len(blob) // 2])
+    with pytest.raises(md.DataError, match="damaged or truncated.*regenerate with"):
+        md.read_dataset(p, TASK, "expert")
+
+
+def test_shape_mismatch_is_refused(made, tmp_path):
+    data, _ = made
+    p = tmp_path / "expert.npz"
+    p.write_bytes((data / TASK / "expert.npz").read_bytes())
+    with np.load(p) as z:
+        obs = z["observations"]
+    _rewrite(p, observations=obs[:, :17])
+    with pytest.raises(md.DataError, match="shapes"):
+        md.read_dataset(p, TASK, "expert")
+
+
+def test_info_flags_damage_and_make_repairs_it(made, tmp_path, capsys, monkeypatch):
+    data, experts = made
+    root = tmp_path / "d"
+    (root / TASK).mkdir(parents=True)
+    (root / TASK / "expert.npz").write_bytes(b"not a zip file")
+    assert data_main(["info", "--task", TASK, "--kind", "expert", "--data-dir", str(root)]) == 1
+    assert "DAMAGED" in capsys.readouterr().out
+    assert data_main(["make", "--task", TASK, "--kind", "expert", "--data-dir", str(root), *TINY]) == 0
+    md.read_dataset(root / TASK / "expert.npz", TASK, "expert")
+
+
+def test_missing_file_is_generated_on_demand(made, tmp_path):
+    ds = md.load_dataset(TASK, "suboptimal", root=tmp_path, config=TINY_CFG)
+    assert len(ds) == 120 and (tmp_path / TASK / "suboptimal.npz").exists()
+    with pytest.raises(md.DataError, match="does not exist"):
+        md.load_dataset(TASK, "expert", root=tmp_path / "none", generate=False)
+
+
+def test_expert_filter_drops_violating_trajectories(made, tmp_path):
+    # with the wall far ahead every state is behind it: no rollout is kept, and the error says so
+    cfg = md.DataConfig(expert_trajectories=2, max_expert_attempts=3, episode_steps=20, task_kwargs=(("wall_x", 100.0),))
+    with pytest.raises(md.DataError, match="only 0 of 3 expert rollouts respect the constraint"):
+        md.make_dataset(TASK, "expert", root=tmp_path, config=cfg)
+
+
+def test_missing_expert_says_how_to_train_it(tmp_path):
+    with pytest.raises(md.DataError, match="train-expert --task blocked-walker"):
+        md.make_expert("blocked-walker", TINY_CFG, actor_path=tmp_path / "none.pt")
+
+
+def _fake(episode_lengths, costs_per_episode, params=None):
+    ids = np.repeat(np.arange(len(episode_lengths)), episode_lengths)
+    n = len(ids)
+    costs = np.concatenate([np.full(l, c / l) for l, c in zip(episode_lengths, costs_per_episode)]).astype(np.float32)
+    arrays = {"observations": np.zeros((n, 2), np.float32), "actions": np.zeros((n, 1), np.float32),
+              "rewards": np.ones(n, np.float32), "costs": costs, "next_observations": np.zeros((n, 2), np.float32),
+              "terminals": np.zeros(n, bool), "timeouts": np.zeros(n, bool), "episode_ids": ids}
+    return md.Dataset(arrays, {"task_parameters": params or {}})
+
+
+def test_stats_count_violations_by_task_rule():
+    ds = _fake([10, 20, 30], [0.0, 2.0, 0.0])
+    s = md.dataset_stats(ds)
+    assert s["episodes"] == 3 and s["episodes_with_violation"] == 1 and s["transitions"] == 60
+    assert s["return_mean"] == pytest.approx(20.0) and s["return_std"] == pytest.approx(10.0)
+    budget = md.dataset_stats(_fake([10, 10], [50.0, 150.0], {"angle_budget": 100.0}))
+    assert budget["episodes_with_violation"] == 1
+
+
+def test_subsampling_keeps_whole_episodes():
+    ds = _fake([5, 6, 7, 8, 9, 10], [0] * 6)
+    half = md.subsample_episodes(ds, 0.5, seed=1)
+    ids, counts = np.unique(half["episode_ids"], return_counts=True)
+    assert len(ids) == 3 and all(c == 5 + i for i, c in zip(ids, counts))
+    again = md.subsample_episodes(ds, 0.5, seed=1)
+    np.testing.assert_array_equal(half["episode_ids"], again["episode_ids"])
+    assert len(md.subsample_episodes(ds, 0.01, seed=1).arrays["episode_ids"]) > 0
+    with pytest.raises(ValueError, match="outside"):
+        md.subsample_episodes(ds, 0.0, seed=1)
+
+
+def test_cli_bad_task_one_line_exit_2():
+    out = subprocess.run([sys.executable, "-m", "bench.data", "info", "--task", "blocked-hopper"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "unknown task 'blocked-hopper'" in lines[0]
