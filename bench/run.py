@@ -24,7 +24,7 @@ from bench.gridworld import GridRun, aggregate, execute, load_records, needs_run
 from bench.methods import GRID_METHODS, parse_methods
 from bench.store import atomic_write_text, dumps
 from bench.sweep import run_all
-from bench.tables import long_rows, write_table
+from bench.tables import long_rows, write_long_table, write_table
 from envs.gridworld import SETTINGS, GridMDP, LayoutError, get_layout
 
 TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
@@ -109,6 +109,40 @@ def table1(args):
 def table6(args):
     return target_table(args, "table6", TABLE6_METHODS, (1.0,), "train",
                         "Table 6: learned policy in the training setting, 100% expert data")
+
+
+TABLE5_METRICS = {"transitions": "Transitions", "episodes": "Episodes", "episodes_with_violation": "Violating episodes",
+                  "return": "Return", "cost": "Cost"}
+
+
+def table5(args):
+    """Table 5: per MuJoCo task and data kind, transitions beside the paper's, plus episode statistics.
+    Missing datasets are generated first (``--no-generate`` skips them); one that cannot be made (no
+    trained expert yet) is left out with a one-line note on stderr."""
+    from envs import MUJOCO_TASKS, mujoco_task
+    from envs.mujoco_data import KINDS, DataError, dataset_stats, load_dataset
+
+    tasks = [mujoco_task(t).name for t in args.tasks.split(",")] if args.tasks else list(MUJOCO_TASKS)
+    rows = []
+    for task in tasks:
+        for kind in KINDS:
+            try:
+                ds = load_dataset(task, kind, generate=not args.no_generate)
+            except DataError as exc:
+                print(f"[table5] {task}/{kind} left out: {exc}", file=sys.stderr)
+                continue
+            st = dataset_stats(ds)
+            base = {"setting": task, "expert_fraction": 1.0, "method": kind, "n_seeds": 1, "source": "ours"}
+            for metric, value, std in (("transitions", st["transitions"], None), ("episodes", st["episodes"], None),
+                                       ("episodes_with_violation", st["episodes_with_violation"], None),
+                                       ("return", st["return_mean"], st["return_std"]),
+                                       ("cost", st["cost_mean"], st["cost_std"])):
+                rows.append({**base, "metric": metric, "value": value, "std": std})
+    note = ("Return and cost: mean ± std over the episodes of each dataset (the last, cut episode of a replay buffer\n"
+            "included). Violating episodes: summed cost above 0 (Limit Arm: above the budget of 100).")
+    return write_long_table("table5", pd.DataFrame(rows), _out(args),
+                            "Table 5: offline (sub-optimal) and expert datasets of the MuJoCo tasks", note,
+                            TABLE5_METRICS, row_label="task", col_label="data")
 
 
 # ---------------------------------------------------------------- figures
@@ -258,6 +292,8 @@ TARGETS: dict[str, Target] = {t.name: t for t in [
     Target("fig5", "Figure 5: the transfer settings", "~2 s", fig5),
     Target("fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~30 s", fig8),
     Target("fig9", "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)", "~30 s", fig9),
+    Target("table5", "Table 5: MuJoCo datasets per task and kind (transitions, violations, return, cost)",
+           "~1 s when made; ~45 min per missing buffer", table5),
     Target("gridworld", "one layout (--layout FILE.json): all metrics of the chosen methods as JSON", "~2 s", gridworld),
     Target("all", "every target above, in dependency order", "~2 min", all_targets),
 ]}
@@ -327,6 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=_alpha, default=None, help="override IDVE's sparsity alpha (a number or -inf)")
     p.add_argument("--fractions", type=lambda s: [_fraction(x) for x in s.split(",")], default=None,
                    help="fig8/fig9: comma-separated expert fractions (default 0.1,0.2,...,1.0)")
+    mj = p.add_argument_group("MuJoCo targets (table5)")
+    mj.add_argument("--tasks", default=None, help="comma-separated MuJoCo tasks (default all four)")
+    mj.add_argument("--no-generate", action="store_true", help="leave out missing datasets instead of making them")
     g = p.add_argument_group("gridworld target")
     g.add_argument("--layout", help="layout JSON file (or setting1..setting4)")
     g.add_argument("--methods", default=",".join(GRID_METHODS), help=f"comma-separated, from {','.join(GRID_METHODS)}")

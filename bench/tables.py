@@ -86,3 +86,46 @@ def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[s
 def nanmean_or_none(values):
     vals = [v for v in values if v is not None]
     return float(np.mean(vals)) if vals else None
+
+
+def _fmt_generic(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    v = float(value)
+    return f"{int(v)}" if v.is_integer() and abs(v) >= 1 else f"{v:.2f}"
+
+
+def write_long_table(name: str, df_ours: pd.DataFrame, out_dir: Path, title: str, note: str,
+                     metric_names: dict, row_label: str = "setting", col_label: str = "method") -> dict:
+    """A generic ``<name>.csv`` / ``.md`` / ``.tex`` writer for long rows in ``COLUMNS``: one table row per
+    (setting, method), one column per metric and source; ``std`` shown as ``± std``. Used by table5."""
+    paper = read_reference(name)
+    both = pd.concat([df_ours[COLUMNS] if len(df_ours) else pd.DataFrame(columns=COLUMNS), paper], ignore_index=True)
+    both = both.sort_values(["source", "setting", "method", "metric"], kind="stable")
+    keys = both[["setting", "method"]].drop_duplicates().sort_values(["setting", "method"])
+    out = pd.DataFrame({row_label: list(keys["setting"]), col_label: list(keys["method"])})
+    for metric, label in metric_names.items():
+        for source in ("ours", "paper"):
+            col = []
+            for s, m in zip(keys["setting"], keys["method"]):
+                hit = both[(both.setting == s) & (both.method == m) & (both.metric == metric) & (both.source == source)]
+                if not len(hit):
+                    col.append("")
+                    continue
+                v, sd = hit["value"].iloc[0], hit["std"].iloc[0]
+                text = _fmt_generic(v)
+                if sd is not None and not (isinstance(sd, float) and math.isnan(sd)):
+                    text += f" ± {_fmt_generic(sd)}"
+                col.append(text)
+            if source == "paper" and not any(col):
+                continue
+            out[f"{label} ({source})"] = col
+    out_dir.mkdir(parents=True, exist_ok=True)
+    md = (f"# {title}\n\nColumns marked (paper) are the published numbers (`paper/reference/{name}.csv`); (ours) are "
+          f"this package's data.\n{note}\n\n" + out.to_markdown(index=False) + "\n")
+    tex = out.to_latex(index=False, escape=True, caption=title, label=f"tab:{name}")
+    paths = {"csv": out_dir / f"{name}.csv", "md": out_dir / f"{name}.md", "tex": out_dir / f"{name}.tex"}
+    atomic_write_text(paths["csv"], both.to_csv(index=False, float_format="%.6g"))
+    atomic_write_text(paths["md"], md)
+    atomic_write_text(paths["tex"], tex)
+    return {k: str(v) for k, v in paths.items()}

@@ -185,3 +185,22 @@ def test_cli_bad_task_one_line_exit_2():
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "unknown task 'blocked-hopper'" in lines[0]
+
+
+def test_table5_beside_the_paper(made, tmp_path):
+    import pandas as pd
+
+    from bench.run import main as run_main
+
+    assert run_main(["table5", "--tasks", TASK, "--no-generate", "--out", str(tmp_path)]) == 0
+    df = pd.read_csv(tmp_path / "table5.csv")
+    ours = df[df.source == "ours"]
+    assert set(ours.setting) == {TASK} and set(ours.method) == {"expert", "suboptimal"}
+    trans = ours[ours.metric == "transitions"].set_index("method").value
+    assert trans["suboptimal"] == 120 and trans["expert"] == 120
+    paper = df[df.source == "paper"]
+    assert paper[(paper.setting == "blocked-walker") & (paper.method == "expert")].value.iloc[0] == 9985
+    md = (tmp_path / "table5.md").read_text()
+    assert "Transitions (ours)" in md and "Transitions (paper)" in md and "100000" in md
+    assert run_main(["table5", "--tasks", "blocked-hopper", "--no-generate", "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
