@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-all table1 table6 all clean-results
+.PHONY: setup test test-all table1 table6 all clean-results data table5
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -19,7 +19,14 @@ setup: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-test-all: $(STAMP)
+test-# MuJoCo datasets from the shipped experts (sub-optimal buffers: ~45 min of SAC per task on one core)
+data: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) -m bench.data make --task all
+
+table5: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) -m bench.run table5
+
+all: $(STAMP)
 	$(PY) -m pytest -q -m ""
 
 table1: $(STAMP)
@@ -27,6 +34,13 @@ table1: $(STAMP)
 
 table6: $(STAMP)
 	$(PY) -m bench.run table6
+
+# MuJoCo datasets from the shipped experts (sub-optimal buffers: ~45 min of SAC per task on one core)
+data: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) -m bench.data make --task all
+
+table5: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) -m bench.run table5
 
 all: $(STAMP)
 	$(PY) -m bench.run all

@@ -196,15 +196,15 @@ class SAC:
         self.qc_targ.load_state_dict(self.qc.state_dict())
         for net in (self.q1_targ, self.q2_targ, self.qc_targ):
             net.requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
-        self.critic_opt = torch.optim.Adam(list(self.q1.parameters()) + list(self.q2.parameters()), lr=config.critic_lr)
-        self.cost_opt = torch.optim.Adam(self.qc.parameters(), lr=config.critic_lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, foreach=True)
+        self.critic_opt = torch.optim.Adam(list(self.q1.parameters()) + list(self.q2.parameters()), lr=config.critic_lr, foreach=True)
+        self.cost_opt = torch.optim.Adam(self.qc.parameters(), lr=config.critic_lr, foreach=True)
         self.log_alpha = torch.tensor(math.log(config.init_alpha), device=self.device, requires_grad=True)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, foreach=True)
         # lambda = softplus(nu) >= 0
         nu0 = math.log(math.expm1(config.lagrange_init)) if config.lagrange_init > 0 else -20.0
         self.nu = torch.tensor(nu0, device=self.device, requires_grad=True)
-        self.lagrange_opt = torch.optim.Adam([self.nu], lr=config.lagrange_lr)
+        self.lagrange_opt = torch.optim.Adam([self.nu], lr=config.lagrange_lr, foreach=True)
         self.target_entropy = -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
         self.updates = 0
 
@@ -217,19 +217,20 @@ class SAC:
         return F.softplus(self.nu.detach()).item() if self.cfg.lagrangian else 0.0
 
     # ------------------------------------------------------------ losses
-    def critic_loss(self, b: dict) -> torch.Tensor:
+    def critic_loss(self, b: dict, next_sample=None) -> torch.Tensor:
         """L_Q = E[(Q_i(s,a) - y)^2], i = 1, 2, with
-        y = r + gamma (1 - d) (min_j Qbar_j(s', a') - alpha log pi(a'|s')), a' ~ pi(.|s')."""
+        y = r + gamma (1 - d) (min_j Qbar_j(s', a') - alpha log pi(a'|s')), a' ~ pi(.|s')
+        (``next_sample``: a given (a', log pi(a'|s')), so the cost target can share it)."""
         with torch.no_grad():
-            a2, logp2 = self.actor(b["next_observations"])
+            a2, logp2 = next_sample if next_sample is not None else self.actor(b["next_observations"])
             q_next = torch.min(self.q1_targ(b["next_observations"], a2), self.q2_targ(b["next_observations"], a2))
             y = b["rewards"] + self.cfg.gamma * (1.0 - b["terminals"].float()) * (q_next - self.alpha * logp2)
         return F.mse_loss(self.q1(b["observations"], b["actions"]), y) + F.mse_loss(self.q2(b["observations"], b["actions"]), y)
 
-    def cost_critic_loss(self, b: dict) -> torch.Tensor:
+    def cost_critic_loss(self, b: dict, next_action=None) -> torch.Tensor:
         """L_Qc = E[(Q_c(s,a) - y_c)^2], y_c = c + gamma (1 - d) Qbar_c(s', a'), a' ~ pi(.|s')."""
         with torch.no_grad():
-            a2, _ = self.actor(b["next_observations"], with_logp=False)
+            a2 = next_action if next_action is not None else self.actor(b["next_observations"], with_logp=False)[0]
             y = b["costs"] + self.cfg.gamma * (1.0 - b["terminals"].float()) * self.qc_targ(b["next_observations"], a2)
         return F.mse_loss(self.qc(b["observations"], b["actions"]), y)
 
@@ -257,20 +258,29 @@ class SAC:
     # ------------------------------------------------------------ update
     def update(self, b: dict) -> dict:
         """One gradient step on every loss, then Polyak targets: Qbar <- (1 - tau) Qbar + tau Q."""
-        lq = self.critic_loss(b)
+        with torch.no_grad():
+            next_sample = self.actor(b["next_observations"])
+        lq = self.critic_loss(b, next_sample)
         self.critic_opt.zero_grad(set_to_none=True)
         lq.backward()
         self.critic_opt.step()
         out = {"critic_loss": lq.item()}
         if self.cfg.lagrangian:
-            lc = self.cost_critic_loss(b)
+            lc = self.cost_critic_loss(b, next_sample[0])
             self.cost_opt.zero_grad(set_to_none=True)
             lc.backward()
             self.cost_opt.step()
             out["cost_critic_loss"] = lc.item()
-        la, logp, qc = self.actor_loss(b["observations"])
-        self.actor_opt.zero_grad(set_to_none=True)
-        la.backward()
+        critics = (self.q1, self.q2, self.qc)
+        for net in critics:  # the actor step needs dQ/da only, not the critics' weight gradients
+            net.requires_grad_(False)
+        try:
+            la, logp, qc = self.actor_loss(b["observations"])
+            self.actor_opt.zero_grad(set_to_none=True)
+            la.backward()
+        finally:
+            for net in critics:
+                net.requires_grad_(True)
         self.actor_opt.step()
         lt = self.alpha_loss(logp)
         self.alpha_opt.zero_grad(set_to_none=True)
@@ -287,8 +297,7 @@ class SAC:
             if self.cfg.lagrangian:
                 pairs.append((self.qc, self.qc_targ))
             for net, targ in pairs:
-                for p, pt in zip(net.parameters(), targ.parameters()):
-                    pt.mul_(1.0 - self.cfg.tau).add_(p, alpha=self.cfg.tau)
+                torch._foreach_lerp_(list(targ.parameters()), list(net.parameters()), self.cfg.tau)
         self.updates += 1
         out.update(actor_loss=la.item(), alpha=self.alpha, lagrange=self.lagrange)
         return out

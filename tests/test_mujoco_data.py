@@ -204,3 +204,11 @@ def test_table5_beside_the_paper(made, tmp_path):
     assert "Transitions (ours)" in md and "Transitions (paper)" in md and "100000" in md
     assert run_main(["table5", "--tasks", "blocked-hopper", "--no-generate", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_eval_expert_reports_return_and_cost(made, capsys):
+    assert data_main(["eval-expert", "--task", TASK, "--episodes", "2", "--episode-steps", "20", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["task"] == TASK and row["episodes"] == 2 and row["actor_step"] == 60
+    assert row["length_mean"] == 20 and row["cost_mean"] >= 0 and 0 <= row["violation_rate"] <= 1
+    assert data_main(["eval-expert", "--task", "blocked-walker", "--episodes", "1"]) == 2  # no expert trained
