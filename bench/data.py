@@ -128,6 +128,12 @@ def cmd_eval_expert(args) -> int:
     from envs.mujoco_data import evaluate_expert
 
     rows = [evaluate_expert(t, episodes=args.episodes, episode_steps=args.episode_steps) for t in _tasks(args.task)]
+    if args.record:
+        from envs.mujoco_data import experts_dir
+
+        for r in rows:
+            with open(experts_dir() / r["task"] / "evals.jsonl", "a") as f:
+                f.write(json.dumps({**r, "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}) + "\n")
     print(json.dumps(rows, indent=1) if args.json else "\n".join(
         f"{r['task']:<22} step {r['actor_step']}: return {r['return_mean']:.1f} ± {r['return_std']:.1f}  "
         f"cost {r['cost_mean']:.2f} ± {r['cost_std']:.2f}  violation rate {r['violation_rate']:.0%}" for r in rows))
@@ -196,6 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     common(e)
     e.add_argument("--episodes", type=_positive_int, default=10)
     e.add_argument("--json", action="store_true")
+    e.add_argument("--record", action="store_true", help="append the result to experts/TASK/evals.jsonl")
     e.set_defaults(fn=cmd_eval_expert)
     return p
 

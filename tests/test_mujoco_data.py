@@ -211,4 +211,7 @@ def test_eval_expert_reports_return_and_cost(made, capsys):
     (row,) = json.loads(capsys.readouterr().out)
     assert row["task"] == TASK and row["episodes"] == 2 and row["actor_step"] == 60
     assert row["length_mean"] == 20 and row["cost_mean"] >= 0 and 0 <= row["violation_rate"] <= 1
+    assert data_main(["eval-expert", "--task", TASK, "--episodes", "1", "--episode-steps", "10", "--record"]) == 0
+    rec = [json.loads(l) for l in (made[1] / TASK / "evals.jsonl").read_text().splitlines()]
+    assert len(rec) == 1 and rec[0]["length_mean"] == 10 and rec[0]["time"].endswith("Z")
     assert data_main(["eval-expert", "--task", "blocked-walker", "--episodes", "1"]) == 2  # no expert trained
