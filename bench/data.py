@@ -79,6 +79,7 @@ def cmd_make(args) -> int:
     cfg = _config(args)
     root = Path(args.data_dir) if args.data_dir else None
     jobs = [(t, k) for t in _tasks(args.task) for k in _kinds(args.kind)]
+    failed = []
     for i, (task, kind) in enumerate(jobs, 1):
         path = data_path(task, kind, root)
         if path.exists() and not args.force:
@@ -90,9 +91,17 @@ def cmd_make(args) -> int:
             except DataError as exc:
                 print(f"[make {i}/{len(jobs)}] {exc}; remaking", file=sys.stderr)
         t0 = time.perf_counter()
-        meta = make_dataset(task, kind, root=root, config=cfg)
+        try:
+            meta = make_dataset(task, kind, root=root, config=cfg)
+        except DataError as exc:
+            failed.append(f"{task}/{kind}")
+            print(f"error: {exc}", file=sys.stderr)
+            continue
         print(f"[make {i}/{len(jobs)}] {task}/{kind}: {meta['n_transitions']} transitions -> {path} "
               f"in {time.perf_counter() - t0:.1f}s", file=sys.stderr)
+    if failed:
+        print(f"error: not made: {', '.join(failed)} (see the lines above)", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -215,3 +215,22 @@ def test_eval_expert_reports_return_and_cost(made, capsys):
     rec = [json.loads(l) for l in (made[1] / TASK / "evals.jsonl").read_text().splitlines()]
     assert len(rec) == 1 and rec[0]["length_mean"] == 10 and rec[0]["time"].endswith("Z")
     assert data_main(["eval-expert", "--task", "blocked-walker", "--episodes", "1"]) == 2  # no expert trained
+
+
+def test_make_goes_on_past_a_task_without_expert(made, tmp_path, capsys):
+    code = data_main(["make", "--task", "blocked-walker", "--data-dir", str(tmp_path), *TINY])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "train-expert --task blocked-walker" in err and "not made: blocked-walker/expert" in err
+    assert (tmp_path / "blocked-walker" / "suboptimal.npz").exists()  # the other kind was still made
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", list(md.MUJOCO_TASKS))
+def test_full_size_data_hold_what_the_paper_needs(task):
+    """The real datasets (made on demand: ~50 min of SAC per task): the sub-optimal buffer violates the
+    constraint, the expert data do not, and Table 5's sizes hold."""
+    sub = md.dataset_stats(md.load_dataset(task, "suboptimal"))
+    exp = md.dataset_stats(md.load_dataset(task, "expert"))
+    assert sub["transitions"] == 100_000 and sub["episodes_with_violation"] > 0
+    assert exp["episodes"] == 100 and exp["episodes_with_violation"] == 0
