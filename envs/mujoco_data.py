@@ -258,13 +258,18 @@ def _progress(label: str):
     t0 = time.perf_counter()
     last = [0.0]
 
-    def report(done: int, total: int, extra: str = "") -> None:
+    def report(done: int, total: int, extra: str = "", rate: float | None = None) -> None:
+        """``rate``: items per second since this process started (a resumed run's ``done`` counts earlier
+        work too, so the ETA must come from the rate)."""
         now = time.perf_counter()
         if now - last[0] < 2.0 and done < total:
             return
         last[0] = now
         el = now - t0
-        eta = el / done * (total - done) if done else float("nan")
+        if rate is not None:
+            eta = (total - done) / rate if rate > 0 else float("nan")
+        else:
+            eta = el / done * (total - done) if done else float("nan")
         print(f"[{label}] {done}/{total}  elapsed {el:6.1f}s  ETA {eta:6.1f}s  {extra}", file=sys.stderr, flush=True)
 
     return report
@@ -293,7 +298,7 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig()) -> tuple[dict,
     report = _progress(f"data {t.name} suboptimal")
     t0 = time.perf_counter()
     tr.train(config.suboptimal_steps, checkpoint_every=0, progress_every=1000,
-             progress=lambda s, n, rate, rec: report(s, n, f"{rate:.0f} steps/s"))
+             progress=lambda s, n, rate, rec: report(s, n, f"{rate:.0f} steps/s", rate=rate))
     wall = time.perf_counter() - t0
     arrays = tr.buffer.export()
     arrays["timeouts"][-1] = arrays["timeouts"][-1] or not arrays["terminals"][-1]
@@ -415,7 +420,7 @@ def train_expert(task: str, steps: int | None = None, seed: int | None = None, o
     def progress(step, total, rate, recent):
         last = recent[-1] if recent else {}
         report(step, total, f"{rate:.0f} steps/s  return {last.get('return', math.nan):.1f} "
-               f"cost {last.get('cost', math.nan):.1f} lambda {last.get('lagrange', 0.0):.3g}")
+               f"cost {last.get('cost', math.nan):.1f} lambda {last.get('lagrange', 0.0):.3g}", rate=rate)
 
     t0, s0 = time.perf_counter(), tr.state.step
     tr.train(spec.steps, checkpoint_every=checkpoint_every, progress=progress, progress_every=1000)
