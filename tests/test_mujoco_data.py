@@ -234,3 +234,12 @@ def test_full_size_data_hold_what_the_paper_needs(task):
     exp = md.dataset_stats(md.load_dataset(task, "expert"))
     assert sub["transitions"] == 100_000 and sub["episodes_with_violation"] > 0
     assert exp["episodes"] == 100 and exp["episodes_with_violation"] == 0
+
+
+def test_generation_is_reproducible(made, tmp_path):
+    a = md.make_dataset(TASK, "suboptimal", root=tmp_path / "a", config=TINY_CFG)
+    b = md.make_dataset(TASK, "suboptimal", root=tmp_path / "b", config=TINY_CFG)
+    assert a["checksum"] == b["checksum"]
+    c = md.make_dataset(TASK, "suboptimal", root=tmp_path / "c",
+                        config=md.DataConfig(**{**TINY_CFG.__dict__, "suboptimal_seed": 2}))
+    assert c["checksum"] != a["checksum"]
