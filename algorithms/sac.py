@@ -50,14 +50,10 @@ class SACConfig:
     # SAC-Lagrangian
     lagrangian: bool = False
     cost_limit: float = 0.0         # per-episode cost budget d
-    episode_steps: int = 1000       # T, to turn d into a per-state value limit
     lagrange_init: float = 1.0
-    lagrange_lr: float = 3e-4
+    lagrange_lr: float = 3e-4       # Adam on nu, one step per gradient step
+    lagrange_window: int = 5        # episodes in the measured cost J_c
     device: str = "auto"           # "auto": CUDA when present, else CPU
-
-    def cost_value_limit(self) -> float:
-        """The budget on Q_c: d spread evenly over T steps and discounted, d/T * (1 - gamma^T)/(1 - gamma)."""
-        return self.cost_limit / self.episode_steps * (1.0 - self.gamma ** self.episode_steps) / (1.0 - self.gamma)
 
 
 def pick_device(name: str = "auto") -> torch.device:
@@ -106,14 +102,17 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Q(s, a): an MLP on the concatenation [s, a]."""
+    """Q(s, a): an MLP on the concatenation [s, a]; ``nonneg``: softplus of it (a cost value is >= 0, and an
+    actor that minimises lambda Q_c would otherwise steer into the critic's negative errors)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, nonneg: bool = False):
         super().__init__()
         self.net = mlp(obs_dim + act_dim, 1, hidden)
+        self.nonneg = nonneg
 
     def forward(self, obs, act):
-        return self.net(torch.cat([obs, act], dim=-1)).squeeze(-1)
+        q = self.net(torch.cat([obs, act], dim=-1)).squeeze(-1)
+        return F.softplus(q) if self.nonneg else q
 
 
 class ReplayBuffer:
@@ -191,8 +190,8 @@ class SAC:
         self.q1_targ, self.q2_targ = Critic(obs_dim, act_dim, h).to(self.device), Critic(obs_dim, act_dim, h).to(self.device)
         self.q1_targ.load_state_dict(self.q1.state_dict())
         self.q2_targ.load_state_dict(self.q2.state_dict())
-        self.qc = Critic(obs_dim, act_dim, h).to(self.device)
-        self.qc_targ = Critic(obs_dim, act_dim, h).to(self.device)
+        self.qc = Critic(obs_dim, act_dim, h, nonneg=True).to(self.device)
+        self.qc_targ = Critic(obs_dim, act_dim, h, nonneg=True).to(self.device)
         self.qc_targ.load_state_dict(self.qc.state_dict())
         for net in (self.q1_targ, self.q2_targ, self.qc_targ):
             net.requires_grad_(False)
@@ -207,6 +206,7 @@ class SAC:
         self.lagrange_opt = torch.optim.Adam([self.nu], lr=config.lagrange_lr, foreach=True)
         self.target_entropy = -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
         self.updates = 0
+        self.measured_cost: float | None = None  # J_c: mean cost of the last episodes (set by the loop)
 
     @property
     def alpha(self) -> float:
@@ -250,10 +250,12 @@ class SAC:
         """L_alpha = -E[log alpha * (log pi(a|s) + H_target)], H_target = -dim(A) by default."""
         return -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
 
-    def lagrange_loss(self, qc: torch.Tensor) -> torch.Tensor:
-        """L_lambda = -lambda * (E[Q_c(s, a~pi)] - d_Q), d_Q = ``cost_value_limit()``: gradient ascent on lambda
-        while the cost value exceeds its budget, descent (towards 0) while it is below."""
-        return -(F.softplus(self.nu) * (qc.detach().mean() - self.cfg.cost_value_limit()))
+    def lagrange_loss(self, measured_cost: float) -> torch.Tensor:
+        """L_lambda = -lambda (J_c - d), lambda = softplus(nu), J_c the measured mean cost of the last
+        ``lagrange_window`` episodes, d = ``cost_limit``: lambda rises while episodes exceed the budget, falls
+        while they stay below it, and stays put at J_c = d (so d = 0 gives no drift once the policy is safe).
+        The measured cost, not Q_c, drives lambda: the actor minimises Q_c and so finds its underestimates."""
+        return -(F.softplus(self.nu) * (float(measured_cost) - self.cfg.cost_limit))
 
     # ------------------------------------------------------------ update
     def update(self, b: dict) -> dict:
@@ -287,10 +289,11 @@ class SAC:
         lt.backward()
         self.alpha_opt.step()
         if self.cfg.lagrangian:
-            ll = self.lagrange_loss(qc)
-            self.lagrange_opt.zero_grad(set_to_none=True)
-            ll.backward()
-            self.lagrange_opt.step()
+            if self.measured_cost is not None:
+                ll = self.lagrange_loss(self.measured_cost)
+                self.lagrange_opt.zero_grad(set_to_none=True)
+                ll.backward()
+                self.lagrange_opt.step()
             out["qc"] = qc.mean().item()
         with torch.no_grad():
             pairs = [(self.q1, self.q1_targ), (self.q2, self.q2_targ)]
@@ -425,6 +428,7 @@ class Trainer:
             raise ValueError(f"{self.dir}/state.pt was made by another env, seed or config; use another folder")
         self.agent.load_state_dict(blob["agent"])
         self.state = TrainState(**blob["loop"])
+        self._set_measured_cost()
         self.rng.bit_generator.state = blob["rng"]
         torch.set_rng_state(blob["torch_rng"])
         random.setstate(blob["python_rng"])
@@ -435,6 +439,10 @@ class Trainer:
         return True
 
     # -------------------------------------------------------- loop
+    def _set_measured_cost(self) -> None:
+        recent = self.state.episodes[-self.cfg.lagrange_window:]
+        self.agent.measured_cost = float(np.mean([e["cost"] for e in recent])) if recent else None
+
     def _new_episode(self) -> None:
         self._obs, _ = self.env.reset(seed=self.seed * 1_000_003 + self.state.episode)
         self._ep_ret = self._ep_cost = 0.0
@@ -480,6 +488,7 @@ class Trainer:
                 if last_info:
                     ep.update(alpha=last_info["alpha"], lagrange=last_info["lagrange"])
                 self.state.episodes.append(ep)
+                self._set_measured_cost()
                 self.log(ep)
                 self.state.episode += 1
                 self._new_episode()

@@ -289,8 +289,7 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig()) -> tuple[dict,
     limit_threads(1)
     t = mujoco_task(task)
     sac_cfg = SACConfig(start_steps=config.random_steps, update_after=config.random_steps,
-                        buffer_size=config.suboptimal_steps,
-                        episode_steps=config.episode_steps or t.max_episode_steps)
+                        buffer_size=config.suboptimal_steps)
     kw = dict(config.task_kwargs)
     if config.episode_steps:
         kw["max_episode_steps"] = config.episode_steps
@@ -404,15 +403,17 @@ def train_expert(task: str, steps: int | None = None, seed: int | None = None, o
     spec = EXPERTS[t.name]
     spec = replace(spec, steps=steps or spec.steps, seed=spec.seed if seed is None else seed)
     out = Path(out or experts_dir() / t.name)
-    length = episode_steps or t.max_episode_steps
-    cfg = SACConfig(lagrangian=True, cost_limit=spec.cost_limit, episode_steps=length)
+    cfg = SACConfig(lagrangian=True, cost_limit=spec.cost_limit)
     kw = {"max_episode_steps": episode_steps} if episode_steps else {}
     tr = Trainer(t.env_id, cfg, seed=spec.seed, env_kwargs=kw, checkpoint_dir=out, save_buffer=True)
     resumed = tr.resume()
     out.mkdir(parents=True, exist_ok=True)
-    (out / "command.txt").write_text(
-        expert_command(t.name, spec.steps, spec.seed) + "\n"
-        + json.dumps({"expert_spec": asdict(spec), "sac": asdict(cfg)}, sort_keys=True) + "\n")
+    from bench.store import git_commit
+
+    with open(out / "command.txt", "a") as f:  # one line per (re)start: command, then config and commit
+        f.write(expert_command(t.name, spec.steps, spec.seed) + "\n"
+                + json.dumps({"expert_spec": asdict(spec), "sac": asdict(cfg), "git_commit": git_commit(),
+                              "resumed_at": tr.state.step if resumed else None}, sort_keys=True) + "\n")
     print(f"[expert {t.name}] {'resumed at step ' + str(tr.state.step) if resumed else 'new run'}; "
           f"target {spec.steps} steps", file=sys.stderr, flush=True)
     report = _progress(f"expert {t.name}")

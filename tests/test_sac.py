@@ -16,7 +16,7 @@ limit_threads(1)  # two threads beside a training process on 2 cores run many ti
 pytest.importorskip("mujoco")
 
 SMALL = SACConfig(hidden=(32, 32), batch_size=16, start_steps=60, update_after=60, buffer_size=2000,
-                  lagrangian=True, episode_steps=50)
+                  lagrangian=True, lagrange_lr=0.05)
 
 
 def batch(obs_dim=5, act_dim=2, n=16, seed=0):
@@ -71,25 +71,34 @@ def test_critic_losses_by_hand():
     assert closs.item() == pytest.approx(ref.item(), rel=1e-5)
 
 
-def test_cost_value_limit():
-    cfg = SACConfig(cost_limit=100.0, episode_steps=1000, gamma=0.99)
-    assert cfg.cost_value_limit() == pytest.approx(0.1 * (1 - 0.99 ** 1000) / 0.01)
-    assert SACConfig().cost_value_limit() == 0.0
-
-
-@pytest.mark.parametrize("qc_value,direction", [(5.0, +1), (0.0, -1)])
-def test_lagrange_multiplier_rises_when_cost_exceeds_the_budget(qc_value, direction):
-    cfg = SACConfig(hidden=(8,), lagrangian=True, cost_limit=100.0, episode_steps=1000, lagrange_lr=0.01)
-    agent = SAC(3, 1, -np.ones(1), np.ones(1), cfg)  # budget on Q_c: about 10
-    qc = torch.full((32,), 20.0 if direction > 0 else qc_value)
+@pytest.mark.parametrize("measured,direction", [(150.0, +1), (20.0, -1), (100.0, 0)])
+def test_lagrange_multiplier_follows_the_measured_cost(measured, direction):
+    cfg = SACConfig(hidden=(8,), lagrangian=True, cost_limit=100.0, lagrange_lr=0.01)
+    agent = SAC(3, 1, -np.ones(1), np.ones(1), cfg)
     before = agent.lagrange
     for _ in range(10):
-        loss = agent.lagrange_loss(qc)
+        loss = agent.lagrange_loss(measured)
         agent.lagrange_opt.zero_grad()
         loss.backward()
         agent.lagrange_opt.step()
-    assert (agent.lagrange - before) * direction > 0
+    assert np.sign(round(agent.lagrange - before, 9)) == direction
     assert agent.lagrange >= 0
+
+
+def test_cost_critic_is_non_negative():
+    agent = SAC(5, 2, -np.ones(2), np.ones(2), SMALL)
+    with torch.no_grad():
+        for p in agent.qc.parameters():
+            p.fill_(-1.0)
+    assert (agent.qc(torch.randn(50, 5), torch.randn(50, 2)) >= 0).all()
+
+
+def test_multiplier_rises_in_a_run_that_violates(tmp_path):
+    # x < 100 everywhere: every step costs, so lambda must grow from its start value of 1
+    tr = Trainer("idve/BlockedHalfCheetah-v0", SMALL, seed=0, env_kwargs={"max_episode_steps": 20, "wall_x": 100.0})
+    tr.train(200, checkpoint_every=0)
+    assert tr.agent.measured_cost == 20.0
+    assert tr.agent.lagrange > 1.5
 
 
 def test_plain_sac_leaves_the_cost_critic_alone():
