@@ -136,3 +136,18 @@ def test_cli_bad_env_is_one_line_exit_2(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert out.stderr.strip().startswith("error:") and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_resume_without_the_buffer_continues_from_the_networks(tmp_path):
+    env, kw = "idve/BlockedHalfCheetah-v0", {"max_episode_steps": 50}
+    first = Trainer(env, SMALL, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path, save_buffer=True)
+    first.train(95, checkpoint_every=0)
+    (tmp_path / "buffer.npz").unlink()  # a fresh checkout has the committed state.pt only
+    second = Trainer(env, SMALL, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path, save_buffer=True)
+    assert second.resume() and second.buffer.count == 0
+    for p, q in zip(first.agent.actor.parameters(), second.agent.actor.parameters()):
+        assert torch.equal(p, q)
+    assert second.agent.measured_cost == first.agent.measured_cost
+    second.train(150, checkpoint_every=0)
+    assert second.state.step == 150 and second.buffer.count == 55
+    assert second.agent.updates > first.agent.updates
