@@ -293,7 +293,7 @@ TARGETS: dict[str, Target] = {t.name: t for t in [
     Target("fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~30 s", fig8),
     Target("fig9", "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)", "~30 s", fig9),
     Target("table5", "Table 5: MuJoCo datasets per task and kind (transitions, violations, return, cost)",
-           "~1 s when made; ~45 min per missing buffer", table5),
+           "~1 s when made; ~50 min per missing buffer", table5),
     Target("gridworld", "one layout (--layout FILE.json): all metrics of the chosen methods as JSON", "~2 s", gridworld),
     Target("all", "every target above, in dependency order", "~2 min", all_targets),
 ]}
