@@ -28,7 +28,7 @@ from bench.methods import GRID_METHODS, alpha_of, parse_methods
 from bench.store import atomic_write_text, dumps
 from bench.sweep import BACKENDS, BackendError, dask_client, run_all
 from bench.stats import probability_of_improvement_ci, stratified_bootstrap_ci
-from bench.tables import long_rows, write_table
+from bench.tables import long_rows, write_long_table, write_table
 from envs.gridworld import SETTINGS, GridMDP, LayoutError, get_layout
 
 TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
@@ -168,6 +168,40 @@ def table1(args, records):
 def table6(args, records):
     return target_table(args, records, "table6", TABLE6_METHODS, "train",
                         "Table 6: learned policy in the training setting, 100% expert data")
+
+
+TABLE5_METRICS = {"transitions": "Transitions", "episodes": "Episodes", "episodes_with_violation": "Violating episodes",
+                  "return": "Return", "cost": "Cost"}
+
+
+def table5(args):
+    """Table 5: per MuJoCo task and data kind, transitions beside the paper's, plus episode statistics.
+    Missing datasets are generated first (``--no-generate`` skips them); one that cannot be made (no
+    trained expert yet) is left out with a one-line note on stderr."""
+    from envs import MUJOCO_TASKS, mujoco_task
+    from envs.mujoco_data import KINDS, DataError, dataset_stats, load_dataset
+
+    tasks = [mujoco_task(t).name for t in args.tasks.split(",")] if args.tasks else list(MUJOCO_TASKS)
+    rows = []
+    for task in tasks:
+        for kind in KINDS:
+            try:
+                ds = load_dataset(task, kind, generate=not args.no_generate)
+            except DataError as exc:
+                print(f"[table5] {task}/{kind} left out: {exc}", file=sys.stderr)
+                continue
+            st = dataset_stats(ds)
+            base = {"setting": task, "expert_fraction": 1.0, "method": kind, "n_seeds": 1, "source": "ours"}
+            for metric, value, std in (("transitions", st["transitions"], None), ("episodes", st["episodes"], None),
+                                       ("episodes_with_violation", st["episodes_with_violation"], None),
+                                       ("return", st["return_mean"], st["return_std"]),
+                                       ("cost", st["cost_mean"], st["cost_std"])):
+                rows.append({**base, "metric": metric, "value": value, "std": std})
+    note = ("Return and cost: mean ± std over the episodes of each dataset (the last, cut episode of a replay buffer\n"
+            "included). Violating episodes: summed cost above 0 (Limit Arm: above the budget of 100).")
+    return write_long_table("table5", pd.DataFrame(rows), _out(args),
+                            "Table 5: offline (sub-optimal) and expert datasets of the MuJoCo tasks", note,
+                            TABLE5_METRICS, row_label="task", col_label="data")
 
 
 # ---------------------------------------------------------------- figures
@@ -400,6 +434,8 @@ TARGETS: dict[str, Target] = {t.name: t for t in [
            "as table2", fig6, _cont_runs),
     Target("fig7", "Figure 7: IDVE's learned cost vs x position in Blocked Half-Cheetah, beside the IL reward",
            "as table2 for 2 runs", fig7, _fig7_runs),
+    Target("table5", "Table 5: MuJoCo datasets per task and kind (transitions, violations, return, cost)",
+           "~1 s when made; ~50 min per missing buffer", lambda args, records: table5(args)),
     Target("report", "paper/README.md: every table and figure with a verdict per claim of the paper", "~60 s",
            report, _report_runs),
     Target("gridworld", "one layout (--layout FILE.json): all metrics of the chosen methods as JSON", "~2 s",
@@ -475,9 +511,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="JSON file of overrides ({\"lam\": .., \"alpha\": ..}), e.g. from bench.tune")
     p.add_argument("--backend", choices=BACKENDS, default="joblib", help="joblib (local, default) or dask")
     p.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (with --backend dask)")
-    m = p.add_argument_group("MuJoCo targets (table2, fig6, fig7)")
+    m = p.add_argument_group("MuJoCo targets (table2, table5, fig6, fig7)")
     m.add_argument("--profile", default="quick", help="; ".join(f"{k}: {v.expected}" for k, v in cont.PROFILES.items()))
     m.add_argument("--tasks", help=f"comma-separated, from {','.join(cont.TASKS)} (default: the four MuJoCo tasks)")
+    m.add_argument("--no-generate", action="store_true", help="table5: leave out missing datasets instead of making them")
     g = p.add_argument_group("gridworld target")
     g.add_argument("--layout", help="layout JSON file (or setting1..setting4)")
     g.add_argument("--methods", default=",".join(GRID_METHODS), help=f"comma-separated, from {','.join(GRID_METHODS)} "
