@@ -147,7 +147,7 @@ def save_record(run: ContinuousRun, record: dict) -> None:
     Store(run.results).save(run.path(), record)
 
 
-def execute(run: ContinuousRun) -> dict:
+def execute(run: ContinuousRun, on_eval=None) -> dict:
     """Train (resuming from the run's checkpoint), evaluate, and return the record."""
     import torch
 
@@ -168,7 +168,8 @@ def execute(run: ContinuousRun) -> dict:
         data = OfflineData(expert, sub, device)
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
                     prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
-                    eval_max_steps=prof.eval_max_steps, log=lambda m: print(f"[{run.task}] {m}", flush=True))
+                    eval_max_steps=prof.eval_max_steps, log=lambda m: print(f"[{run.task}] {m}", flush=True),
+                    on_eval=on_eval)
         record["status"] = out["status"]
         record["history"] = out["history"]
         if out["status"] == "ok":

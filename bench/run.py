@@ -348,7 +348,8 @@ def _tasks(args) -> list[str]:
 def _cont_runs(args, methods=None, tasks=None) -> list:
     cont.get_profile(args.profile)
     methods = methods or [m for m in parse_methods(args.methods) if m in cont.CONT_METHODS]
-    return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force)
+    return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force,
+                               extra=tuple((k, v) for k, v in _overrides(args, m) if k != "initial"))
             for t in (tasks or _tasks(args)) for m in methods]
 
 

@@ -27,9 +27,10 @@ from bench.gridworld import GridRun, execute, needs_run, save_record
 from bench.store import Store, atomic_write_text
 from envs.gridworld import SETTINGS, LayoutError, get_layout
 
-MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-walker", "limited-speed-ant", "limit-arm-halfcheetah")
 LAM_RANGE = (0.3, 0.9)
 ALPHA_RANGE = (-10.0, 2.0)
+CONT_LAM_RANGE = (0.5, 0.95)
+CONT_ALPHA_RANGE = (-20.0, 0.0)
 
 
 class TuneError(ValueError):
@@ -84,16 +85,18 @@ def build_parser():
     p.add_argument("--sampler-seed", type=int, default=None, help="seed of the TPE sampler (default: random)")
     p.add_argument("--results", default="results", help="results store (default results/)")
     p.add_argument("--out", help="best-parameter config file (default RESULTS/tune/STUDY.best.json)")
+    p.add_argument("--profile", default="quick", help="continuous tasks: training budget (paper, quick, smoke)")
+    p.add_argument("--max-violation", type=float, default=0.1,
+                   help="continuous tasks: feasibility constraint on the violation rate (default 0.1)")
     return p
 
 
 def resolve_target(target: str):
-    if target in MUJOCO_TASKS:
-        raise TuneError(f"tuning the MuJoCo task {target!r} needs the continuous IDVE, which is not built yet; "
-                        f"use {', '.join(SETTINGS)} or a layout file")
-    if target not in SETTINGS and not target.endswith(".json") and not Path(target).exists():
-        raise TuneError(f"unknown target {target!r}: use one of {', '.join(SETTINGS)}, a layout .json file "
-                        f"(MuJoCo tasks {', '.join(MUJOCO_TASKS)} are not available yet)")
+    from bench.continuous import TASKS
+
+    if target not in SETTINGS and target not in TASKS and not target.endswith(".json") and not Path(target).exists():
+        raise TuneError(f"unknown target {target!r}: use one of {', '.join(SETTINGS)}, a layout .json file, or a "
+                        f"continuous task ({', '.join(TASKS)})")
     layout = get_layout(target)
     layout_json = "" if target in SETTINGS else json.dumps(layout.to_json())
     return layout, layout_json
@@ -112,10 +115,19 @@ def tune(args) -> int:
     import optuna
 
     from algorithms.common import limit_threads
+    from bench import continuous as cont
 
     limit_threads(1)
-    layout, layout_json = resolve_target(args.target)
-    study_name = args.study or f"idve-{layout.name}"
+    continuous = args.target in cont.TASKS
+    if continuous:
+        cont.get_profile(args.profile)
+        if not 0.0 <= args.max_violation <= 1.0:
+            raise TuneError(f"--max-violation {args.max_violation!r} is outside [0, 1]")
+        layout, layout_json, target_name = None, "", args.target
+    else:
+        layout, layout_json = resolve_target(args.target)
+        target_name = layout.name
+    study_name = args.study or f"idve-{target_name}"
     storage_url = args.storage or f"sqlite:///{Path(args.results).resolve()}/optuna.db"
     storage = open_storage(storage_url)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -123,13 +135,36 @@ def tune(args) -> int:
     if exists and not args.resume:
         raise TuneError(f"study {study_name!r} already exists in {storage_url}: pass --resume to continue it "
                         f"or --study NAME for a new one")
+    # continuous tasks: maximise the feasible reward with the violation rate as a constraint
+    # (optuna's constrained TPE: a trial is feasible when its "constraint" attribute is <= 0)
+    constraints = (lambda t: t.user_attrs.get("constraint", [1.0])) if continuous else None
     study = optuna.create_study(study_name=study_name, storage=storage, direction="maximize", load_if_exists=True,
-                                sampler=optuna.samplers.TPESampler(seed=args.sampler_seed),
+                                sampler=optuna.samplers.TPESampler(seed=args.sampler_seed, constraints_func=constraints),
                                 pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
-    part = "transfer" if layout.has_transfer else "train"
+    part = None if continuous else ("transfer" if layout.has_transfer else "train")
     seeds = list(range(1, args.seeds + 1))
     t0 = time.perf_counter()
     finished = 0
+
+    def continuous_objective(trial):
+        overrides = {"lam": trial.suggest_float("lam", *CONT_LAM_RANGE),
+                     "alpha": trial.suggest_float("alpha", *CONT_ALPHA_RANGE)}
+        run = cont.ContinuousRun("idve", args.target, args.profile, results=args.results,
+                                 extra=tuple(sorted(overrides.items())))
+
+        def on_eval(step, ev):
+            trial.report(ev["mean"]["feasible_reward"], step)
+            return trial.should_prune()
+
+        if cont.needs_run(run):
+            cont.save_record(run, cont.execute(run, on_eval=on_eval))
+        rec = Store(args.results).load(run.path())
+        if rec.get("status") != "ok":
+            raise optuna.TrialPruned(rec.get("error", "run failed"))
+        final = rec["final"]["mean"]
+        trial.set_user_attr("constraint", [final["violation_rate"] - args.max_violation])
+        trial.set_user_attr("violation_rate", final["violation_rate"])
+        return final["feasible_reward"]
 
     def objective(trial):
         overrides = {
@@ -165,19 +200,29 @@ def tune(args) -> int:
         print(f"[tune {study_name}] trials {finished}/{args.n_trials}  value {value}  best {best}  "
               f"elapsed {elapsed:5.1f}s  ETA {eta:5.1f}s", file=sys.stderr, flush=True)
 
-    study.optimize(objective, n_trials=args.n_trials, n_jobs=args.jobs, callbacks=[progress])
+    study.optimize(continuous_objective if continuous else objective, n_trials=args.n_trials, n_jobs=args.jobs,
+                   callbacks=[progress])
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     if not done:
         print(f"[tune {study_name}] no trial completed (all pruned or failed)", file=sys.stderr)
         return 0
-    best = study.best_trial
+    if continuous:   # the best feasible trial (violation rate within the limit), else the best one
+        feasible = [t for t in done if t.user_attrs.get("constraint", [1.0])[0] <= 0]
+        best = max(feasible or done, key=lambda t: t.value)
+    else:
+        best = study.best_trial
     out = Path(args.out) if args.out else Path(args.results) / "tune" / f"{study_name}.best.json"
-    payload = {"study": study_name, "storage": storage_url, "target": args.target, "objective": f"{part} safe success",
+    objective_name = (f"feasible reward, violation rate <= {args.max_violation} ({args.profile} profile)"
+                      if continuous else f"{part} safe success")
+    payload = {"study": study_name, "storage": storage_url, "target": args.target, "objective": objective_name,
                "best_value": best.value, "n_trials": len(study.trials), "expert_fraction": args.expert_fraction,
-               "seeds": seeds, "methods": ["idve", "idve_wo_s", "idve_wo_a"], "overrides": best.params}
+               "seeds": cont.ContinuousRun("idve", args.target, args.profile).seeds() if continuous else seeds,
+               "feasible": (best.user_attrs.get("constraint", [1.0])[0] <= 0) if continuous else None,
+               "methods": ["idve", "idve_wo_s", "idve_wo_a"], "overrides": best.params}
     atomic_write_text(out, json.dumps(payload, indent=1) + "\n")
     print(json.dumps(payload, indent=1))
-    print(f"best parameters written to {out}; use: python -m bench.run table1 --config {out}", file=sys.stderr)
+    example = f"table2 --profile {args.profile} --tasks {args.target}" if continuous else "table1"
+    print(f"best parameters written to {out}; use: python -m bench.run {example} --config {out}", file=sys.stderr)
     return 0
 
 

@@ -171,7 +171,8 @@ def _config(tmp_path, text):
     ("bench.run", ["table1", "--config", "CFG:{not json"], "is not valid JSON"),
     ("bench.run", ["table1", "--config", "CFG:{\"alpha\": \"inf\"}"], "alpha must be"),
     ("bench.tune", ["setting9", "--n-trials", "2"], "unknown target 'setting9'"),
-    ("bench.tune", ["limited-speed-ant", "--n-trials", "2"], "not built yet"),
+    ("bench.tune", ["point-wall", "--n-trials", "2", "--profile", "huge"], "unknown profile 'huge'"),
+    ("bench.tune", ["point-wall", "--n-trials", "2", "--max-violation", "1.5"], "outside [0, 1]"),
     ("bench.tune", ["setting1", "--n-trials", "0"], "'0' is not a positive integer"),
     ("bench.tune", ["setting1", "--n-trials", "1", "--seeds", "-3"], "'-3' is not a positive integer"),
     ("bench.tune", ["setting1", "--n-trials", "1", "--expert-fraction", "0"], "'0' is outside (0, 1]"),
@@ -217,3 +218,24 @@ def test_a_tuned_config_changes_idve_only(tmp_path):
 def test_scheduler_without_dask_backend_is_refused(tmp_path, capsys):
     assert main(["table6", "--scheduler", "tcp://127.0.0.1:8786", "--results", str(tmp_path)]) == 2
     assert "only used with --backend dask" in capsys.readouterr().err
+
+
+def test_tuning_a_continuous_task_with_a_violation_constraint(tmp_path):
+    optuna = pytest.importorskip("optuna")
+    r = cli("bench.tune", "point-wall", "--n-trials", "3", "--profile", "smoke", "--results", str(tmp_path),
+            "--sampler-seed", "0")
+    assert r.returncode == 0, r.stderr
+    best = json.loads((tmp_path / "tune" / "idve-point-wall.best.json").read_text())
+    assert set(best["overrides"]) == {"lam", "alpha"} and "violation rate <= 0.1" in best["objective"]
+    study = optuna.load_study(study_name="idve-point-wall", storage=f"sqlite:///{tmp_path}/optuna.db")
+    assert len(study.trials) == 3
+    assert all("constraint" in t.user_attrs for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE)
+    # the tuned values reach IDVE's continuous runs through --config
+    r = cli("bench.run", "table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "idve,fdvl",
+            "--config", str(tmp_path / "tune" / "idve-point-wall.best.json"), "--results", str(tmp_path / "res"),
+            "--out", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    recs = {json.loads(p.read_text())["method"]: json.loads(p.read_text())
+            for p in (tmp_path / "res").glob("runs/*/point-wall/*/*/record.json")}
+    assert recs["idve"]["config"]["lam"] == pytest.approx(best["overrides"]["lam"])
+    assert recs["fdvl"]["config"]["lam"] == 0.8

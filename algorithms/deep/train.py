@@ -41,7 +41,10 @@ def default_config(method: str, **overrides):
 
 def train(method: str, config, data: OfflineData, env_fn: Callable, seeds: list[int], steps: int, eval_every: int,
           eval_episodes: int = 10, checkpoint: str | Path | None = None, device: torch.device | None = None,
-          log: Callable = lambda msg: print(msg, file=sys.stderr, flush=True), eval_max_steps: int | None = None) -> dict:
+          log: Callable = lambda msg: print(msg, file=sys.stderr, flush=True), eval_max_steps: int | None = None,
+          on_eval: Callable | None = None) -> dict:
+    """``on_eval(step, evaluation)`` is called after each evaluation; returning True stops the run
+    with status ``stopped`` (a tuner's pruner)."""
     device = device or data.device
     cls = METHODS[method][0]
     agent = cls(config, data.obs_dim, data.act_dim, seeds, device)
@@ -70,4 +73,7 @@ def train(method: str, config, data: OfflineData, env_fn: Callable, seeds: list[
             m = ev["mean"]
             log(f"[{method}] step {agent.step}/{steps}  reward {m['reward']:.1f}  cost {m['cost']:.1f}  "
                 f"violation {m['violation_rate']:.2f}  {rate:.1f} updates/s  ETA {eta:.0f}s")
+            if on_eval is not None and on_eval(agent.step, ev):
+                return {"status": "stopped", "error": f"stopped by the caller at step {agent.step}",
+                        "history": history, "agent": agent}
     return {"status": "ok", "history": history, "final": history[-1]["eval"] if history else None, "agent": agent}
