@@ -441,7 +441,8 @@ TARGETS: dict[str, Target] = {t.name: t for t in [
            report, _report_runs),
     Target("gridworld", "one layout (--layout FILE.json): all metrics of the chosen methods as JSON", "~2 s",
            gridworld, _gridworld_runs),
-    Target("all", "every target above but gridworld, in dependency order, then paper/README.md", "~2 min", all_targets),
+    Target("all", "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
+           "targets take hours and run on their own)", "~2-3 min", all_targets),
 ]}
 
 
@@ -493,6 +494,7 @@ def load_config_file(path: str) -> dict:
 
 def build_parser() -> argparse.ArgumentParser:
     lines = "\n".join(f"  {t.name:<10} {t.help} [{t.expected}]" for t in TARGETS.values())
+    lines += "\n  status     `status TARGET [--json]`: total / done / missing / failed / corrupt runs of a target [~1 s]"
     p = cli.OneLineParser(
         prog="python -m bench.run", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Regenerate the paper's tables and figures beside its numbers.",
