@@ -8,14 +8,22 @@ import math
 import sys
 
 
-def positive_int(text: str) -> int:
+def _int_at_least(text: str, low: int, what: str) -> int:
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a {what} integer") from None
+    if v < low:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a {what} integer")
     return v
+
+
+def positive_int(text: str) -> int:
+    return _int_at_least(text, 1, "positive")
+
+
+def nonneg_int(text: str) -> int:
+    return _int_at_least(text, 0, "non-negative")
 
 
 def fraction(text: str) -> float:

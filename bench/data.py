@@ -16,13 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+from bench import cli
 from envs import MUJOCO_TASKS, mujoco_task
-
-
-class OneLineParser(argparse.ArgumentParser):
-    def error(self, message):
-        print(f"error: {message}", file=sys.stderr)
-        sys.exit(2)
 
 
 def _tasks(name: str) -> list[str]:
@@ -149,48 +144,28 @@ def cmd_eval_expert(args) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
-    return v
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a non-negative integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a non-negative integer")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
     names = ", ".join(MUJOCO_TASKS)
-    p = OneLineParser(prog="python -m bench.data", description="MuJoCo offline datasets (paper Table 5).")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    p = cli.OneLineParser(prog="python -m bench.data", description="MuJoCo offline datasets (paper Table 5).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=cli.OneLineParser)
 
     def common(q, all_ok=True):
         q.add_argument("--task", required=True, help=f"one of {names}" + (" or all" if all_ok else ""))
         q.add_argument("--data-dir", default=None, help="data folder (default $IDVE_DATA or .cache/mujoco-data)")
-        q.add_argument("--episode-steps", dest="episode_steps", type=_positive_int, default=None,
+        q.add_argument("--episode-steps", dest="episode_steps", type=cli.positive_int, default=None,
                        help="shorter episodes than the task's own (tiny test budgets only)")
 
     m = sub.add_parser("make", help="generate datasets (skips present, checked files)")
     common(m)
     m.add_argument("--kind", default="all", help="expert, suboptimal or all")
     m.add_argument("--force", action="store_true", help="regenerate even when present")
-    m.add_argument("--suboptimal-steps", dest="suboptimal_steps", type=_positive_int, default=None,
+    m.add_argument("--suboptimal-steps", dest="suboptimal_steps", type=cli.positive_int, default=None,
                    help="SAC steps of the sub-optimal buffer (default 100000)")
-    m.add_argument("--random-steps", dest="random_steps", type=_nonneg_int, default=None,
+    m.add_argument("--random-steps", dest="random_steps", type=cli.nonneg_int, default=None,
                    help="random-action steps at its start (default 5000)")
-    m.add_argument("--expert-trajectories", dest="expert_trajectories", type=_positive_int, default=None,
+    m.add_argument("--expert-trajectories", dest="expert_trajectories", type=cli.positive_int, default=None,
                    help="kept expert trajectories (default 100)")
-    m.add_argument("--max-expert-attempts", dest="max_expert_attempts", type=_positive_int, default=None)
+    m.add_argument("--max-expert-attempts", dest="max_expert_attempts", type=cli.positive_int, default=None)
     m.set_defaults(fn=cmd_make)
 
     i = sub.add_parser("info", help="per task and kind: transitions, episodes, violations, return / cost, checksum")
@@ -201,15 +176,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train-expert", help="train (or resume) the SAC-Lagrangian expert of one task")
     common(t, all_ok=False)
-    t.add_argument("--steps", type=_positive_int, default=None, help="total env steps (default 300000)")
-    t.add_argument("--seed", type=_nonneg_int, default=None, help="default 1")
+    t.add_argument("--steps", type=cli.positive_int, default=None, help="total env steps (default 300000)")
+    t.add_argument("--seed", type=cli.nonneg_int, default=None, help="default 1")
     t.add_argument("--out", default=None, help="checkpoint folder (default experts/TASK)")
-    t.add_argument("--checkpoint-every", dest="checkpoint_every", type=_positive_int, default=10_000)
+    t.add_argument("--checkpoint-every", dest="checkpoint_every", type=cli.positive_int, default=10_000)
     t.set_defaults(fn=cmd_train_expert)
 
     e = sub.add_parser("eval-expert", help="return / cost of the shipped expert (mean action, 10 episodes)")
     common(e)
-    e.add_argument("--episodes", type=_positive_int, default=10)
+    e.add_argument("--episodes", type=cli.positive_int, default=10)
     e.add_argument("--json", action="store_true")
     e.add_argument("--record", action="store_true", help="append the result to experts/TASK/evals.jsonl")
     e.set_defaults(fn=cmd_eval_expert)
