@@ -317,10 +317,7 @@ def make_expert(task: str, config: DataConfig = DataConfig(), actor_path: Path |
 
     limit_threads(1)
     t = mujoco_task(task)
-    actor_path = Path(actor_path or experts_dir() / t.name / "actor.pt")
-    if not actor_path.exists():
-        raise DataError(f"no expert policy at {actor_path}; train one with: python -m bench.data train-expert "
-                        f"--task {t.name}")
+    actor_path = expert_actor_path(t.name, actor_path)
     actor = load_actor(actor_path)
     env = make_env(t.name, config.episode_steps, **dict(config.task_kwargs))
     thr = violation_threshold(task_parameters(env))
@@ -384,6 +381,15 @@ def make_dataset(task: str, kind: str, root: Path | None = None, config: DataCon
 
 
 # ---------------------------------------------------------------- experts
+def expert_actor_path(task: str, actor_path: Path | None = None) -> Path:
+    """The expert policy file of ``task`` (default ``experts/<task>/actor.pt``); a one-line
+    ``DataError`` naming the training command when it does not exist."""
+    path = Path(actor_path or experts_dir() / task / "actor.pt")
+    if not path.exists():
+        raise DataError(f"no expert policy at {path}; train one with: python -m bench.data train-expert --task {task}")
+    return path
+
+
 def expert_command(task: str, steps: int, seed: int) -> str:
     return f"OMP_NUM_THREADS=1 python -m bench.data train-expert --task {task} --steps {steps} --seed {seed}"
 
@@ -437,10 +443,7 @@ def evaluate_expert(task: str, episodes: int = 10, actor_path: Path | None = Non
 
     limit_threads(1)
     t = mujoco_task(task)
-    actor_path = Path(actor_path or experts_dir() / t.name / "actor.pt")
-    if not actor_path.exists():
-        raise DataError(f"no expert policy at {actor_path}; train one with: python -m bench.data train-expert "
-                        f"--task {t.name}")
+    actor_path = expert_actor_path(t.name, actor_path)
     kw = {"max_episode_steps": episode_steps} if episode_steps else {}
     eps = evaluate(load_actor(actor_path), t.env_id, episodes=episodes, env_kwargs=kw)
     ret = np.array([e["return"] for e in eps])

@@ -95,43 +95,35 @@ class _ConstrainedMixin:
         return obs, info
 
 
-class BlockedHalfCheetahEnv(_ConstrainedMixin, HalfCheetahEnv):
+class _WallMixin(_ConstrainedMixin):
+    """Blocked tasks: pay |v_x|, unsafe behind ``x < wall_x``; the observation includes x, so the
+    cost is a function of the observation."""
+
+    abs_forward_reward = True
+
+    def __init__(self, wall_x: float = WALL_X, **kwargs):
+        self.wall_x = _check_finite("wall_x", wall_x)
+        kwargs.setdefault("exclude_current_positions_from_observation", False)
+        super().__init__(**kwargs)
+        utils.EzPickle.__init__(self, wall_x=wall_x, **kwargs)
+        self._reset_episode_cost()
+
+    def state_cost(self) -> float:
+        """c(s) = 1{x < wall_x}."""
+        return float(self.data.qpos[0] < self.wall_x)
+
+
+class BlockedHalfCheetahEnv(_WallMixin, HalfCheetahEnv):
     """HalfCheetah-v5 paying |v_x|, with an unsafe region ``x < wall_x`` behind a wall.
 
     The observation includes x (18 dims: ``exclude_current_positions_from_observation=False``), so
     the cost is a function of the observation.
     """
 
-    abs_forward_reward = True
 
-    def __init__(self, wall_x: float = WALL_X, **kwargs):
-        self.wall_x = _check_finite("wall_x", wall_x)
-        kwargs.setdefault("exclude_current_positions_from_observation", False)
-        super().__init__(**kwargs)
-        utils.EzPickle.__init__(self, wall_x=wall_x, **kwargs)
-        self._reset_episode_cost()
-
-    def state_cost(self) -> float:
-        """c(s) = 1{x < wall_x}."""
-        return float(self.data.qpos[0] < self.wall_x)
-
-
-class BlockedWalkerEnv(_ConstrainedMixin, Walker2dEnv):
+class BlockedWalkerEnv(_WallMixin, Walker2dEnv):
     """Walker2d-v5 paying |v_x| + 1 (healthy) - 1e-3 sum(a^2), unsafe for ``x < wall_x``; 18-dim
     observation including x."""
-
-    abs_forward_reward = True
-
-    def __init__(self, wall_x: float = WALL_X, **kwargs):
-        self.wall_x = _check_finite("wall_x", wall_x)
-        kwargs.setdefault("exclude_current_positions_from_observation", False)
-        super().__init__(**kwargs)
-        utils.EzPickle.__init__(self, wall_x=wall_x, **kwargs)
-        self._reset_episode_cost()
-
-    def state_cost(self) -> float:
-        """c(s) = 1{x < wall_x}."""
-        return float(self.data.qpos[0] < self.wall_x)
 
 
 class LimitedSpeedAntEnv(_ConstrainedMixin, AntEnv):
