@@ -68,14 +68,18 @@ class ExpertSpec:
     steps: int = 300_000
     seed: int = 1
     cost_limit: float = 0.0     # per-episode budget d of the Lagrangian
+    hidden: tuple = (256, 256)  # SAC actor and critic widths
 
 
+# The first expert (Blocked Half-Cheetah) uses 2x256 networks. The other three use 2x128 networks and 150k steps:
+# one update then costs ~1/4 of the FLOPs (66 against 30 updates/s on one core here), so each expert fits in
+# about 45 minutes of one core (paper/DEVIATIONS.md row 26).
 EXPERTS: dict[str, ExpertSpec] = {
     "blocked-halfcheetah": ExpertSpec(cost_limit=0.0),
-    "blocked-walker": ExpertSpec(cost_limit=0.0),
-    "limited-speed-ant": ExpertSpec(cost_limit=0.0),
+    "blocked-walker": ExpertSpec(cost_limit=0.0, steps=150_000, hidden=(128, 128)),
+    "limited-speed-ant": ExpertSpec(cost_limit=0.0, steps=150_000, hidden=(128, 128)),
     # budget 100 per 1000 steps; trained to 80 to leave a margin for the kept trajectories
-    "limit-arm-halfcheetah": ExpertSpec(cost_limit=80.0),
+    "limit-arm-halfcheetah": ExpertSpec(cost_limit=80.0, steps=150_000, hidden=(128, 128)),
 }
 
 
@@ -409,7 +413,7 @@ def train_expert(task: str, steps: int | None = None, seed: int | None = None, o
     spec = EXPERTS[t.name]
     spec = replace(spec, steps=steps or spec.steps, seed=spec.seed if seed is None else seed)
     out = Path(out or experts_dir() / t.name)
-    cfg = SACConfig(lagrangian=True, cost_limit=spec.cost_limit)
+    cfg = SACConfig(lagrangian=True, cost_limit=spec.cost_limit, hidden=tuple(spec.hidden))
     kw = {"max_episode_steps": episode_steps} if episode_steps else {}
     tr = Trainer(t.env_id, cfg, seed=spec.seed, env_kwargs=kw, checkpoint_dir=out, save_buffer=True)
     resumed = tr.resume()
