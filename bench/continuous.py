@@ -25,7 +25,9 @@ MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-walker", "limited-speed-ant", "l
 TOY_TASKS = ("point-wall",)
 TASKS = MUJOCO_TASKS + TOY_TASKS
 CONT_METHODS = ("idve", "idve_wo_s", "idve_wo_a", "fdvl", "iqlearn")
-CODE_FILES = ("algorithms/deep/*.py", "envs/point.py", "envs/mujoco_tasks.py", "envs/mujoco_data.py", "envs/seeding.py")
+# The MuJoCo data enter a run's key by their content checksums (data_identity), not by the source of the data
+# module: regenerated data redo the runs, an edit of the data module that leaves the data as they are does not.
+CODE_FILES = ("algorithms/deep/*.py", "envs/point.py", "envs/mujoco_tasks.py", "envs/seeding.py")
 TASK_WALL = {"blocked-halfcheetah": -3.0, "blocked-walker": -3.0, "point-wall": -0.5}   # x of the wall (fig7)
 
 
@@ -80,6 +82,16 @@ def task_data(task: str, seed: int = 0):
     return load_dataset(task, "expert").arrays, load_dataset(task, "suboptimal").arrays
 
 
+def data_identity(task: str) -> dict:
+    """What identifies a task's data in run keys: the stored content checksums of the MuJoCo files (None
+    while a file is missing); the toy's data are made by envs/point.py, which is in CODE_FILES."""
+    if task not in MUJOCO_TASKS:
+        return {}
+    from envs.mujoco_data import KINDS, stored_checksum
+
+    return {kind: stored_checksum(task, kind) for kind in KINDS}
+
+
 def env_factory(task: str, eval_max_steps: int | None = None):
     if task == "point-wall":
         from envs.point import PointWallEnv
@@ -113,7 +125,8 @@ class ContinuousRun:
     def key(self) -> dict:
         prof = get_profile(self.profile)
         return {"method": self.method, "task": self.task, "profile": prof.__dict__ | {"overrides": list(prof.overrides)},
-                "seeds": self.seeds(), "config": self.config().to_dict(), "code": code_version(CODE_FILES)}
+                "seeds": self.seeds(), "config": self.config().to_dict(), "code": code_version(CODE_FILES),
+                "data": data_identity(self.task)}
 
     def folder(self) -> Path:
         s = self.seeds()
@@ -157,13 +170,14 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
     prof = get_profile(run.profile)
     cfg = run.config()
     record = {"method": run.method, "task": run.task, "profile": run.profile, "seeds": run.seeds(),
-              "config": cfg.to_dict(), "key_hash": config_hash(run.key()), "git_commit": git_commit(),
-              "versions": versions()}
+              "config": cfg.to_dict(), "git_commit": git_commit(), "versions": versions()}
     t0 = time.perf_counter()
     try:
+        expert, sub = task_data(run.task)   # first: data made on demand enter the key by their checksums
+        record["key_hash"] = config_hash(run.key())
+        record["data"] = data_identity(run.task)
         if run.force and run.checkpoint().exists():
             run.checkpoint().unlink()
-        expert, sub = task_data(run.task)
         device = pick_device()
         data = OfflineData(expert, sub, device)
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
@@ -180,6 +194,7 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
         del out
         torch.cuda.empty_cache() if torch.cuda.is_available() else None
     except Exception as exc:
+        record.setdefault("key_hash", config_hash(run.key()))
         record.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()})
     record["wall_s"] = time.perf_counter() - t0
     return record

@@ -209,6 +209,17 @@ def read_dataset(path: Path, task: str, kind: str) -> Dataset:
     return Dataset(arrays, meta)
 
 
+def stored_checksum(task: str, kind: str, root: Path | None = None) -> str | None:
+    """The content checksum recorded in the metadata of ``task``'s ``kind`` file (None when there is no
+    readable file); reads the metadata member only, so it is cheap enough for run keys."""
+    path = data_path(task, kind, root)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return json.loads(str(z["metadata"])).get("checksum")
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, json.JSONDecodeError):
+        return None
+
+
 def load_dataset(task: str, kind: str, root: Path | None = None, generate: bool = True,
                  config: DataConfig = DataConfig()) -> Dataset:
     """The checked dataset of ``task`` and ``kind``; generated first when missing (and ``generate``)."""

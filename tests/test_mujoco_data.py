@@ -243,3 +243,23 @@ def test_generation_is_reproducible(made, tmp_path):
     c = md.make_dataset(TASK, "suboptimal", root=tmp_path / "c",
                         config=md.DataConfig(**{**TINY_CFG.__dict__, "suboptimal_seed": 2}))
     assert c["checksum"] != a["checksum"]
+
+
+def test_run_keys_follow_the_data_checksums(made, tmp_path):
+    """A continuous run is keyed by its data's checksums: other data, another run folder; none while missing."""
+    from bench.continuous import ContinuousRun, data_identity
+
+    run = ContinuousRun("idve", TASK, "smoke", results=str(tmp_path))
+    ident = data_identity(TASK)
+    assert set(ident) == {"expert", "suboptimal"} and all(isinstance(v, str) and len(v) == 64 for v in ident.values())
+    assert ident["expert"] == md.read_dataset(md.data_path(TASK, "expert"), TASK, "expert").metadata["checksum"]
+    before = run.folder()
+    sub = md.read_dataset(md.data_path(TASK, "suboptimal"), TASK, "suboptimal")
+    other = tmp_path / "other"
+    arrays = dict(sub.arrays, rewards=sub.arrays["rewards"] + 1.0)
+    md.save_dataset(md.data_path(TASK, "suboptimal", other), arrays, sub.metadata)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("IDVE_DATA", str(other))
+        assert data_identity(TASK)["suboptimal"] not in (None, ident["suboptimal"])
+        assert data_identity(TASK)["expert"] is None
+        assert run.folder() != before
