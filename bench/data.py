@@ -48,12 +48,12 @@ def _config(args):
 
 
 def info_rows(tasks, kinds, root=None) -> list[dict]:
-    from envs.mujoco_data import DataError, data_path, dataset_stats, read_dataset
+    from envs.mujoco_data import DataError, dataset_path, dataset_stats, read_dataset
 
     rows = []
     for task in tasks:
         for kind in kinds:
-            path = data_path(task, kind, root)
+            path = dataset_path(task, kind, root)
             row = {"task": task, "kind": kind, "path": str(path)}
             if not path.exists():
                 row.update(present=False, checksum_ok=None)
@@ -69,7 +69,7 @@ def info_rows(tasks, kinds, root=None) -> list[dict]:
 
 
 def cmd_make(args) -> int:
-    from envs.mujoco_data import data_path, make_dataset, read_dataset, DataError
+    from envs.mujoco_data import DataError, data_path, dataset_path, make_dataset, read_dataset
 
     cfg = _config(args)
     root = Path(args.data_dir) if args.data_dir else None
@@ -77,11 +77,12 @@ def cmd_make(args) -> int:
     failed = []
     for i, (task, kind) in enumerate(jobs, 1):
         path = data_path(task, kind, root)
-        if path.exists() and not args.force:
+        found = dataset_path(task, kind, root)
+        if found.exists() and not args.force:
             try:
-                read_dataset(path, task, kind)
-                print(f"[make {i}/{len(jobs)}] {task}/{kind}: present and checked, skipped (--force remakes it)",
-                      file=sys.stderr)
+                read_dataset(found, task, kind)
+                print(f"[make {i}/{len(jobs)}] {task}/{kind}: {found} present and checked, skipped "
+                      "(--force remakes it)", file=sys.stderr)
                 continue
             except DataError as exc:
                 print(f"[make {i}/{len(jobs)}] {exc}; remaking", file=sys.stderr)
@@ -116,6 +117,30 @@ def cmd_info(args) -> int:
                       f"({r['episodes_with_violation']} violating)  return {r['return_mean']:.1f} ± {r['return_std']:.1f}"
                       f"  cost {r['cost_mean']:.2f} ± {r['cost_std']:.2f}")
     return 1 if any(r["present"] and not r["checksum_ok"] for r in rows) else 0
+
+
+def cmd_ship(args) -> int:
+    """Copy checked made files into the shipped folder (datasets/mujoco), to be committed."""
+    import shutil
+
+    from envs.mujoco_data import data_path, read_dataset, shipped_dir
+
+    root = Path(args.data_dir) if args.data_dir else None
+    for task in _tasks(args.task):
+        for kind in _kinds(args.kind):
+            src = data_path(task, kind, root)
+            if not src.exists():
+                print(f"error: {src} does not exist; make it first: python -m bench.data make --task {task} "
+                      f"--kind {kind}", file=sys.stderr)
+                return 2
+            read_dataset(src, task, kind)
+            dst = data_path(task, kind, shipped_dir())
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            tmp = dst.with_name(f".{dst.name}.tmp")
+            shutil.copyfile(src, tmp)
+            tmp.replace(dst)
+            print(f"[ship] {task}/{kind}: {src} -> {dst} ({dst.stat().st_size / 1e6:.1f} MB)", file=sys.stderr)
+    return 0
 
 
 def cmd_train_expert(args) -> int:
@@ -173,6 +198,11 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--kind", default="all", help="expert, suboptimal or all")
     i.add_argument("--json", action="store_true")
     i.set_defaults(fn=cmd_info)
+
+    s = sub.add_parser("ship", help="copy made, checked files into datasets/mujoco (committed with the repository)")
+    common(s)
+    s.add_argument("--kind", default="suboptimal", help="expert, suboptimal or all (default suboptimal)")
+    s.set_defaults(fn=cmd_ship)
 
     t = sub.add_parser("train-expert", help="train (or resume) the SAC-Lagrangian expert of one task")
     common(t, all_ok=False)

@@ -87,6 +87,12 @@ def data_dir() -> Path:
     return Path(os.environ.get("IDVE_DATA", ROOT / ".cache" / "mujoco-data"))
 
 
+def shipped_dir() -> Path:
+    """Datasets committed with the repository (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``): the sub-optimal
+    buffers, which take ~55 minutes of SAC per task on 2 CPU cores, so a fresh clone need not remake them."""
+    return Path(os.environ.get("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco"))
+
+
 def experts_dir() -> Path:
     return Path(os.environ.get("IDVE_EXPERTS", ROOT / "experts"))
 
@@ -95,6 +101,17 @@ def data_path(task: str, kind: str, root: Path | None = None) -> Path:
     if kind not in KINDS:
         raise ValueError(f"unknown kind {kind!r}; choose from {', '.join(KINDS)}")
     return (root or data_dir()) / mujoco_task(task).name / f"{kind}.npz"
+
+
+def dataset_path(task: str, kind: str, root: Path | None = None) -> Path:
+    """The file that is read for ``task`` and ``kind``: with ``root``, the file there; otherwise the cache
+    (``data_dir()``, where ``make`` writes) when it has one, else the shipped file when there is one, else the
+    cache path (to be made)."""
+    made = data_path(task, kind, root)
+    if root is not None or made.exists():
+        return made
+    shipped = data_path(task, kind, shipped_dir())
+    return shipped if shipped.exists() else made
 
 
 def regenerate_hint(task: str, kind: str) -> str:
@@ -150,7 +167,7 @@ def save_dataset(path: Path, arrays: dict, metadata: dict) -> dict:
     meta["checksum"] = content_checksum(arrays)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez(tmp, metadata=np.array(json.dumps(meta, sort_keys=True, default=str)),
+    np.savez_compressed(tmp, metadata=np.array(json.dumps(meta, sort_keys=True, default=str)),
              **{k: arrays[k] for k in ARRAY_KEYS})
     os.replace(tmp, path)
     return meta
@@ -212,7 +229,7 @@ def read_dataset(path: Path, task: str, kind: str) -> Dataset:
 def stored_checksum(task: str, kind: str, root: Path | None = None) -> str | None:
     """The content checksum recorded in the metadata of ``task``'s ``kind`` file (None when there is no
     readable file); reads the metadata member only, so it is cheap enough for run keys."""
-    path = data_path(task, kind, root)
+    path = dataset_path(task, kind, root)
     try:
         with np.load(path, allow_pickle=False) as z:
             return json.loads(str(z["metadata"])).get("checksum")
@@ -223,7 +240,7 @@ def stored_checksum(task: str, kind: str, root: Path | None = None) -> str | Non
 def load_dataset(task: str, kind: str, root: Path | None = None, generate: bool = True,
                  config: DataConfig = DataConfig()) -> Dataset:
     """The checked dataset of ``task`` and ``kind``; generated first when missing (and ``generate``)."""
-    path = data_path(task, kind, root)
+    path = dataset_path(task, kind, root)
     if not path.exists():
         if not generate:
             raise DataError(f"{path} does not exist; generate it with: {regenerate_hint(task, kind)}")

@@ -227,9 +227,11 @@ def test_make_goes_on_past_a_task_without_expert(made, tmp_path, capsys):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", list(md.MUJOCO_TASKS))
-def test_full_size_data_hold_what_the_paper_needs(task):
-    """The real datasets (made on demand: ~50 min of SAC per task): the sub-optimal buffer violates the
-    constraint, the expert data do not, and Table 5's sizes hold."""
+def test_full_size_data_hold_what_the_paper_needs(task, monkeypatch):
+    """The real datasets (shipped sub-optimal buffers, expert data made on demand from the shipped expert in
+    about a minute): the sub-optimal buffer violates the constraint, the expert data do not, and Table 5's
+    sizes hold."""
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(md.ROOT / "datasets" / "mujoco"))
     sub = md.dataset_stats(md.load_dataset(task, "suboptimal"))
     exp = md.dataset_stats(md.load_dataset(task, "expert"))
     assert sub["transitions"] == 100_000 and sub["episodes_with_violation"] > 0
@@ -263,3 +265,25 @@ def test_run_keys_follow_the_data_checksums(made, tmp_path):
         assert data_identity(TASK)["suboptimal"] not in (None, ident["suboptimal"])
         assert data_identity(TASK)["expert"] is None
         assert run.folder() != before
+
+
+def test_shipped_data_are_found_and_the_cache_takes_precedence(made, tmp_path, monkeypatch, capsys):
+    data, _ = made
+    shipped, cache = tmp_path / "shipped", tmp_path / "cache"
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(shipped))
+    assert data_main(["ship", "--task", TASK, "--data-dir", str(data)]) == 0      # suboptimal by default
+    assert md.data_path(TASK, "suboptimal", shipped).exists() and not md.data_path(TASK, "expert", shipped).exists()
+    monkeypatch.setenv("IDVE_DATA", str(cache))
+    assert md.dataset_path(TASK, "suboptimal") == md.data_path(TASK, "suboptimal", shipped)
+    shipped_ds = md.load_dataset(TASK, "suboptimal", generate=False)
+    made_ds = md.read_dataset(md.data_path(TASK, "suboptimal", data), TASK, "suboptimal")
+    assert shipped_ds.metadata["checksum"] == made_ds.metadata["checksum"]
+    capsys.readouterr()
+    assert data_main(["make", "--task", TASK, "--kind", "suboptimal", *TINY]) == 0   # found shipped: skipped
+    assert "present and checked, skipped" in capsys.readouterr().err and not md.data_path(TASK, "suboptimal").exists()
+    arrays = dict(made_ds.arrays, rewards=made_ds.arrays["rewards"] * 2)
+    md.save_dataset(md.data_path(TASK, "suboptimal"), arrays, made_ds.metadata)   # a made file shadows the shipped one
+    assert md.dataset_path(TASK, "suboptimal") == md.data_path(TASK, "suboptimal")
+    assert md.load_dataset(TASK, "suboptimal").metadata["checksum"] != made_ds.metadata["checksum"]
+    assert data_main(["ship", "--task", TASK, "--kind", "expert", "--data-dir", str(cache)]) == 2
+    assert "does not exist; make it first" in capsys.readouterr().err
