@@ -121,9 +121,7 @@ def cmd_info(args) -> int:
 
 def cmd_ship(args) -> int:
     """Copy checked made files into the shipped folder (datasets/mujoco), to be committed."""
-    import shutil
-
-    from envs.mujoco_data import data_path, read_dataset, shipped_dir
+    from envs.mujoco_data import data_path, read_dataset, save_dataset, shipped_dir
 
     root = Path(args.data_dir) if args.data_dir else None
     for task in _tasks(args.task):
@@ -133,12 +131,9 @@ def cmd_ship(args) -> int:
                 print(f"error: {src} does not exist; make it first: python -m bench.data make --task {task} "
                       f"--kind {kind}", file=sys.stderr)
                 return 2
-            read_dataset(src, task, kind)
+            ds = read_dataset(src, task, kind)
             dst = data_path(task, kind, shipped_dir())
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            tmp = dst.with_name(f".{dst.name}.tmp")
-            shutil.copyfile(src, tmp)
-            tmp.replace(dst)
+            save_dataset(dst, ds.arrays, ds.metadata)   # rewritten compressed; same content, same checksum
             print(f"[ship] {task}/{kind}: {src} -> {dst} ({dst.stat().st_size / 1e6:.1f} MB)", file=sys.stderr)
     return 0
 
