@@ -1,7 +1,8 @@
 """Continuous experiments (Table 2, Figures 6 and 7): one run = (method, task, profile), its seeds
 stacked in one process. A run's record and checkpoint live under
-``results/runs/<method>/<task>/seeds<first>-<last>/<hash>/``; an interrupted run resumes from its
-checkpoint.
+``results/continuous/<method>/<task>/seeds<first>-<last>/<hash>/``; an interrupted run resumes from its
+checkpoint. The records (``record.json``) are committed with the repository, so a table finished across
+sessions is assembled from them; checkpoints are not (``.gitignore``), except those a figure reads.
 
 Tasks: the four MuJoCo tasks (data from ``envs.mujoco_data``; see ``python -m bench.data``) and
 ``point-wall``, a 1-D toy with a wall (``envs.point``) whose data are made in-process, for
@@ -130,7 +131,7 @@ class ContinuousRun:
 
     def folder(self) -> Path:
         s = self.seeds()
-        return Path(self.results) / "runs" / self.method / self.task / f"seeds{s[0]}-{s[-1]}" / config_hash(self.key())
+        return Path(self.results) / "continuous" / self.method / self.task / f"seeds{s[0]}-{s[-1]}" / config_hash(self.key())
 
     def path(self) -> Path:
         return self.folder() / "record.json"

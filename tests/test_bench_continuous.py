@@ -31,7 +31,7 @@ def test_table2_long_format_beside_the_paper(smoke):
 
 def test_records_carry_curves_and_rerun_skips(smoke, capsys):
     base, args = smoke
-    recs = list((base / "res").glob("runs/*/point-wall/seeds1-1/*/record.json"))
+    recs = list((base / "res").glob("continuous/*/point-wall/seeds1-1/*/record.json"))
     assert len(recs) == 5
     rec = json.loads(recs[0].read_text())
     assert rec["status"] == "ok" and [h["step"] for h in rec["history"]] == [20, 40]
