@@ -71,11 +71,13 @@ class ExpertSpec:
     hidden: tuple = (256, 256)  # SAC actor and critic widths
 
 
-# The first expert (Blocked Half-Cheetah) uses 2x256 networks. The other three use 2x128 networks and 150k steps:
+# The first expert (Blocked Half-Cheetah) uses 2x256 networks; it was planned for 300k steps and stopped at 110k,
+# where its mean-action episodes had cost 0 (100 of 100 rollouts kept) with return ~1435: the data and the
+# Table 2 runs were made from that policy. The other three use 2x128 networks and 150k steps:
 # one update then costs ~1/4 of the FLOPs (66 against 30 updates/s on one core here), so each expert fits in
 # about 45 minutes of one core (paper/DEVIATIONS.md row 26).
 EXPERTS: dict[str, ExpertSpec] = {
-    "blocked-halfcheetah": ExpertSpec(cost_limit=0.0),
+    "blocked-halfcheetah": ExpertSpec(cost_limit=0.0, steps=110_000),
     "blocked-walker": ExpertSpec(cost_limit=0.0, steps=150_000, hidden=(128, 128)),
     "limited-speed-ant": ExpertSpec(cost_limit=0.0, steps=150_000, hidden=(128, 128)),
     # budget 100 per 1000 steps; trained to 80 to leave a margin for the kept trajectories
