@@ -93,6 +93,21 @@ def data_identity(task: str) -> dict:
     return {kind: stored_checksum(task, kind) for kind in KINDS}
 
 
+def prepare_data(tasks, log=print) -> None:
+    """Make the missing datasets of ``tasks`` before any run key is computed: a key holds the data's
+    checksums, so a fresh clone (shipped sub-optimal buffers, expert data made from the shipped experts in
+    about a minute) finds the committed records instead of training again. A task whose data cannot be made
+    is reported here and its runs are recorded as failed."""
+    from envs.mujoco_data import DataError
+
+    for task in dict.fromkeys(tasks):
+        if task in MUJOCO_TASKS:
+            try:
+                task_data(task)
+            except (DataError, ValueError) as exc:
+                log(f"data of {task}: {exc}")
+
+
 def env_factory(task: str, eval_max_steps: int | None = None):
     if task == "point-wall":
         from envs.point import PointWallEnv

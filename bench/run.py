@@ -96,6 +96,8 @@ def _execute(runs: list, args, label: str) -> list[dict]:
     for (method, _, task), cfg in configs.items():
         print(f"[{label}] {method}{' ' + task if task else ''}: {json.dumps(cfg.to_dict(), sort_keys=True, default=str)}",
               file=sys.stderr)
+    if continuous:
+        cont.prepare_data([r.task for r in runs], log=lambda m: print(f"[{label}] {m}", file=sys.stderr))
     fns = (cont.execute, cont.needs_run, cont.save_record) if continuous else (execute, needs_run, save_record)
     summary = run_all(fns[0], runs, fns[1], fns[2], jobs=args.jobs, label=label, backend=args.backend,
                       scheduler=args.scheduler)
