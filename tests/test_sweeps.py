@@ -236,6 +236,6 @@ def test_tuning_a_continuous_task_with_a_violation_constraint(tmp_path):
             "--out", str(tmp_path / "o"))
     assert r.returncode == 0, r.stderr
     recs = {json.loads(p.read_text())["method"]: json.loads(p.read_text())
-            for p in (tmp_path / "res").glob("runs/*/point-wall/*/*/record.json")}
+            for p in (tmp_path / "res").glob("continuous/*/point-wall/*/*/record.json")}
     assert recs["idve"]["config"]["lam"] == pytest.approx(best["overrides"]["lam"])
     assert recs["fdvl"]["config"]["lam"] == 0.8
