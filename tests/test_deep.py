@@ -31,6 +31,9 @@ def test_dual_value_loss_by_hand():
     # x = Q - V = [1, -3]; f* = [1 + 1/4, -1]; lam 0.5
     assert dual_value_loss(T([[1, -3]]), T([[0, 0]]), 0.5).item() == pytest.approx((0.625 - 0.5) / 2)
     assert dual_value_loss(T([[1, -3]]), T([[0, 0]]), 0.5, mask=T([[1, 0]])).item() == pytest.approx(0.625 / 2)
+    # a flagged move leaves both terms: with V = 1 there, the (1 - lam) V term does not count either
+    assert dual_value_loss(T([[1, -3]]), T([[0, 1]]), 0.5, mask=T([[1, 0]])).item() == pytest.approx(0.625 / 2)
+    assert dual_value_loss(T([[1, -3]]), T([[0, 1]]), 0.5).item() == pytest.approx((0.625 + 0.5 * -1 + 0.5) / 2)
     # the initial-state term: V = 2 everywhere, Q = 2: f*(0) = 0, (1 - lam) V = 1
     assert dual_value_loss(T([[2.0]]), T([[2.0]]), 0.5).item() == pytest.approx(1.0)
 

@@ -49,13 +49,17 @@ def q_td_loss(q: torch.Tensor, reward: torch.Tensor, terminal: torch.Tensor, v_n
 
 
 def dual_value_loss(q_target: torch.Tensor, v: torch.Tensor, lam: float, mask: torch.Tensor | None = None) -> torch.Tensor:
-    """Eq 13 (practical form): lam E_{d^O}[1{delta^c <= 0} f*(Q(s, a) - V(s))] + (1 - lam) E_{d^O}[V(s)],
-    with Q from the target network (no gradient) and the initial-state term over dataset states."""
+    """Eq 13 (practical form): E_{d^O}[1{delta^c <= 0} (lam f*(Q(s, a) - V(s)) + (1 - lam) V(s))],
+    with Q from the target network (no gradient) and the initial-state term over dataset states.
+
+    The mask drops a flagged move from both terms, i.e. from the data: were it kept in the (1 - lam) V term
+    alone, nothing would hold V up in states whose moves are all flagged, V would fall without bound there,
+    and Q^r would follow it through the TD target (DEVIATIONS row 27)."""
     x = q_target.detach() - v
-    term = chi2_f_star_t(x)
+    term = lam * chi2_f_star_t(x) + (1.0 - lam) * v
     if mask is not None:
         term = term * mask
-    return (lam * term + (1.0 - lam) * v).mean(-1).sum()
+    return term.mean(-1).sum()
 
 
 def weighted_log_likelihood_loss(log_prob: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:

@@ -37,6 +37,7 @@ class IDVEConfig(FDVLConfig):
     cost_lr: float = 3e-4
     vc_expectile: float = 0.9          # V^c(s') ~ max gamma Q^c(s, a): an upper expectile
     actor_weight: str = "chi2"         # "chi2": 1{dc<=0} w*(dr) (line 9); "exp": 1{dc<=0} exp(T dr)
+    cost_anchor: float = 1.0           # weight of E_{d^E}[Q^c(s, a)^2]: expert moves cost 0 (DEVIATIONS row 28)
 
 
 ENV_OVERRIDES = {"blocked-walker": {"lam": 0.7}}
@@ -155,6 +156,9 @@ class IDVE(FDVL):
             vc_e, vc_v = self.vc(obs_e), self.vc(obs_v)
         qc_loss = behavioural_gap_loss(dr_e, self.qc(obs_e, act_e) - vc_e, dr_v, self.qc(obs_v, act_v) - vc_v,
                                        cfg.alpha, cfg.sparsity, cfg.use_violation_buffer and len(self.buffer) > 0)
+        if cfg.cost_anchor:
+            # without it Q^c and V^c can rise together (a shift b of Q^c moves delta^c by (1 - gamma) b) without bound
+            qc_loss = qc_loss + cfg.cost_anchor * self.qc(obs_e, act_e).pow(2).mean(-1).sum()
         qc_loss = qc_loss + cfg.l1 * l1_penalty(self.qc)
         self.qc_opt.zero_grad(set_to_none=True)
         qc_loss.backward()
