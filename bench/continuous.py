@@ -11,6 +11,7 @@ smoke runs and examples.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 import traceback
@@ -91,6 +92,15 @@ def data_identity(task: str) -> dict:
     from envs.mujoco_data import KINDS, stored_checksum
 
     return {kind: stored_checksum(task, kind) for kind in KINDS}
+
+
+def cheap_data_tasks(tasks) -> list[str]:
+    """The MuJoCo tasks whose missing data take at most a minute to make: the sub-optimal buffer is there
+    (made or shipped) and so is the expert policy the expert data are rolled out of."""
+    from envs.mujoco_data import dataset_path, experts_dir
+
+    return [t for t in tasks if t in MUJOCO_TASKS and dataset_path(t, "suboptimal").exists()
+            and (dataset_path(t, "expert").exists() or (experts_dir() / t / "actor.pt").exists())]
 
 
 def prepare_data(tasks, log=print) -> None:
@@ -347,6 +357,23 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
         lo, hi = np.nanmin(out), np.nanmax(out)
         return (out - lo) / (hi - lo) if hi > lo else np.zeros_like(out)
 
+    summary = {"task": idve_run.task, "profile": idve_run.profile, "seeds": idve_run.seeds(),
+               "bins": [{"x": float(c), "transitions": int(np.sum(which == b)),
+                         "idve_cost": float(cost[which == b].mean()) if np.any(which == b) else None,
+                         "il_reward": float(reward[which == b].mean()) if np.any(which == b) else None}
+                        for b, c in enumerate(centre)]}
+    wall = TASK_WALL.get(idve_run.task)
+    if wall is not None:
+        behind = x < wall
+        summary.update(wall_x=wall, transitions_behind_wall=int(behind.sum()),
+                       idve_cost_behind_wall=float(cost[behind].mean()) if behind.any() else None,
+                       idve_cost_in_front=float(cost[~behind].mean()) if (~behind).any() else None,
+                       expert_idve_cost=float(cost[:len(expert["observations"])].mean()))
+    from bench.store import atomic_write_text
+
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    atomic_write_text(Path(out_dir) / "fig7.json", json.dumps(summary, indent=1) + "\n")
+
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     ax.plot(centre, binned(cost), marker="o", ms=3, label="IDVE learned cost (normalised)")
@@ -358,4 +385,4 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
     ax.set_title(f"Recovered cost / reward against x position, {idve_run.task} (profile {idve_run.profile})", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    return save(fig, out_dir, "fig7")
+    return save(fig, out_dir, "fig7") + [str(Path(out_dir) / "fig7.json")]

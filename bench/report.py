@@ -161,8 +161,14 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
         il["reward"] < b["reward"] for _, il, b in trip),
         "; ".join(f"{t}: IL reward {il['reward']:.1f} cost {il['cost']:.1f}, IDVE reward {b['reward']:.1f} cost "
                   f"{b['cost']:.1f}" for t, il, b in trip), bool(trip))
-    out.append(("Figure 7", "IDVE's learned cost in Blocked Half-Cheetah is concentrated behind the wall",
-                "not run" if not t2 else "see figure", "judged by eye: paper/fig7.png" if t2 else ""))
+    f7 = parts.get("fig7") or {}
+    have7 = f7.get("idve_cost_behind_wall") is not None and f7.get("idve_cost_in_front") is not None
+    add(f"Figure 7 ({f7.get('profile', '')} profile)" if f7 else "Figure 7",
+        f"IDVE's learned cost in {f7.get('task', 'Blocked Half-Cheetah')} is concentrated behind the wall",
+        have7 and f7["idve_cost_behind_wall"] > f7["idve_cost_in_front"],
+        (f"mean learned cost (Q^c - V^c)_+ on data behind x = {f7.get('wall_x')}: {f7['idve_cost_behind_wall']:.3g} "
+         f"({f7['transitions_behind_wall']} transitions), in front: {f7['idve_cost_in_front']:.3g}; on expert "
+         f"data {f7['expert_idve_cost']:.3g} (paper/fig7.json)") if have7 else "", have7)
     return out
 
 

@@ -394,9 +394,15 @@ def report(args, records):
 
     parts = {name: load_records(TARGETS[name].runs(args)) for name in REPORT_PARTS}
     try:   # the MuJoCo table only where its records exist (the report never starts those runs)
-        parts["table2"] = cont.load_records(_cont_runs(args))
+        runs = _cont_runs(args)
+        # expert data rolled out of a shipped expert take a minute, and run keys need them
+        cont.prepare_data(cont.cheap_data_tasks([r.task for r in runs]),
+                          log=lambda m: print(f"[report] {m}", file=sys.stderr))
+        parts["table2"] = cont.load_records(runs)
     except ValueError:
         parts["table2"] = []
+    fig7_summary = _out(args) / "fig7.json"
+    parts["fig7"] = json.loads(fig7_summary.read_text()) if fig7_summary.exists() else None
     return write_report(parts, _out(args), args)
 
 
