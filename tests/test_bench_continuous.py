@@ -46,6 +46,10 @@ def test_fig7_and_status(smoke, capsys):
     base, args = smoke
     assert main(["fig7", *args]) == 0
     assert (base / "out" / "fig7.png").stat().st_size > 10_000
+    summary = json.loads((base / "out" / "fig7.json").read_text())
+    assert summary["wall_x"] == -0.5 and summary["task"] == "point-wall"
+    assert sum(b["transitions"] for b in summary["bins"]) > summary["transitions_behind_wall"] > 0
+    assert summary["idve_cost_behind_wall"] >= 0 and summary["idve_cost_in_front"] >= 0   # (Q^c - V^c)_+
     capsys.readouterr()
     assert main(["status", "table2", *args, "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == {"total": 5, "done": 5, "missing": 0, "failed": 0, "corrupt": 0}
