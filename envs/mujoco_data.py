@@ -90,7 +90,7 @@ def data_dir() -> Path:
 
 
 def shipped_dir() -> Path:
-    """Datasets committed with the repository (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``): the sub-optimal
+    """A local, git-ignored store of made datasets (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``): the sub-optimal
     buffers, which take ~55 minutes of SAC per task on 2 CPU cores, so a fresh clone need not remake them."""
     return Path(os.environ.get("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco"))
 
