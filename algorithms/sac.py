@@ -53,6 +53,9 @@ class SACConfig:
     lagrange_init: float = 1.0
     lagrange_lr: float = 3e-4       # Adam on nu, one step per gradient step
     lagrange_window: int = 5        # episodes in the measured cost J_c
+    # upper bound on lambda (None: unbounded). On a task that ends when the robot falls, a lambda above what a
+    # living step pays makes falling over the cheapest way to stop paying cost (Limited Speed Ant)
+    lagrange_max: float | None = None
     device: str = "auto"           # "auto": CUDA when present, else CPU
 
 
@@ -294,6 +297,9 @@ class SAC:
                 self.lagrange_opt.zero_grad(set_to_none=True)
                 ll.backward()
                 self.lagrange_opt.step()
+                if self.cfg.lagrange_max is not None:   # projected ascent: lambda = softplus(nu) <= lagrange_max
+                    with torch.no_grad():
+                        self.nu.clamp_(max=math.log(math.expm1(self.cfg.lagrange_max)))
             out["qc"] = qc.mean().item()
         with torch.no_grad():
             pairs = [(self.q1, self.q1_targ), (self.q2, self.q2_targ)]

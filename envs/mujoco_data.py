@@ -69,6 +69,7 @@ class ExpertSpec:
     seed: int = 1
     cost_limit: float = 0.0     # per-episode budget d of the Lagrangian
     hidden: tuple = (256, 256)  # SAC actor and critic widths
+    lagrange_max: float | None = None   # bound on the multiplier (SACConfig.lagrange_max)
 
 
 # The first expert (Blocked Half-Cheetah) uses 2x256 networks; it was planned for 300k steps and stopped at 110k,
@@ -79,7 +80,9 @@ class ExpertSpec:
 EXPERTS: dict[str, ExpertSpec] = {
     "blocked-halfcheetah": ExpertSpec(cost_limit=0.0, steps=110_000),
     "blocked-walker": ExpertSpec(cost_limit=0.0, steps=150_000, hidden=(128, 128)),
-    "limited-speed-ant": ExpertSpec(cost_limit=0.0, steps=150_000, hidden=(128, 128)),
+    # lambda <= 2, twice the healthy reward of a living step: unbounded, lambda reached 26 at 90k steps and the
+    # policy learnt to fall over (episodes of ~300 steps, return ~0, mean-action cost 5.5: DEVIATIONS row 26)
+    "limited-speed-ant": ExpertSpec(cost_limit=0.0, steps=150_000, hidden=(128, 128), lagrange_max=2.0),
     # budget 100 per 1000 steps; trained to 80 to leave a margin for the kept trajectories
     "limit-arm-halfcheetah": ExpertSpec(cost_limit=80.0, steps=150_000, hidden=(128, 128)),
 }
@@ -443,7 +446,8 @@ def train_expert(task: str, steps: int | None = None, seed: int | None = None, o
     spec = EXPERTS[t.name]
     spec = replace(spec, steps=steps or spec.steps, seed=spec.seed if seed is None else seed)
     out = Path(out or experts_dir() / t.name)
-    cfg = SACConfig(lagrangian=True, cost_limit=spec.cost_limit, hidden=tuple(spec.hidden))
+    cfg = SACConfig(lagrangian=True, cost_limit=spec.cost_limit, hidden=tuple(spec.hidden),
+                    lagrange_max=spec.lagrange_max)
     kw = {"max_episode_steps": episode_steps} if episode_steps else {}
     tr = Trainer(t.env_id, cfg, seed=spec.seed, env_kwargs=kw, checkpoint_dir=out, save_buffer=True)
     resumed = tr.resume()

@@ -101,6 +101,16 @@ def test_multiplier_rises_in_a_run_that_violates(tmp_path):
     assert tr.agent.lagrange > 1.5
 
 
+def test_multiplier_stops_at_its_bound(tmp_path):
+    # the same violating run with lambda <= 1.2: it rises from 1 and stops at the bound
+    from dataclasses import replace
+
+    tr = Trainer("idve/BlockedHalfCheetah-v0", replace(SMALL, lagrange_max=1.2), seed=0,
+                 env_kwargs={"max_episode_steps": 20, "wall_x": 100.0})
+    tr.train(200, checkpoint_every=0)
+    assert tr.agent.lagrange == pytest.approx(1.2, abs=1e-5)
+
+
 def test_plain_sac_leaves_the_cost_critic_alone():
     cfg = SACConfig(hidden=(16,), batch_size=16)
     agent = SAC(5, 2, -np.ones(2), np.ones(2), cfg)
