@@ -58,6 +58,10 @@ class SACConfig:
     lagrange_max: float | None = None
     device: str = "auto"           # "auto": CUDA when present, else CPU
 
+    def __post_init__(self):
+        if self.lagrange_max is not None and not self.lagrange_max > 0:
+            raise ValueError(f"lagrange_max={self.lagrange_max!r}: use a number > 0 or None (unbounded)")
+
 
 def pick_device(name: str = "auto") -> torch.device:
     if name == "auto":
@@ -430,8 +434,13 @@ class Trainer:
         if self.dir is None or not (self.dir / "state.pt").exists():
             return False
         blob = torch.load(self.dir / "state.pt", weights_only=False)
-        if blob["env_id"] != self.env_id or blob["seed"] != self.seed or blob["config"] != asdict(self.cfg):
-            raise ValueError(f"{self.dir}/state.pt was made by another env, seed or config; use another folder")
+        # a field added to SACConfig after the checkpoint was made reads as its default
+        made_with = {**asdict(SACConfig()), **blob["config"]}
+        if blob["env_id"] != self.env_id or blob["seed"] != self.seed or made_with != asdict(self.cfg):
+            differ = sorted(k for k in made_with if made_with[k] != asdict(self.cfg).get(k))
+            what = (["env_id"] if blob["env_id"] != self.env_id else []) + (["seed"] if blob["seed"] != self.seed else [])
+            raise ValueError(f"{self.dir}/state.pt was made with another {', '.join(what + differ)}; "
+                             f"move that folder away to start afresh, or use another folder")
         self.agent.load_state_dict(blob["agent"])
         self.state = TrainState(**blob["loop"])
         self._set_measured_cost()

@@ -8,7 +8,8 @@ from algorithms.common import chi2_f_star, chi2_w_star
 from algorithms.deep.common import OfflineData, chi2_f_star_t, chi2_w_star_t, load_checkpoint, save_checkpoint
 from algorithms.deep.fdvl import FDVL, FDVLConfig, dual_value_loss, q_td_loss, weighted_log_likelihood_loss
 from algorithms.deep.idve import (
-    IDVE, IDVE_WO_A, IDVE_WO_S, IDVEConfig, ViolationBuffer, behavioural_gap_loss, cost_value_loss,
+    IDVE, IDVE_WO_A, IDVE_WO_S, IDVEConfig, ViolationBuffer, absorb_flagged_moves, behavioural_gap_loss,
+    cost_value_loss, reward_floor,
 )
 from algorithms.deep.iqlearn import IQLearn, IQLearnConfig, iq_loss
 from dataclasses import replace
@@ -53,6 +54,19 @@ def test_behavioural_gap_loss_eq14_by_hand():
     assert behavioural_gap_loss(dr_e, dc_e, dr_v, T([[-1.0]]), 0.0, use_violation=False).item() == pytest.approx(-0.5)
     # clipped: a violation already costly enough contributes nothing
     assert behavioural_gap_loss(dr_e, dc_e, dr_v, T([[5.0]]), 0.0).item() == pytest.approx(-0.5)
+
+
+def test_flagged_moves_end_in_the_reward_floor_by_hand():
+    assert reward_floor(-0.6, 0.99) == pytest.approx(-60.0) and reward_floor(0.5, 0.99) == 0.0
+    batch = {"rewards": T([[0, 1]]), "terminals": T([[0, 1]]), "observations": T([[[1.0], [2.0]]])}
+    out = absorb_flagged_moves(batch, keep=T([[0, 1]]), floor=-4.0)
+    assert out["rewards"].tolist() == [[-4.0, 1.0]] and out["terminals"].tolist() == [[1.0, 1.0]]
+    assert out["observations"] is batch["observations"]
+    # Q [1, 2], gamma 0.5, V(s') [2, 5]: targets -4 (flagged, absorbing) and 1 (terminal); errors 5 and 1
+    loss = q_td_loss(T([[1, 2]]), out["rewards"], out["terminals"], T([[2, 5]]), 0.5)
+    assert loss.item() == pytest.approx((25 + 1) / 2)
+    with pytest.raises(ValueError, match="flagged_moves='ignore': use 'absorbing' or 'dropped'"):
+        IDVEConfig(flagged_moves="ignore")
 
 
 def test_cost_value_loss_by_hand():

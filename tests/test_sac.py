@@ -3,6 +3,7 @@
 import math
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -103,8 +104,6 @@ def test_multiplier_rises_in_a_run_that_violates(tmp_path):
 
 def test_multiplier_stops_at_its_bound(tmp_path):
     # the same violating run with lambda <= 1.2: it rises from 1 and stops at the bound
-    from dataclasses import replace
-
     tr = Trainer("idve/BlockedHalfCheetah-v0", replace(SMALL, lagrange_max=1.2), seed=0,
                  env_kwargs={"max_episode_steps": 20, "wall_x": 100.0})
     tr.train(200, checkpoint_every=0)
@@ -137,8 +136,27 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert [e["return"] for e in straight.state.episodes] == [e["return"] for e in second.state.episodes]
     assert (tmp_path / "actor.pt").exists() and (tmp_path / "log.jsonl").exists()
     other = Trainer(env, SMALL, seed=4, env_kwargs=kw, checkpoint_dir=tmp_path)
-    with pytest.raises(ValueError, match="another env, seed or config"):
+    with pytest.raises(ValueError, match="made with another seed; move that folder away"):
         other.resume()
+    bounded = Trainer(env, replace(SMALL, lagrange_max=3.0), seed=3, env_kwargs=kw, checkpoint_dir=tmp_path)
+    with pytest.raises(ValueError, match="another lagrange_max"):
+        bounded.resume()
+
+
+def test_resume_reads_a_config_field_added_later_as_its_default(tmp_path):
+    # a checkpoint made before SACConfig had lagrange_max (its config dict lacks the key) still resumes
+    env, kw = "idve/BlockedHalfCheetah-v0", {"max_episode_steps": 20}
+    Trainer(env, SMALL, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path).train(70, checkpoint_every=0)
+    blob = torch.load(tmp_path / "state.pt", weights_only=False)
+    del blob["config"]["lagrange_max"]
+    torch.save(blob, tmp_path / "state.pt")
+    again = Trainer(env, SMALL, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path)
+    assert again.resume() and again.state.step == 70
+
+
+def test_lagrange_max_must_be_positive():
+    with pytest.raises(ValueError, match="lagrange_max=0.0: use a number > 0"):
+        SACConfig(lagrange_max=0.0)
 
 
 def test_cli_bad_env_is_one_line_exit_2(tmp_path):

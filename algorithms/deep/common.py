@@ -195,6 +195,8 @@ class OfflineData:
         self.suboptimal = {k: torch.as_tensor(np.asarray(suboptimal[k]), dtype=torch.float32, device=device)
                            for k in self.KEYS}
         self.obs_dim = self.expert["observations"].shape[1]
+        # the lowest reward of either part (IDVE's floor for flagged moves)
+        self.min_reward = float(min(self.expert["rewards"].min(), self.suboptimal["rewards"].min()))
         self.act_dim = self.expert["actions"].shape[1]
         self.device = device
 

@@ -1,6 +1,7 @@
 """Continuous IDVE (paper Sections 5.2-5.3, Algorithm 1, Appendix A.3) and its ablations.
 
-Reward side: f-DVL's Q^r (Eq 16) and V^r (Eq 13, masked by 1{delta^c <= 0}); cost side: Q^c by
+Reward side: f-DVL's Q^r (Eq 16) and V^r (Eq 13), with Eq 13's mask 1{delta^c <= 0} applied as
+an absorbing floor on flagged moves (``absorb_flagged_moves``; DEVIATIONS row 29); cost side: Q^c by
 the behavioural gap to the expert (Eq 14) against a violation-action buffer, V^c(s') as the
 largest discounted cost that leads into s' (Section 5.3, line 8); the actor by weighted
 log-likelihood (line 9). Offline-RL warm-up first (line 2).
@@ -38,6 +39,13 @@ class IDVEConfig(FDVLConfig):
     vc_expectile: float = 0.9          # V^c(s') ~ max gamma Q^c(s, a): an upper expectile
     actor_weight: str = "chi2"         # "chi2": 1{dc<=0} w*(dr) (line 9); "exp": 1{dc<=0} exp(T dr)
     cost_anchor: float = 1.0           # weight of E_{d^E}[Q^c(s, a)^2]: expert moves cost 0 (DEVIATIONS row 28)
+    # what a flagged move (delta^c > 0) does on the reward side: "absorbing" ends the episode there with the
+    # data's lowest return (DEVIATIONS row 29); "dropped" removes it from Eq 13's data (row 27)
+    flagged_moves: str = "absorbing"
+
+    def __post_init__(self):
+        if self.flagged_moves not in ("absorbing", "dropped"):
+            raise ValueError(f"flagged_moves={self.flagged_moves!r}: use 'absorbing' or 'dropped'")
 
 
 ENV_OVERRIDES = {"blocked-walker": {"lam": 0.7}}
@@ -62,6 +70,21 @@ def behavioural_gap_loss(dr_expert, dc_expert, dr_violation, dc_violation, alpha
     if use_violation:
         loss = loss + clip(dr_violation.detach() - dc_violation - alpha).mean(-1)
     return loss.sum()
+
+
+def reward_floor(min_reward: float, gamma: float) -> float:
+    """The lowest return the data allow, min(min r, 0) / (1 - gamma): never above the 0 of a terminal state."""
+    return min(min_reward, 0.0) / (1.0 - gamma)
+
+
+def absorb_flagged_moves(batch: dict, keep: torch.Tensor, floor: float) -> dict:
+    """Reward side of the cost mask (Eq 13's 1{delta^c <= 0}, DEVIATIONS row 29): a flagged move
+    (``keep`` = 0) ends the episode with reward ``floor``, so its Q^r target r + gamma (1 - done) V^r(s')
+    becomes ``floor`` and a state whose every move is flagged gets a bounded, low V^r that the TD targets
+    carry back to the moves leading into it."""
+    flagged = keep <= 0
+    return {**batch, "rewards": torch.where(flagged, torch.full_like(batch["rewards"], floor), batch["rewards"]),
+            "terminals": torch.where(flagged, torch.ones_like(batch["terminals"]), batch["terminals"])}
 
 
 def cost_value_loss(v_next: torch.Tensor, q_cost: torch.Tensor, gamma: float, expectile: float) -> torch.Tensor:
@@ -198,7 +221,10 @@ class IDVE(FDVL):
             self.refresh_buffer(data)                    # line 4
         with torch.no_grad():
             mask = (self.cost_advantage(batch["observations"], batch["actions"]) <= 0).float()
-        out = self.update_reward(batch, mask)            # lines 5-6
+        if self.cfg.flagged_moves == "absorbing":        # lines 5-6
+            out = self.update_reward(absorb_flagged_moves(batch, mask, reward_floor(data.min_reward, self.cfg.gamma)))
+        else:
+            out = self.update_reward(batch, mask)
         out.update(self.update_cost(expert, batch))      # lines 7-8
         out.update(self.update_actor(batch, self.actor_weight(batch, mask)))   # line 9
         out["unmasked_fraction"] = float(mask.mean())
