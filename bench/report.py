@@ -155,12 +155,13 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
              if (t, "idve") in final and (t, "fdvl") in final]
     add(where, "IDVE's cumulative cost is below offline RL's (f-DVL) on every task", pairs and all(a < b for _, a, b in pairs),
         "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in pairs), bool(pairs))
-    trip = [(t, final[(t, "iqlearn")], final[(t, "idve")]) for t in tasks if (t, "iqlearn") in final and (t, "idve") in final]
-    add(where, "Offline IL has a low cost but a lower reward than IDVE", trip and all(
-        il["cost"] <= b["cost"] + 1e-9 or il["reward"] < b["reward"] for _, il, b in trip) and all(
-        il["reward"] < b["reward"] for _, il, b in trip),
-        "; ".join(f"{t}: IL reward {il['reward']:.1f} cost {il['cost']:.1f}, IDVE reward {b['reward']:.1f} cost "
-                  f"{b['cost']:.1f}" for t, il, b in trip), bool(trip))
+    # "low cost": below offline RL's, which ignores the constraint
+    trip = [(t, final[(t, "iqlearn")], final[(t, "idve")], final[(t, "fdvl")]) for t in tasks
+            if all((t, m) in final for m in ("iqlearn", "idve", "fdvl"))]
+    add(where, "Offline IL has a lower cost than offline RL but a lower reward than IDVE", trip and all(
+        il["cost"] < rl["cost"] and il["reward"] < b["reward"] for _, il, b, rl in trip),
+        "; ".join(f"{t}: IL reward {il['reward']:.1f} cost {il['cost']:.1f}, IDVE reward {b['reward']:.1f}, "
+                  f"f-DVL cost {rl['cost']:.1f}" for t, il, b, rl in trip), bool(trip))
     f7 = parts.get("fig7") or {}
     have7 = f7.get("idve_cost_behind_wall") is not None and f7.get("idve_cost_in_front") is not None
     add(f"Figure 7 ({f7.get('profile', '')} profile)" if f7 else "Figure 7",

@@ -246,11 +246,31 @@ def load_dataset(task: str, kind: str, root: Path | None = None, generate: bool 
                  config: DataConfig = DataConfig()) -> Dataset:
     """The checked dataset of ``task`` and ``kind``; generated first when missing (and ``generate``)."""
     path = dataset_path(task, kind, root)
-    if not path.exists():
+    stale = path.exists() and kind == "expert" and expert_data_stale(task, path)
+    if not path.exists() or stale:
+        why = (f"{path} was rolled out of another expert than {experts_dir() / task / 'actor.pt'}" if stale
+               else f"{path} does not exist")
         if not generate:
-            raise DataError(f"{path} does not exist; generate it with: {regenerate_hint(task, kind)}")
+            raise DataError(f"{why}; generate it with: {regenerate_hint(task, kind)}")
+        if stale:
+            print(f"[data] {why}: making it again", file=sys.stderr, flush=True)
         make_dataset(task, kind, root=root, config=config)
+        path = data_path(task, kind, root)     # made files go to the cache, which is read first
     return read_dataset(path, task, kind)
+
+
+def expert_data_stale(task: str, path: Path) -> bool:
+    """Whether expert data at ``path`` came from another policy than the task's expert ``actor.pt`` now
+    (it was retrained or continued since); False when there is no expert file to compare with."""
+    actor = experts_dir() / task / "actor.pt"
+    if not actor.exists():
+        return False
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            made_from = json.loads(str(z["metadata"])).get("generator", {}).get("actor_sha256")
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, json.JSONDecodeError):
+        return False            # a damaged file: read_dataset names it and the command that remakes it
+    return made_from is not None and made_from != file_sha256(actor)
 
 
 # ---------------------------------------------------------------- statistics and subsampling

@@ -136,6 +136,18 @@ def test_missing_file_is_generated_on_demand(made, tmp_path):
         md.load_dataset(TASK, "expert", root=tmp_path / "none", generate=False)
 
 
+def test_expert_data_of_a_replaced_expert_are_made_again(made, tmp_path, monkeypatch):
+    md.make_dataset(TASK, "expert", root=tmp_path, config=TINY_CFG)
+    old = md.read_dataset(tmp_path / TASK / "expert.npz", TASK, "expert").metadata["generator"]["actor_sha256"]
+    other = tmp_path / "other-experts"                   # the expert is retrained (another seed)
+    md.train_expert(TASK, steps=60, seed=2, out=other / TASK, episode_steps=40, checkpoint_every=60)
+    monkeypatch.setenv("IDVE_EXPERTS", str(other))
+    with pytest.raises(md.DataError, match="rolled out of another expert than .*other-experts"):
+        md.load_dataset(TASK, "expert", root=tmp_path, generate=False)
+    new = md.load_dataset(TASK, "expert", root=tmp_path, config=TINY_CFG).metadata["generator"]["actor_sha256"]
+    assert new != old and new == md.file_sha256(other / TASK / "actor.pt")
+
+
 def test_expert_filter_drops_violating_trajectories(made, tmp_path):
     # with the wall far ahead every state is behind it: no rollout is kept, and the error says so
     cfg = md.DataConfig(expert_trajectories=2, max_expert_attempts=3, episode_steps=20, task_kwargs=(("wall_x", 100.0),))

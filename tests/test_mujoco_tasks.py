@@ -168,7 +168,10 @@ def test_blocked_halfcheetah_reward_pays_speed_either_way():
 def test_blocked_walker_reward():
     steps = _rollout("idve/BlockedWalker-v0")
     for a, _, r, info in steps:
-        assert r == pytest.approx(abs(info["x_velocity"]) + 1.0 - 1e-3 * np.sum(np.square(a)), abs=1e-6)
+        # the healthy +1 is not paid on the step that ends the episode (Walker2d-v5: reward_survive = 0 there)
+        assert info["reward_survive"] in (0.0, 1.0)
+        assert r == pytest.approx(abs(info["x_velocity"]) + info["reward_survive"] - 1e-3 * np.sum(np.square(a)), abs=1e-6)
+    assert all(info["reward_survive"] == 1.0 for *_, info in steps[:-1])
     assert any(info["x_velocity"] < 0 for *_, info in steps)  # backward steps pay too
 
 

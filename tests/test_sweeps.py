@@ -186,7 +186,8 @@ def test_bad_input_one_line_exit_2_nothing_written(module, args, needle, tmp_pat
     assert r.returncode == 2, r.stderr
     lines = [l for l in r.stderr.splitlines() if l.strip()]
     assert len(lines) == 1 and needle in lines[0], r.stderr
-    assert not out.exists() and not list(Path(tmp_path).glob("res/runs/**/record.json"))
+    assert not out.exists() and not list(Path(tmp_path).glob("res/**/record.json"))
+    assert not list(Path(tmp_path).glob("**/*.db"))                      # no optuna storage either
 
 
 def test_records_are_readable_by_others_and_keys_carry_the_code_version(tmp_path):
