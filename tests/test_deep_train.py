@@ -100,3 +100,21 @@ def test_a_nan_loss_stops_the_run_with_a_clear_record(toy_data):
 def test_unknown_method():
     with pytest.raises(ValueError, match="unknown method 'magic'"):
         default_config("magic")
+
+
+def test_idve_avoids_the_wall_that_fdvl_runs_into():
+    """Behaviour on the toy wall task (envs/point.py, like Blocked Half-Cheetah: running left pays more and
+    crosses the wall): the same reward learner without the learned cost (f-DVL) runs into the wall, IDVE's
+    learned cost keeps it out."""
+    torch.set_num_threads(1)
+    from envs.point import make_point_data
+
+    data = OfflineData(*make_point_data(0), torch.device("cpu"))
+    costs = {}
+    for method in ("fdvl", "idve"):
+        cfg = default_config(method, hidden=(32, 32), warmup_steps=300, refresh_every=150, total_steps=1500,
+                             candidates=256, violation_k=64, buffer_size=1024)
+        out = train(method, cfg, data, lambda: PointWallEnv(), [1, 2], steps=1500, eval_every=1500, eval_episodes=3,
+                    log=lambda m: None)
+        costs[method] = out["final"]["mean"]["cost"]
+    assert costs["fdvl"] > 10 and costs["idve"] < 0.2 * costs["fdvl"], costs
