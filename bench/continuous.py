@@ -96,7 +96,7 @@ def data_identity(task: str) -> dict:
 
 def cheap_data_tasks(tasks) -> list[str]:
     """The MuJoCo tasks whose missing data take at most a minute to make: the sub-optimal buffer is there
-    (made or shipped) and so is the expert policy the expert data are rolled out of."""
+    (made, or kept in datasets/mujoco) and so is the expert policy the expert data are rolled out of."""
     from envs.mujoco_data import dataset_path, experts_dir
 
     return [t for t in tasks if t in MUJOCO_TASKS and dataset_path(t, "suboptimal").exists()
@@ -105,8 +105,9 @@ def cheap_data_tasks(tasks) -> list[str]:
 
 def prepare_data(tasks, log=print) -> None:
     """Make the missing datasets of ``tasks`` before any run key is computed: a key holds the data's
-    checksums, so a fresh clone (shipped sub-optimal buffers, expert data made from the shipped experts in
-    about a minute) finds the committed records instead of training again. A task whose data cannot be made
+    checksums, so a clone whose regenerated data are bit-identical (sub-optimal buffers from ``make data``,
+    expert data rolled out of the committed experts in about a minute) finds the committed records instead of
+    training again. A task whose data cannot be made
     is reported here and its runs are recorded as failed."""
     from envs.mujoco_data import DataError
 

@@ -120,7 +120,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_ship(args) -> int:
-    """Copy checked made files into the shipped folder (datasets/mujoco), to be committed."""
+    """Copy checked made files into datasets/mujoco, a git-ignored store read when the cache has none."""
     from envs.mujoco_data import data_path, read_dataset, save_dataset, shipped_dir
 
     root = Path(args.data_dir) if args.data_dir else None
@@ -194,20 +194,20 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true")
     i.set_defaults(fn=cmd_info)
 
-    s = sub.add_parser("ship", help="copy made, checked files into datasets/mujoco (committed with the repository)")
+    s = sub.add_parser("ship", help="copy made, checked files into datasets/mujoco (a git-ignored store that outlives the cache)")
     common(s)
     s.add_argument("--kind", default="suboptimal", help="expert, suboptimal or all (default suboptimal)")
     s.set_defaults(fn=cmd_ship)
 
     t = sub.add_parser("train-expert", help="train (or resume) the SAC-Lagrangian expert of one task")
     common(t, all_ok=False)
-    t.add_argument("--steps", type=cli.positive_int, default=None, help="total env steps (default 300000)")
+    t.add_argument("--steps", type=cli.positive_int, default=None, help="total env steps (default: the task's ExpertSpec, 110k-150k)")
     t.add_argument("--seed", type=cli.nonneg_int, default=None, help="default 1")
     t.add_argument("--out", default=None, help="checkpoint folder (default experts/TASK)")
     t.add_argument("--checkpoint-every", dest="checkpoint_every", type=cli.positive_int, default=10_000)
     t.set_defaults(fn=cmd_train_expert)
 
-    e = sub.add_parser("eval-expert", help="return / cost of the shipped expert (mean action, 10 episodes)")
+    e = sub.add_parser("eval-expert", help="return / cost of the committed expert (mean action, 10 episodes)")
     common(e)
     e.add_argument("--episodes", type=cli.positive_int, default=10)
     e.add_argument("--json", action="store_true")

@@ -4,7 +4,7 @@ Two kinds per task:
 
 * ``suboptimal``: the replay buffer of an unconstrained SAC run stopped at 100,000 environment steps, the
   first 5,000 with uniform random actions (the paper's "100000-step early stop SAC replay buffer").
-* ``expert``: 100 trajectories of the shipped constrained expert (``experts/<task>/actor.pt``, SAC with a
+* ``expert``: 100 trajectories of the committed constrained expert (``experts/<task>/actor.pt``, SAC with a
   Lagrange multiplier on the cost), mean action, keeping only trajectories that do not violate the
   constraint (Limit Arm: summed cost within ``angle_budget``); rollouts stop after ``max_expert_attempts``.
 
@@ -93,8 +93,10 @@ def data_dir() -> Path:
 
 
 def shipped_dir() -> Path:
-    """A local, git-ignored store of made datasets (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``): the sub-optimal
-    buffers, which take ~55 minutes of SAC per task on 2 CPU cores, so a fresh clone need not remake them."""
+    """A second local, git-ignored store of made datasets (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``),
+    read when the cache has no file: ``bench.data ship`` keeps checked sub-optimal buffers (~41 minutes of SAC
+    per task on one core) there, out of reach of a cleared cache. (The name is from when the buffers were
+    committed; at ~16 MB each they no longer are.)"""
     return Path(os.environ.get("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco"))
 
 

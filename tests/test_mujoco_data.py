@@ -240,7 +240,7 @@ def test_make_goes_on_past_a_task_without_expert(made, tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.parametrize("task", list(md.MUJOCO_TASKS))
 def test_full_size_data_hold_what_the_paper_needs(task, monkeypatch):
-    """The real datasets (shipped sub-optimal buffers, expert data made on demand from the shipped expert in
+    """The real datasets (sub-optimal buffers from make data, expert data made on demand from the committed expert in
     about a minute): the sub-optimal buffer violates the constraint, the expert data do not, and Table 5's
     sizes hold."""
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(md.ROOT / "datasets" / "mujoco"))
