@@ -25,6 +25,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import sys
 import time
 import zipfile
@@ -340,8 +341,11 @@ def _provenance() -> dict:
     return {"versions": versions(), "git_commit": git_commit()}
 
 
-def make_suboptimal(task: str, config: DataConfig = DataConfig()) -> tuple[dict, dict]:
-    """The replay buffer of unconstrained SAC after ``suboptimal_steps`` env steps."""
+def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path | None = None,
+                    checkpoint_every: int = 10_000) -> tuple[dict, dict]:
+    """The replay buffer of unconstrained SAC after ``suboptimal_steps`` env steps. With ``work_dir`` the
+    SAC run checkpoints there (networks, optimisers, buffer, RNG states) every ``checkpoint_every`` steps
+    and an interrupted run continues from its last checkpoint: the buffer comes out bit for bit the same."""
     from algorithms.common import limit_threads
     from algorithms.sac import SACConfig, Trainer
 
@@ -352,11 +356,22 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig()) -> tuple[dict,
     kw = dict(config.task_kwargs)
     if config.episode_steps:
         kw["max_episode_steps"] = config.episode_steps
-    tr = Trainer(t.env_id, sac_cfg, seed=config.suboptimal_seed, env_kwargs=kw)
+    if work_dir is not None:
+        made_for = json.dumps({"task": t.name, "data": asdict(config)}, sort_keys=True, default=str)
+        marker = work_dir / "data_config.json"
+        if work_dir.exists() and (not marker.exists() or marker.read_text() != made_for):
+            shutil.rmtree(work_dir)      # a checkpoint of another generator config: start afresh
+        work_dir.mkdir(parents=True, exist_ok=True)
+        marker.write_text(made_for)
+    tr = Trainer(t.env_id, sac_cfg, seed=config.suboptimal_seed, env_kwargs=kw, checkpoint_dir=work_dir,
+                 save_buffer=work_dir is not None)
+    if work_dir is not None and tr.resume():
+        print(f"[data {t.name} suboptimal] resumed at step {tr.state.step} from {work_dir}", file=sys.stderr,
+              flush=True)
     report = _progress(f"data {t.name} suboptimal")
     t0 = time.perf_counter()
-    tr.train(config.suboptimal_steps, checkpoint_every=0, progress_every=1000,
-             progress=lambda s, n, rate, rec: report(s, n, f"{rate:.0f} steps/s", rate=rate))
+    tr.train(config.suboptimal_steps, checkpoint_every=checkpoint_every if work_dir is not None else 0,
+             progress_every=1000, progress=lambda s, n, rate, rec: report(s, n, f"{rate:.0f} steps/s", rate=rate))
     wall = time.perf_counter() - t0
     arrays = tr.buffer.export()
     arrays["timeouts"][-1] = arrays["timeouts"][-1] or not arrays["terminals"][-1]
@@ -430,13 +445,19 @@ def make_dataset(task: str, kind: str, root: Path | None = None, config: DataCon
     """Generate and write one dataset; returns its metadata."""
     t = mujoco_task(task)
     path = data_path(t.name, kind, root)
+    # the SAC run behind a sub-optimal buffer checkpoints beside the file it makes, so an interrupted ``make``
+    # continues; the folder is removed once the file is written
+    work_dir = path.parent / "suboptimal.run"
     if kind == "suboptimal":
-        arrays, meta = make_suboptimal(t.name, config)
+        arrays, meta = make_suboptimal(t.name, config, work_dir=work_dir)
     else:
         arrays, meta = make_expert(t.name, config, actor_path)
     meta.update(task=t.name, env_id=t.env_id, kind=kind, obs_dim=int(arrays["observations"].shape[1]),
                 act_dim=int(arrays["actions"].shape[1]), **_provenance())
-    return save_dataset(path, arrays, meta)
+    out = save_dataset(path, arrays, meta)
+    if kind == "suboptimal":
+        shutil.rmtree(work_dir, ignore_errors=True)
+    return out
 
 
 # ---------------------------------------------------------------- experts

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -299,3 +300,26 @@ def test_shipped_data_are_found_and_the_cache_takes_precedence(made, tmp_path, m
     assert md.load_dataset(TASK, "suboptimal").metadata["checksum"] != made_ds.metadata["checksum"]
     assert data_main(["ship", "--task", TASK, "--kind", "expert", "--data-dir", str(cache)]) == 2
     assert "does not exist; make it first" in capsys.readouterr().err
+
+
+def test_an_interrupted_suboptimal_run_resumes_to_the_same_buffer(tmp_path, monkeypatch):
+    from algorithms.sac import Trainer
+
+    cfg = md.DataConfig(suboptimal_steps=400, random_steps=300, episode_steps=40)   # 100 gradient steps at the end
+    straight, _ = md.make_suboptimal(TASK, cfg)
+    original = Trainer.train
+
+    def interrupted(self, total_steps, **kw):
+        original(self, 350, **kw)                 # checkpoints at 350 (checkpoint_every below), then dies
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Trainer, "train", interrupted)
+    work = tmp_path / "suboptimal.run"
+    with pytest.raises(KeyboardInterrupt):
+        md.make_suboptimal(TASK, cfg, work_dir=work, checkpoint_every=350)
+    monkeypatch.setattr(Trainer, "train", original)
+    resumed, _ = md.make_suboptimal(TASK, cfg, work_dir=work, checkpoint_every=350)
+    assert md.content_checksum(resumed) == md.content_checksum(straight)
+    # a checkpoint of another generator config is discarded, not resumed
+    other, _ = md.make_suboptimal(TASK, replace(cfg, suboptimal_steps=320), work_dir=work, checkpoint_every=350)
+    assert len(other["rewards"]) == 320
