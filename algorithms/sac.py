@@ -225,7 +225,7 @@ class SAC:
 
     # ------------------------------------------------------------ losses
     def critic_loss(self, b: dict, next_sample=None) -> torch.Tensor:
-        """L_Q = E[(Q_i(s,a) - y)^2], i = 1, 2, with
+        """Soft Q objective (Haarnoja et al. 2018b, Eq 5, with clipped double Q): L_Q = E[(Q_i(s,a) - y)^2], i = 1, 2, with
         y = r + gamma (1 - d) (min_j Qbar_j(s', a') - alpha log pi(a'|s')), a' ~ pi(.|s')
         (``next_sample``: a given (a', log pi(a'|s')), so the cost target can share it)."""
         with torch.no_grad():
@@ -235,14 +235,16 @@ class SAC:
         return F.mse_loss(self.q1(b["observations"], b["actions"]), y) + F.mse_loss(self.q2(b["observations"], b["actions"]), y)
 
     def cost_critic_loss(self, b: dict, next_action=None) -> torch.Tensor:
-        """L_Qc = E[(Q_c(s,a) - y_c)^2], y_c = c + gamma (1 - d) Qbar_c(s', a'), a' ~ pi(.|s')."""
+        """Cost critic (SAC-Lagrangian, Ray et al. 2019): L_Qc = E[(Q_c(s,a) - y_c)^2],
+        y_c = c + gamma (1 - d) Qbar_c(s', a'), a' ~ pi(.|s')."""
         with torch.no_grad():
             a2 = next_action if next_action is not None else self.actor(b["next_observations"], with_logp=False)[0]
             y = b["costs"] + self.cfg.gamma * (1.0 - b["terminals"].float()) * self.qc_targ(b["next_observations"], a2)
         return F.mse_loss(self.qc(b["observations"], b["actions"]), y)
 
     def actor_loss(self, obs: torch.Tensor):
-        """L_pi = E_s E_{a~pi}[alpha log pi(a|s) - min_j Q_j(s,a) + lambda Q_c(s,a)] (lambda = 0 without the
+        """Policy objective (Haarnoja et al. 2018b, Eq 7, plus the Lagrangian cost term):
+        L_pi = E_s E_{a~pi}[alpha log pi(a|s) - min_j Q_j(s,a) + lambda Q_c(s,a)] (lambda = 0 without the
         Lagrangian). Returns (loss, log pi, Q_c(s, a))."""
         a, logp = self.actor(obs)
         q = torch.min(self.q1(obs, a), self.q2(obs, a))
@@ -254,11 +256,13 @@ class SAC:
         return loss.mean(), logp, qc
 
     def alpha_loss(self, logp: torch.Tensor) -> torch.Tensor:
-        """L_alpha = -E[log alpha * (log pi(a|s) + H_target)], H_target = -dim(A) by default."""
+        """Temperature objective (Haarnoja et al. 2018b, Eq 18, on log alpha):
+        L_alpha = -E[log alpha * (log pi(a|s) + H_target)], H_target = -dim(A) by default."""
         return -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
 
     def lagrange_loss(self, measured_cost: float) -> torch.Tensor:
-        """L_lambda = -lambda (J_c - d), lambda = softplus(nu), J_c the measured mean cost of the last
+        """Multiplier ascent on the Lagrangian of max J_r s.t. J_c <= d (Ray et al. 2019):
+        L_lambda = -lambda (J_c - d), lambda = softplus(nu), J_c the measured mean cost of the last
         ``lagrange_window`` episodes, d = ``cost_limit``: lambda rises while episodes exceed the budget, falls
         while they stay below it, and stays put at J_c = d (so d = 0 gives no drift once the policy is safe).
         The measured cost, not Q_c, drives lambda: the actor minimises Q_c and so finds its underestimates."""
