@@ -10,12 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from algorithms.common import limit_threads
 from bench.data import main as data_main
 from envs import mujoco_data as md
 
 pytest.importorskip("mujoco")
-limit_threads(1)
 
 ROOT = Path(__file__).resolve().parent.parent
 TASK = "blocked-halfcheetah"

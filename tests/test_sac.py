@@ -9,10 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from algorithms.common import limit_threads
 from algorithms.sac import SAC, Actor, SACConfig, Trainer
 
-limit_threads(1)  # two threads beside a training process on 2 cores run many times slower
 
 pytest.importorskip("mujoco")
 
