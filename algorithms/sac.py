@@ -439,11 +439,11 @@ class Trainer:
             return False
         blob = torch.load(self.dir / "state.pt", weights_only=False)
         # a field added to SACConfig after the checkpoint was made reads as its default
-        made_with = {**asdict(SACConfig()), **blob["config"]}
-        if blob["env_id"] != self.env_id or blob["seed"] != self.seed or made_with != asdict(self.cfg):
-            differ = sorted(k for k in made_with if made_with[k] != asdict(self.cfg).get(k))
-            what = (["env_id"] if blob["env_id"] != self.env_id else []) + (["seed"] if blob["seed"] != self.seed else [])
-            raise ValueError(f"{self.dir}/state.pt was made with another {', '.join(what + differ)}; "
+        made_with = {"env_id": blob["env_id"], "seed": blob["seed"], **asdict(SACConfig()), **blob["config"]}
+        now = {"env_id": self.env_id, "seed": self.seed, **asdict(self.cfg)}
+        differ = [k for k in made_with if made_with[k] != now.get(k)]
+        if differ:
+            raise ValueError(f"{self.dir}/state.pt was made with another {', '.join(differ)}; "
                              f"move that folder away to start afresh, or use another folder")
         self.agent.load_state_dict(blob["agent"])
         self.state = TrainState(**blob["loop"])

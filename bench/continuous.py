@@ -353,15 +353,20 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
     centre = 0.5 * (edges[1:] + edges[:-1])
     which = np.clip(np.digitize(x, edges) - 1, 0, bins - 1)
 
-    def binned(v):
-        out = np.array([v[which == b].mean() if np.any(which == b) else np.nan for b in range(bins)])
+    counts = np.bincount(which, minlength=bins)
+
+    def per_bin(v):   # mean per bin, nan where a bin is empty
+        return np.array([v[which == b].mean() if counts[b] else np.nan for b in range(bins)])
+
+    def normalised(out):
         lo, hi = np.nanmin(out), np.nanmax(out)
         return (out - lo) / (hi - lo) if hi > lo else np.zeros_like(out)
 
+    cost_bins, reward_bins = per_bin(cost), per_bin(reward)
     summary = {"task": idve_run.task, "profile": idve_run.profile, "seeds": idve_run.seeds(),
-               "bins": [{"x": float(c), "transitions": int(np.sum(which == b)),
-                         "idve_cost": float(cost[which == b].mean()) if np.any(which == b) else None,
-                         "il_reward": float(reward[which == b].mean()) if np.any(which == b) else None}
+               "bins": [{"x": float(c), "transitions": int(counts[b]),
+                         "idve_cost": float(cost_bins[b]) if counts[b] else None,
+                         "il_reward": float(reward_bins[b]) if counts[b] else None}
                         for b, c in enumerate(centre)]}
     wall = TASK_WALL.get(idve_run.task)
     if wall is not None:
@@ -377,8 +382,8 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
-    ax.plot(centre, binned(cost), marker="o", ms=3, label="IDVE learned cost (normalised)")
-    ax.plot(centre, binned(reward), marker="s", ms=3, label="Offline IL recovered reward (normalised)")
+    ax.plot(centre, normalised(cost_bins), marker="o", ms=3, label="IDVE learned cost (normalised)")
+    ax.plot(centre, normalised(reward_bins), marker="s", ms=3, label="Offline IL recovered reward (normalised)")
     if idve_run.task in TASK_WALL:
         ax.axvline(TASK_WALL[idve_run.task], color="red", ls="--", label=f"wall x = {TASK_WALL[idve_run.task]}")
     ax.set_xlabel("x position")

@@ -234,15 +234,20 @@ def read_dataset(path: Path, task: str, kind: str) -> Dataset:
     return Dataset(arrays, meta)
 
 
-def stored_checksum(task: str, kind: str, root: Path | None = None) -> str | None:
-    """The content checksum recorded in the metadata of ``task``'s ``kind`` file (None when there is no
-    readable file); reads the metadata member only, so it is cheap enough for run keys."""
-    path = dataset_path(task, kind, root)
+def stored_metadata(path: Path) -> dict | None:
+    """The metadata of a dataset file, reading that member only (None when there is no readable file)."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            return json.loads(str(z["metadata"])).get("checksum")
+            return json.loads(str(z["metadata"]))
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, json.JSONDecodeError):
         return None
+
+
+def stored_checksum(task: str, kind: str, root: Path | None = None) -> str | None:
+    """The content checksum recorded in the metadata of ``task``'s ``kind`` file (None when there is no
+    readable file); cheap enough for run keys."""
+    meta = stored_metadata(dataset_path(task, kind, root))
+    return None if meta is None else meta.get("checksum")
 
 
 def load_dataset(task: str, kind: str, root: Path | None = None, generate: bool = True,
@@ -266,13 +271,10 @@ def expert_data_stale(task: str, path: Path) -> bool:
     """Whether expert data at ``path`` came from another policy than the task's expert ``actor.pt`` now
     (it was retrained or continued since); False when there is no expert file to compare with."""
     actor = experts_dir() / task / "actor.pt"
-    if not actor.exists():
+    meta = stored_metadata(path)
+    if not actor.exists() or meta is None:      # a damaged file: read_dataset names it and the command that remakes it
         return False
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            made_from = json.loads(str(z["metadata"])).get("generator", {}).get("actor_sha256")
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, json.JSONDecodeError):
-        return False            # a damaged file: read_dataset names it and the command that remakes it
+    made_from = meta.get("generator", {}).get("actor_sha256")
     return made_from is not None and made_from != file_sha256(actor)
 
 
@@ -364,14 +366,14 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
         work_dir.mkdir(parents=True, exist_ok=True)
         marker.write_text(made_for)
     tr = Trainer(t.env_id, sac_cfg, seed=config.suboptimal_seed, env_kwargs=kw, checkpoint_dir=work_dir,
-                 save_buffer=work_dir is not None)
-    if work_dir is not None and tr.resume():
+                 save_buffer=True)   # without a checkpoint_dir the Trainer saves nothing
+    if tr.resume():
         print(f"[data {t.name} suboptimal] resumed at step {tr.state.step} from {work_dir}", file=sys.stderr,
               flush=True)
     report = _progress(f"data {t.name} suboptimal")
     t0 = time.perf_counter()
-    tr.train(config.suboptimal_steps, checkpoint_every=checkpoint_every if work_dir is not None else 0,
-             progress_every=1000, progress=lambda s, n, rate, rec: report(s, n, f"{rate:.0f} steps/s", rate=rate))
+    tr.train(config.suboptimal_steps, checkpoint_every=checkpoint_every, progress_every=1000,
+             progress=lambda s, n, rate, rec: report(s, n, f"{rate:.0f} steps/s", rate=rate))
     wall = time.perf_counter() - t0
     arrays = tr.buffer.export()
     arrays["timeouts"][-1] = arrays["timeouts"][-1] or not arrays["terminals"][-1]
@@ -447,15 +449,15 @@ def make_dataset(task: str, kind: str, root: Path | None = None, config: DataCon
     path = data_path(t.name, kind, root)
     # the SAC run behind a sub-optimal buffer checkpoints beside the file it makes, so an interrupted ``make``
     # continues; the folder is removed once the file is written
-    work_dir = path.parent / "suboptimal.run"
-    if kind == "suboptimal":
+    work_dir = path.parent / "suboptimal.run" if kind == "suboptimal" else None
+    if work_dir is not None:
         arrays, meta = make_suboptimal(t.name, config, work_dir=work_dir)
     else:
         arrays, meta = make_expert(t.name, config, actor_path)
     meta.update(task=t.name, env_id=t.env_id, kind=kind, obs_dim=int(arrays["observations"].shape[1]),
                 act_dim=int(arrays["actions"].shape[1]), **_provenance())
     out = save_dataset(path, arrays, meta)
-    if kind == "suboptimal":
+    if work_dir is not None:
         shutil.rmtree(work_dir, ignore_errors=True)
     return out
 
