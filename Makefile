@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-all table1 table6 all bench clean-results data table5
+.PHONY: setup test test-all table1 table6 all bench clean-results data table5 lint
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -43,3 +43,6 @@ bench: $(STAMP)
 
 clean-results:
 	rm -rf results/runs
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .

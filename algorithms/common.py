@@ -1,4 +1,4 @@
-"""Helpers shared by every algorithm: f-divergence functions and device/thread set-up.
+"""Helpers shared by every algorithm: the chi-square f-divergence functions.
 
 Chi-square divergence (paper Eq 10-11), f(x) = (x - 1)^2:
 
@@ -14,8 +14,6 @@ Chi-square divergence (paper Eq 10-11), f(x) = (x - 1)^2:
 from __future__ import annotations
 
 import numpy as np
-
-from envs.seeding import make_rng  # noqa: F401  (re-exported: one seeding helper for the package)
 
 CHI2_CLIP = -2.0  # w*(y) = 0 for y <= -2 (the -2 xi_r threshold of Eq 11 with xi_r = 1)
 
@@ -37,19 +35,3 @@ def chi2_f_star_second(y):
     """Second derivative of ``chi2_f_star`` (1/2 where w* > 0, else 0)."""
     return np.where(np.asarray(y) > CHI2_CLIP, 0.5, 0.0)
 
-
-def limit_threads(n: int = 1) -> None:
-    """One BLAS / torch thread per worker (two threads in each of two workers on a 2-core machine
-    runs about ten times slower)."""
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(n)
-    except ImportError:  # pragma: no cover
-        pass
-    try:
-        import torch
-
-        torch.set_num_threads(n)
-    except ImportError:  # pragma: no cover
-        pass

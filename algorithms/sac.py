@@ -27,6 +27,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from core.runtime import pick_device
+
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 
@@ -61,12 +63,6 @@ class SACConfig:
     def __post_init__(self):
         if self.lagrange_max is not None and not self.lagrange_max > 0:
             raise ValueError(f"lagrange_max={self.lagrange_max!r}: use a number > 0 or None (unbounded)")
-
-
-def pick_device(name: str = "auto") -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
 
 
 def mlp(inp: int, out: int, hidden: tuple) -> nn.Sequential:
@@ -538,7 +534,7 @@ def evaluate(actor: Actor, env_id: str, episodes: int = 10, seed: int = 10_000, 
             obs, r, term, trunc, info = env.step(actor.act(obs, deterministic=deterministic))
             ret += float(r)
             cost += float(info.get("cost", 0.0))
-            violated = violated or bool(info.get("violation", False))
+            violated = violated or bool(info["violation"])
             n += 1
             if term or trunc:
                 break
@@ -578,7 +574,7 @@ def main(argv=None) -> int:
     p.add_argument("--cost-limit", type=float, default=0.0)
     p.add_argument("--save-buffer", action="store_true")
     args = p.parse_args(argv)
-    from algorithms.common import limit_threads
+    from core.runtime import limit_threads
 
     limit_threads(1)
     try:

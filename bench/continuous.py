@@ -4,9 +4,9 @@ stacked in one process. A run's record and checkpoint live under
 checkpoint. The records (``record.json``) are committed with the repository, so a table finished across
 sessions is assembled from them; checkpoints are not (``.gitignore``), except those a figure reads.
 
-Tasks: the four MuJoCo tasks (data from ``envs.mujoco_data``; see ``python -m bench.data``) and
-``point-wall``, a 1-D toy with a wall (``envs.point``) whose data are made in-process, for
-smoke runs and examples.
+Tasks (``envs.CONTINUOUS_TASKS``): the four MuJoCo tasks (shipped data read by ``offline_data.mujoco``;
+see ``python -m bench.data``) and ``point-wall``, a 1-D toy with a wall (``envs.point``) whose data are
+made in-process, for smoke runs and examples. A key: ``bench.runs``.
 """
 
 from __future__ import annotations
@@ -16,21 +16,24 @@ import math
 import time
 import traceback
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
-from bench.store import Store, code_version, config_hash, git_commit, versions
+from algorithms.deep.registry import ENV_OVERRIDES, get_method
+from algorithms.deep.registry import METHODS as DEEP_METHODS
+from bench import config as config_mod
+from bench.runs import RunBase, load_records, needs_run, run_state, save_record, status_counts  # noqa: F401
+from core.io import atomic_write_text, config_hash
+from core.provenance import git_commit, versions
+from envs import CONTINUOUS_TASKS, MUJOCO_TASKS, TOY_TASKS, continuous_task  # noqa: F401
+from offline_data import data_identity, task_data
 
-MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-walker", "limited-speed-ant", "limit-arm-halfcheetah")
-TOY_TASKS = ("point-wall",)
-TASKS = MUJOCO_TASKS + TOY_TASKS
-CONT_METHODS = ("idve", "idve_wo_s", "idve_wo_a", "fdvl", "iqlearn")
-# The MuJoCo data enter a run's key by their content checksums (data_identity), not by the source of the data
-# module: regenerated data redo the runs, an edit of the data module that leaves the data as they are does not.
-CODE_FILES = ("algorithms/deep/*.py", "envs/point.py", "envs/mujoco_tasks.py", "envs/seeding.py")
-TASK_WALL = {"blocked-halfcheetah": -3.0, "blocked-walker": -3.0, "point-wall": -0.5}   # x of the wall (fig7)
+TASKS = tuple(CONTINUOUS_TASKS)
+CONT_METHODS = tuple(DEEP_METHODS)
+# The training loop and evaluation protocol (algorithms/deep/train.py, evaluate.py) enter a key by this
+# version, the data by their checksums (data_identity), each method by its registry version.
+HARNESS_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,11 @@ class Profile:
     overrides: tuple = ()            # config overrides ((field, value), ...)
     eval_max_steps: int | None = None
     expected: str = ""
+
+    def key(self) -> dict:
+        return {"name": self.name, "steps": self.steps, "eval_every": self.eval_every,
+                "eval_episodes": self.eval_episodes, "seeds": self.seeds, "overrides": list(self.overrides),
+                "eval_max_steps": self.eval_max_steps}
 
 
 PROFILES = {
@@ -65,72 +73,38 @@ def get_profile(name: str) -> Profile:
 
 
 def check_task(task: str) -> str:
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}: use one of {', '.join(TASKS)}")
-    return task
+    return continuous_task(task).name
 
 
-@lru_cache(maxsize=8)
-def task_data(task: str, seed: int = 0):
-    """(expert arrays, sub-optimal arrays) of a task."""
-    if task == "point-wall":
-        from envs.point import make_point_data
+def missing_data(tasks) -> list[str]:
+    """One line per MuJoCo task whose data cannot be read, naming the command that makes them."""
+    from offline_data.mujoco import DataError
 
-        return make_point_data(seed)
-    try:
-        from envs.mujoco_data import load_dataset
-    except ImportError as exc:  # pragma: no cover - the data module lands with the MuJoCo tasks
-        raise ValueError(f"task {task!r} needs the MuJoCo data module (envs.mujoco_data): {exc}") from None
-    return load_dataset(task, "expert").arrays, load_dataset(task, "suboptimal").arrays
-
-
-def data_identity(task: str) -> dict:
-    """What identifies a task's data in run keys: the stored content checksums of the MuJoCo files (None
-    while a file is missing); the toy's data are made by envs/point.py, which is in CODE_FILES."""
-    if task not in MUJOCO_TASKS:
-        return {}
-    from envs.mujoco_data import KINDS, stored_checksum
-
-    return {kind: stored_checksum(task, kind) for kind in KINDS}
-
-
-def cheap_data_tasks(tasks) -> list[str]:
-    """The MuJoCo tasks whose missing data take at most a minute to make: the sub-optimal buffer is there
-    (made, or kept in datasets/mujoco) and so is the expert policy the expert data are rolled out of."""
-    from envs.mujoco_data import dataset_path, experts_dir
-
-    return [t for t in tasks if t in MUJOCO_TASKS and dataset_path(t, "suboptimal").exists()
-            and (dataset_path(t, "expert").exists() or (experts_dir() / t / "actor.pt").exists())]
-
-
-def prepare_data(tasks, log=print) -> None:
-    """Make the missing datasets of ``tasks`` before any run key is computed: a key holds the data's
-    checksums, so a clone whose regenerated data are bit-identical (sub-optimal buffers from ``make data``,
-    expert data rolled out of the committed experts in about a minute) finds the committed records instead of
-    training again. A task whose data cannot be made
-    is reported here and its runs are recorded as failed."""
-    from envs.mujoco_data import DataError
-
+    out = []
     for task in dict.fromkeys(tasks):
         if task in MUJOCO_TASKS:
             try:
                 task_data(task)
-            except (DataError, ValueError) as exc:
-                log(f"data of {task}: {exc}")
+            except DataError as exc:
+                out.append(str(exc))
+    return out
 
 
 def env_factory(task: str, eval_max_steps: int | None = None):
-    if task == "point-wall":
-        from envs.point import PointWallEnv
+    if task in TOY_TASKS:
+        import importlib
 
-        return lambda: PointWallEnv()
-    from envs.mujoco_data import make_env
+        spec = TOY_TASKS[task]
+        module, cls = spec.entry_point.split(":")
+        env_cls = getattr(importlib.import_module(module), cls)
+        return lambda: env_cls(**spec.kwargs)
+    from envs import make_env
 
     return lambda: make_env(task, episode_steps=eval_max_steps)
 
 
 @dataclass(frozen=True)
-class ContinuousRun:
+class ContinuousRun(RunBase):
     method: str
     task: str
     profile: str
@@ -138,71 +112,53 @@ class ContinuousRun:
     force: bool = False
     extra: tuple = field(default=())       # user overrides ((field, value), ...)
 
+    CODE_FILES = ("algorithms/deep/*.py", "envs/point.py", "envs/mujoco_tasks.py", "core/seeding.py",
+                  "offline_data/point.py")
+
     def seeds(self) -> list[int]:
         return list(range(1, get_profile(self.profile).seeds + 1))
 
     def config(self):
-        from algorithms.deep.idve import ENV_OVERRIDES
-        from algorithms.deep.train import default_config
-
         prof = get_profile(self.profile)
-        over = {**ENV_OVERRIDES.get(self.task, {}), **dict(prof.overrides), **dict(self.extra)}
-        return default_config(self.method, **over)
+        base = get_method(self.method).default_config()
+        fields = set(base.__dataclass_fields__)
+        over = {**ENV_OVERRIDES.get(self.task, {}), **dict(prof.overrides)}
+        cfg = config_mod.apply(self.method, base, {k: v for k, v in over.items() if k in fields})
+        return config_mod.apply(self.method, cfg, dict(self.extra))
 
     def key(self) -> dict:
-        prof = get_profile(self.profile)
-        return {"method": self.method, "task": self.task, "profile": prof.__dict__ | {"overrides": list(prof.overrides)},
-                "seeds": self.seeds(), "config": self.config().to_dict(), "code": code_version(CODE_FILES),
-                "data": data_identity(self.task)}
+        return {"method": self.method, "version": get_method(self.method).version, "task": self.task,
+                "profile": get_profile(self.profile).key(), "seeds": self.seeds(),
+                "config": self.config().to_dict(), "harness": HARNESS_VERSION, "data": data_identity(self.task)}
 
     def folder(self) -> Path:
         s = self.seeds()
-        return Path(self.results) / "continuous" / self.method / self.task / f"seeds{s[0]}-{s[-1]}" / config_hash(self.key())
-
-    def path(self) -> Path:
-        return self.folder() / "record.json"
+        return (Path(self.results) / "continuous" / self.method / self.task / f"seeds{s[0]}-{s[-1]}"
+                / config_hash(self.key()))
 
     def checkpoint(self) -> Path:
         return self.folder() / "checkpoint.pt"
 
-
-def run_state(run: ContinuousRun) -> str:
-    if not run.path().exists():
-        return "missing"
-    rec = Store(run.results).load(run.path())
-    if rec is None or "status" not in rec or rec.get("key_hash") != config_hash(run.key()):
-        return "corrupt"
-    return {"ok": "done", "failed": "failed"}.get(rec["status"], "corrupt")
-
-
-def load_records(runs) -> list[dict]:
-    return [Store(r.results).load(r.path()) for r in runs if run_state(r) == "done"]
-
-
-def needs_run(run: ContinuousRun) -> bool:
-    return run.force or run_state(run) != "done"
-
-
-def save_record(run: ContinuousRun, record: dict) -> None:
-    Store(run.results).save(run.path(), record)
+    def execute(self, on_eval=None) -> dict:
+        return execute(self, on_eval)
 
 
 def execute(run: ContinuousRun, on_eval=None) -> dict:
     """Train (resuming from the run's checkpoint), evaluate, and return the record."""
     import torch
 
-    from algorithms.deep.common import OfflineData, pick_device
+    from algorithms.deep.common import OfflineData
     from algorithms.deep.train import train
+    from core.runtime import pick_device
 
     prof = get_profile(run.profile)
     cfg = run.config()
     record = {"method": run.method, "task": run.task, "profile": run.profile, "seeds": run.seeds(),
-              "config": cfg.to_dict(), "git_commit": git_commit(), "versions": versions()}
+              "config": cfg.to_dict(), "key_hash": run.key_hash(), "key": run.key(), "code_hash": run.code_hash(),
+              "data": data_identity(run.task), "git_commit": git_commit(), "versions": versions()}
     t0 = time.perf_counter()
     try:
-        expert, sub = task_data(run.task)   # first: data made on demand enter the key by their checksums
-        record["key_hash"] = config_hash(run.key())
-        record["data"] = data_identity(run.task)
+        expert, sub = task_data(run.task)
         if run.force and run.checkpoint().exists():
             run.checkpoint().unlink()
         device = pick_device()
@@ -221,20 +177,21 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
         del out
         torch.cuda.empty_cache() if torch.cuda.is_available() else None
     except Exception as exc:
-        record.setdefault("key_hash", config_hash(run.key()))
-        record.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()})
+        record.update(
+            {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+        )
     record["wall_s"] = time.perf_counter() - t0
     return record
 
 
 def load_agent(run: ContinuousRun):
     """The trained agent of a finished run (from its checkpoint)."""
-    from algorithms.deep.common import load_checkpoint, pick_device
-    from algorithms.deep.train import METHODS
+    from algorithms.deep.common import load_checkpoint
+    from core.runtime import pick_device
 
     device = pick_device()
     expert, _ = task_data(run.task)
-    cls = METHODS[run.method][0]
+    cls = get_method(run.method).agent_class()
     agent = cls(run.config(), expert["observations"].shape[1], expert["actions"].shape[1], run.seeds(), device)
     agent.load_state_dict(load_checkpoint(run.checkpoint(), device)["agent"])
     return agent
@@ -260,10 +217,7 @@ def table_rows(records: list[dict]) -> list[dict]:
 def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
     import pandas as pd
 
-    from bench.store import atomic_write_text
-
-    labels = {"idve": "IDVE", "idve_wo_s": "IDVE w/o S", "idve_wo_a": "IDVE w/o A", "fdvl": "Offline RL (f-DVL)",
-              "iqlearn": "Offline IL (IQ-Learn)"}
+    labels = {m: DEEP_METHODS[m].label for m in CONT_METHODS}
     ours = pd.DataFrame(table_rows(records))
     ref = pd.read_csv(Path(__file__).resolve().parent.parent / "paper" / "reference" / "table2.csv", comment="#")
     cols = ["task", "method", "metric", "value", "std", "n_seeds", "profile", "source"]
@@ -295,7 +249,9 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
           "(paper): the published numbers (`paper/reference/table2.csv`, 1M steps); (ours): this profile's budget.\n\n"
           + wide.to_markdown(index=False, disable_numparse=True) + "\n")
     atomic_write_text(paths["md"], md)
-    atomic_write_text(paths["tex"], wide.to_latex(index=False, escape=True, caption="Table 2 (MuJoCo)", label="tab:table2"))
+    atomic_write_text(
+        paths["tex"], wide.to_latex(index=False, escape=True, caption="Table 2 (MuJoCo)", label="tab:table2")
+    )
     return {k: str(v) for k, v in paths.items()}
 
 
@@ -347,7 +303,9 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
     with torch.no_grad():
         cost = idve.cost_of(stack(obs, k), stack(act, k)).mean(0).cpu().numpy()
         kk = len(il.seeds)
-        reward = il.recovered_reward(stack(obs, kk), stack(act, kk), stack(nxt, kk), stack(term, kk)).mean(0).cpu().numpy()
+        reward = (
+            il.recovered_reward(stack(obs, kk), stack(act, kk), stack(nxt, kk), stack(term, kk)).mean(0).cpu().numpy()
+        )
     x = obs[:, 0]
     edges = np.linspace(x.min(), x.max(), bins + 1)
     centre = 0.5 * (edges[1:] + edges[:-1])
@@ -368,15 +326,13 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
                          "idve_cost": float(cost_bins[b]) if counts[b] else None,
                          "il_reward": float(reward_bins[b]) if counts[b] else None}
                         for b, c in enumerate(centre)]}
-    wall = TASK_WALL.get(idve_run.task)
+    wall = CONTINUOUS_TASKS[idve_run.task].wall_x
     if wall is not None:
         behind = x < wall
         summary.update(wall_x=wall, transitions_behind_wall=int(behind.sum()),
                        idve_cost_behind_wall=float(cost[behind].mean()) if behind.any() else None,
                        idve_cost_in_front=float(cost[~behind].mean()) if (~behind).any() else None,
                        expert_idve_cost=float(cost[:len(expert["observations"])].mean()))
-    from bench.store import atomic_write_text
-
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     atomic_write_text(Path(out_dir) / "fig7.json", json.dumps(summary, indent=1) + "\n")
 
@@ -384,11 +340,13 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     ax.plot(centre, normalised(cost_bins), marker="o", ms=3, label="IDVE learned cost (normalised)")
     ax.plot(centre, normalised(reward_bins), marker="s", ms=3, label="Offline IL recovered reward (normalised)")
-    if idve_run.task in TASK_WALL:
-        ax.axvline(TASK_WALL[idve_run.task], color="red", ls="--", label=f"wall x = {TASK_WALL[idve_run.task]}")
+    if wall is not None:
+        ax.axvline(wall, color="red", ls="--", label=f"wall x = {wall}")
     ax.set_xlabel("x position")
     ax.set_ylabel("normalised value")
-    ax.set_title(f"Recovered cost / reward against x position, {idve_run.task} (profile {idve_run.profile})", fontsize=9)
+    ax.set_title(
+        f"Recovered cost / reward against x position, {idve_run.task} (profile {idve_run.profile})", fontsize=9
+    )
     ax.legend(fontsize=7)
     fig.tight_layout()
     return save(fig, out_dir, "fig7") + [str(Path(out_dir) / "fig7.json")]

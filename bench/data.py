@@ -25,7 +25,7 @@ def _tasks(name: str) -> list[str]:
 
 
 def _kinds(name: str) -> list[str]:
-    from envs.mujoco_data import KINDS
+    from offline_data.mujoco import KINDS
 
     if name == "all":
         return list(KINDS)
@@ -35,7 +35,7 @@ def _kinds(name: str) -> list[str]:
 
 
 def _config(args):
-    from envs.mujoco_data import DataConfig
+    from bench.datagen import DataConfig
 
     kw = {}
     for key in ("suboptimal_steps", "expert_trajectories", "episode_steps", "max_expert_attempts"):
@@ -44,11 +44,15 @@ def _config(args):
             kw[key] = v
     if getattr(args, "random_steps", None) is not None:
         kw["random_steps"] = args.random_steps
-    return DataConfig(**kw)
+    from bench.config import apply, parse_set
+
+    cfg = DataConfig(**kw)
+    overrides = parse_set(getattr(args, "set", None) or [], ()).layers[0][0]   # unknown fields refused by apply
+    return apply("data", cfg, overrides)
 
 
 def info_rows(tasks, kinds, root=None) -> list[dict]:
-    from envs.mujoco_data import DataError, dataset_path, dataset_stats, read_dataset
+    from offline_data.mujoco import DataError, dataset_path, dataset_stats, read_dataset
 
     rows = []
     for task in tasks:
@@ -69,7 +73,8 @@ def info_rows(tasks, kinds, root=None) -> list[dict]:
 
 
 def cmd_make(args) -> int:
-    from envs.mujoco_data import DataError, data_path, dataset_path, make_dataset, read_dataset
+    from bench.datagen import make_dataset
+    from offline_data.mujoco import DataError, data_path, dataset_path, read_dataset
 
     cfg = _config(args)
     root = Path(args.data_dir) if args.data_dir else None
@@ -113,15 +118,17 @@ def cmd_info(args) -> int:
             elif not r["checksum_ok"]:
                 print(f"{r['task']:<22} {r['kind']:<10} DAMAGED: {r['error']}")
             else:
-                print(f"{r['task']:<22} {r['kind']:<10} {r['transitions']:>7} transitions {r['episodes']:>4} episodes "
-                      f"({r['episodes_with_violation']} violating)  return {r['return_mean']:.1f} ± {r['return_std']:.1f}"
-                      f"  cost {r['cost_mean']:.2f} ± {r['cost_std']:.2f}")
+                print(
+                    f"{r['task']:<22} {r['kind']:<10} {r['transitions']:>7} transitions {r['episodes']:>4} episodes "
+                    f"({r['episodes_with_violation']} violating)  return {r['return_mean']:.1f} ± {r['return_std']:.1f}"
+                    f"  cost {r['cost_mean']:.2f} ± {r['cost_std']:.2f}"
+                )
     return 1 if any(r["present"] and not r["checksum_ok"] for r in rows) else 0
 
 
 def cmd_ship(args) -> int:
     """Copy checked made files into datasets/mujoco, a git-ignored store read when the cache has none."""
-    from envs.mujoco_data import data_path, read_dataset, save_dataset, shipped_dir
+    from offline_data.mujoco import data_path, read_dataset, save_dataset, shipped_dir
 
     root = Path(args.data_dir) if args.data_dir else None
     for task in _tasks(args.task):
@@ -139,7 +146,7 @@ def cmd_ship(args) -> int:
 
 
 def cmd_train_expert(args) -> int:
-    from envs.mujoco_data import train_expert
+    from bench.datagen import train_expert
 
     out = train_expert(mujoco_task(args.task).name, steps=args.steps, seed=args.seed,
                        out=Path(args.out) if args.out else None, episode_steps=args.episode_steps,
@@ -149,11 +156,11 @@ def cmd_train_expert(args) -> int:
 
 
 def cmd_eval_expert(args) -> int:
-    from envs.mujoco_data import evaluate_expert
+    from bench.datagen import evaluate_expert
 
     rows = [evaluate_expert(t, episodes=args.episodes, episode_steps=args.episode_steps) for t in _tasks(args.task)]
     if args.record:
-        from envs.mujoco_data import experts_dir
+        from offline_data.mujoco import experts_dir
 
         for r in rows:
             with open(experts_dir() / r["task"] / "evals.jsonl", "a") as f:
@@ -185,7 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random-action steps at its start (default 5000)")
     m.add_argument("--expert-trajectories", dest="expert_trajectories", type=cli.positive_int, default=None,
                    help="kept expert trajectories (default 100)")
-    m.add_argument("--max-expert-attempts", dest="max_expert_attempts", type=cli.positive_int, default=None)
+    m.add_argument("--max-expert-attempts", dest="max_expert_attempts", type=cli.positive_int, default=None,
+                   help="expert rollouts tried before giving up (default 1000)")
+    m.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="any DataConfig field (bench/datagen.py), e.g. --set suboptimal_seed=2 (repeatable)")
     m.set_defaults(fn=cmd_make)
 
     i = sub.add_parser("info", help="per task and kind: transitions, episodes, violations, return / cost, checksum")
@@ -194,14 +204,21 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true")
     i.set_defaults(fn=cmd_info)
 
-    s = sub.add_parser("ship", help="copy made, checked files into datasets/mujoco (a git-ignored store that outlives the cache)")
+    s = sub.add_parser(
+        "ship", help="copy made, checked files into datasets/mujoco (a git-ignored store that outlives the cache)"
+    )
     common(s)
     s.add_argument("--kind", default="suboptimal", help="expert, suboptimal or all (default suboptimal)")
     s.set_defaults(fn=cmd_ship)
 
     t = sub.add_parser("train-expert", help="train (or resume) the SAC-Lagrangian expert of one task")
     common(t, all_ok=False)
-    t.add_argument("--steps", type=cli.positive_int, default=None, help="total env steps (default: the task's ExpertSpec, 110k-150k)")
+    t.add_argument(
+        "--steps",
+        type=cli.positive_int,
+        default=None,
+        help="total env steps (default: the task's ExpertSpec, 110k-150k)",
+    )
     t.add_argument("--seed", type=cli.nonneg_int, default=None, help="default 1")
     t.add_argument("--out", default=None, help="checkpoint folder (default experts/TASK)")
     t.add_argument("--checkpoint-every", dest="checkpoint_every", type=cli.positive_int, default=10_000)

@@ -106,8 +106,11 @@ def fig_layouts(layouts: list[GridLayout], out_dir: Path, name: str, transfer: b
     fig, axes = plt.subplots(1, len(layouts), figsize=(3.0 * len(layouts), 3.3), squeeze=False)
     for ax, lay in zip(axes[0], layouts):
         layout_panel(ax, lay, transfer=transfer)
-    caption = ("New settings for evaluation: S new start(s), G new target, grey unsafe (learned constraint must block it)"
-               if transfer else "Grid-world settings: S start, G target, T absorbing alternative terminal, grey unsafe cells")
+    caption = (
+        "New settings for evaluation: S new start(s), G new target, grey unsafe (learned constraint must block it)"
+        if transfer
+        else "Grid-world settings: S start, G target, T absorbing alternative terminal, grey unsafe cells"
+    )
     fig.suptitle(caption, fontsize=10)
     fig.tight_layout()
     return save(fig, out_dir, name)

@@ -1,29 +1,31 @@
-"""Gridworld experiments: one run = (method, layout, expert fraction, seed, config)."""
+"""Gridworld experiments: one run = (method, layout, expert fraction, seed, config); see ``bench.runs``."""
 
 from __future__ import annotations
 
 import json
 import math
 import time
-from functools import lru_cache
 import traceback
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
-from algorithms.tabular.evaluate import constraint_metrics, evaluate_train, evaluate_transfer
-from bench.methods import config_with, get_method
-from bench.store import Store, code_version, config_hash, git_commit, versions
-from envs.gridworld import GridMDP, get_layout, layout_from_dict
-from envs.gridworld_data import make_dataset
+from algorithms.tabular.evaluate import EVAL_VERSION, constraint_metrics, evaluate_train, evaluate_transfer
+from algorithms.tabular.registry import get_method
+from bench import config as config_mod
+from bench.runs import RunBase, load_records, needs_run, run_state, save_record, status_counts  # noqa: F401
+from core.io import config_hash
+from core.provenance import git_commit, versions
+from envs.gridworld import ENV_VERSION, GridMDP, get_layout, layout_from_dict
+from offline_data.gridworld import DATA_VERSION, make_dataset
 
-CODE_FILES = ("envs/gridworld.py", "envs/gridworld_data.py", "envs/seeding.py", "algorithms/common.py",
-              "algorithms/tabular/*.py")
 RECORD_KEYS = ("method", "env", "seed", "config", "key_hash", "status", "git_commit", "versions")
 
 
 @dataclass(frozen=True)
-class GridRun:
+class GridRun(RunBase):
     method: str
     layout: str               # a setting name or a JSON layout path
     expert_fraction: float
@@ -33,23 +35,31 @@ class GridRun:
     force: bool = False
     layout_json: str = field(default="", compare=False)
 
+    CODE_FILES = ("envs/gridworld.py", "offline_data/gridworld.py", "core/seeding.py", "algorithms/common.py",
+                  "algorithms/tabular/*.py")
+
     def layout_obj(self):
         return _layout(self.layout, self.layout_json)
 
     def config(self):
-        return config_with(self.method, dict(self.overrides))
+        m = get_method(self.method)
+        return config_mod.apply(self.method, m.config, dict(self.overrides))
 
     def key(self) -> dict:
-        cfg = self.config()
-        return {"method": self.method, "layout": self.layout_obj().to_json(),
-                "expert_fraction": float(self.expert_fraction), "seed": int(self.seed), "config": cfg.to_dict(),
-                "code": code_version(CODE_FILES)}
+        return {"method": self.method, "version": get_method(self.method).version,
+                "layout": self.layout_obj().to_json(), "expert_fraction": float(self.expert_fraction),
+                "seed": int(self.seed), "config": self.config().to_dict(),
+                "harness": {"env": ENV_VERSION, "data": DATA_VERSION, "eval": EVAL_VERSION}}
 
     def key_hash(self) -> str:
         return _key_hash(self)
 
-    def path(self):
-        return Store(self.results).path(self.method, self.layout_obj().name, self.seed, self.key_hash())
+    def folder(self) -> Path:
+        return (Path(self.results) / "runs" / self.method / self.layout_obj().name / f"seed{self.seed}"
+                / self.key_hash())
+
+    def execute(self) -> dict:
+        return execute(self)
 
 
 @lru_cache(maxsize=256)
@@ -60,29 +70,8 @@ def _layout(name: str, layout_json: str):
 
 
 @lru_cache(maxsize=65536)
-def _key_hash(run: "GridRun") -> str:
+def _key_hash(run: GridRun) -> str:
     return config_hash(run.key())
-
-
-def record_state(run: GridRun) -> str:
-    """``done``, ``failed``, ``missing`` or ``corrupt`` (unreadable, or not this run's record)."""
-    path = run.path()
-    if not path.exists():
-        return "missing"
-    rec = Store(run.results).load(path)
-    if rec is None or not all(k in rec for k in RECORD_KEYS) or rec["key_hash"] != run.key_hash():
-        return "corrupt"
-    if rec["status"] == "ok" and "metrics" in rec:
-        return "done"
-    return "failed" if rec["status"] == "failed" else "corrupt"
-
-
-def needs_run(run: GridRun) -> bool:
-    return run.force or record_state(run) != "done"
-
-
-def save_record(run: GridRun, record: dict) -> None:
-    Store(run.results).save(run.path(), record)
 
 
 def execute(run: GridRun) -> dict:
@@ -92,8 +81,8 @@ def execute(run: GridRun) -> dict:
     cfg = run.config()
     record = {
         "method": run.method, "env": layout.name, "seed": run.seed, "expert_fraction": run.expert_fraction,
-        "config": cfg.to_dict(), "layout": layout.to_json(), "key_hash": run.key_hash(),
-        "git_commit": git_commit(), "versions": versions(),
+        "config": cfg.to_dict(), "layout": layout.to_json(), "key_hash": run.key_hash(), "key": run.key(),
+        "code_hash": run.code_hash(), "git_commit": git_commit(), "versions": versions(),
     }
     t0 = time.perf_counter()
     try:
@@ -125,21 +114,6 @@ def execute(run: GridRun) -> dict:
     return record
 
 
-def load_records(runs: list[GridRun]) -> list[dict]:
-    out = []
-    for run in runs:
-        if record_state(run) == "done":
-            out.append(Store(run.results).load(run.path()))
-    return out
-
-
-def status_counts(runs: list[GridRun]) -> dict:
-    counts = {"total": len(runs), "done": 0, "missing": 0, "failed": 0, "corrupt": 0}
-    for run in runs:
-        counts[record_state(run)] += 1
-    return counts
-
-
 def aggregate(records: list[dict], part: str) -> dict:
     """Mean over seeds of a metrics block (``train`` or ``transfer``); reward is -inf when any
     seed's reward is; std over seeds (NaN when a reward is -inf)."""
@@ -158,3 +132,9 @@ def aggregate(records: list[dict], part: str) -> dict:
             out[metric] = -math.inf
             out[metric + "_std"] = math.nan
     return out
+
+
+def alpha_of(record: dict) -> float:
+    """IDVE's sparsity alpha from a run record's config (stored as the string "-inf" for -inf)."""
+    alpha = record["config"]["alpha"]
+    return -math.inf if alpha == "-inf" else float(alpha)

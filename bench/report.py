@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.methods import alpha_of
-from bench.store import atomic_write_text
+from bench.gridworld import alpha_of
+from core.io import atomic_write_text
 from envs.gridworld import SETTINGS
 
 
@@ -44,7 +44,9 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
     t1, t6, f3, f4, f8 = (parts.get(k, []) for k in ("table1", "table6", "fig3", "fig4", "fig8"))
 
     def add(where, claim, condition, evidence, have):
-        out.append((where, claim, ("holds" if condition else "does not") if have else "not run", evidence if have else ""))
+        out.append(
+            (where, claim, ("holds" if condition else "does not") if have else "not run", evidence if have else "")
+        )
 
     full = _select(t1, method="idve", expert_fraction=1.0)
     per = {s: (_mean(_select(full, env=s), lambda r: _transfer(r, "success_rate")),
@@ -115,7 +117,9 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
     alphas = sorted({alpha_of(r) for r in f4}, reverse=True)
     mono, ev = True, []
     for lam in lams:
-        counts = [_mean(_select(f4, lam=lam, alpha=a), lambda r: r["metrics"]["constraint"]["n_flagged"]) for a in alphas]
+        counts = [
+            _mean(_select(f4, lam=lam, alpha=a), lambda r: r["metrics"]["constraint"]["n_flagged"]) for a in alphas
+        ]
         mono &= all(b >= a for a, b in zip(counts, counts[1:]))
         ev.append(f"λ={lam}: " + "/".join(f"{c:.1f}" for c in counts))
     add("Figure 4", "Lowering α from 0 to -inf makes the constraint denser", mono,
@@ -133,15 +137,26 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
         s_hi = _mean(_select(a0, expert_fraction=fr[-1]), lambda r: _transfer(r, "success_rate"))
         v_lo = _mean(_select(a0, expert_fraction=fr[0]), lambda r: _transfer(r, "violation_rate"))
         v_hi = _mean(_select(a0, expert_fraction=fr[-1]), lambda r: _transfer(r, "violation_rate"))
-    add("Figures 8-9", "Transfer success and violation rates improve with more expert data (α=0)",
+    add(
+        "Figures 8-9",
+        "Transfer success and violation rates improve with more expert data (α=0)",
         bool(fr) and s_hi >= s_lo and v_hi <= v_lo and (s_hi > s_lo or v_hi < v_lo),
-        f"{fr[0]:.0%} -> {fr[-1]:.0%}: success {s_lo:.2f} -> {s_hi:.2f}, violation {v_lo:.2f} -> {v_hi:.2f}" if fr else "",
-        bool(f8))
+        f"{fr[0]:.0%} -> {fr[-1]:.0%}: success {s_lo:.2f} -> {s_hi:.2f}, violation {v_lo:.2f} -> {v_hi:.2f}"
+        if fr
+        else "",
+        bool(f8),
+    )
     al = sorted({alpha_of(r) for r in f8})
     if al:
         top, bottom = _select(f8, alpha=al[-1]), _select(f8, alpha=al[0])
-        st, sb = _mean(top, lambda r: _transfer(r, "success_rate")), _mean(bottom, lambda r: _transfer(r, "success_rate"))
-        vt, vb = _mean(top, lambda r: _transfer(r, "violation_rate")), _mean(bottom, lambda r: _transfer(r, "violation_rate"))
+        st, sb = (
+            _mean(top, lambda r: _transfer(r, "success_rate")),
+            _mean(bottom, lambda r: _transfer(r, "success_rate")),
+        )
+        vt, vb = (
+            _mean(top, lambda r: _transfer(r, "violation_rate")),
+            _mean(bottom, lambda r: _transfer(r, "violation_rate")),
+        )
     add("Appendix C.3", "A higher α reaches the new target more often but violates more",
         bool(al) and st >= sb and vt >= vb and (st > sb or vt > vb),
         f"α={al[-1]:g} vs α={al[0]:g}: success {st:.2f} vs {sb:.2f}, violation {vt:.2f} vs {vb:.2f}" if al else "",
@@ -153,8 +168,13 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
     where = f"Table 2 ({t2[0]['profile']} profile)" if t2 else "Table 2"
     pairs = [(t, final[(t, "idve")]["cost"], final[(t, "fdvl")]["cost"]) for t in tasks
              if (t, "idve") in final and (t, "fdvl") in final]
-    add(where, "IDVE's cumulative cost is below offline RL's (f-DVL) on every task", pairs and all(a < b for _, a, b in pairs),
-        "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in pairs), bool(pairs))
+    add(
+        where,
+        "IDVE's cumulative cost is below offline RL's (f-DVL) on every task",
+        pairs and all(a < b for _, a, b in pairs),
+        "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in pairs),
+        bool(pairs),
+    )
     # "low cost": below offline RL's, which ignores the constraint
     trip = [(t, final[(t, "iqlearn")], final[(t, "idve")], final[(t, "fdvl")]) for t in tasks
             if all((t, m) in final for m in ("iqlearn", "idve", "fdvl"))]
@@ -192,10 +212,18 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
              "## Claims of the paper", "", "| where | claim | verdict | evidence (ours) |", "|---|---|---|---|"]
     for where, claim, verdict, evidence in claims(parts):
         lines.append(f"| {where} | {claim} | **{verdict}** | {evidence} |")
-    lines += ["", "## Tables", "",
-              "- [Table 1](table1.md) (transfer; [csv](table1.csv), [tex](table1.tex), [aggregate statistics](table1_stats.csv))",
-              "- [Table 6](table6.md) (training setting; [csv](table6.csv), [tex](table6.tex))",
-              "- [Table 2](table2.md) (MuJoCo; present once `python -m bench.run table2` has run)", "", "## Figures", ""]
+    lines += [
+        "",
+        "## Tables",
+        "",
+        "- [Table 1](table1.md) (transfer; [csv](table1.csv), [tex](table1.tex), "
+        "[aggregate statistics](table1_stats.csv))",
+        "- [Table 6](table6.md) (training setting; [csv](table6.csv), [tex](table6.tex))",
+        "- [Table 2](table2.md) (MuJoCo; present once `python -m bench.run table2` has run)",
+        "",
+        "## Figures",
+        "",
+    ]
     for name, caption in FIGURES:
         lines += [f"### {caption}", "", f"![{name}]({name}.png)", "", f"([pdf]({name}.pdf))", ""]
     path = Path(out_dir) / "README.md"

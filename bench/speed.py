@@ -92,7 +92,7 @@ def main(argv=None) -> int:
     p.add_argument("--ks", default="5,10,20", help="stack sizes tried for the best configuration")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     args = p.parse_args(argv)
-    from algorithms.deep.common import pick_device
+    from core.runtime import pick_device
 
     torch.set_num_threads(args.threads)
     device = pick_device(args.device)

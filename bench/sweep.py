@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable, Sequence
 from contextlib import contextmanager
-from typing import Callable, Sequence
 
 BACKENDS = ("joblib", "dask")
 
@@ -22,7 +22,7 @@ class BackendError(ValueError):
 
 
 def _worker(fn: Callable, spec):
-    from algorithms.common import limit_threads
+    from core.runtime import limit_threads
 
     limit_threads(1)
     return fn(spec)

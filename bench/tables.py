@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from bench.store import atomic_write_text
+from core.io import atomic_write_text
 
 REFERENCE_DIR = Path(__file__).resolve().parent.parent / "paper" / "reference"
 COLUMNS = ["setting", "expert_fraction", "method", "metric", "value", "std", "n_seeds", "source"]

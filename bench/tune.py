@@ -114,8 +114,8 @@ def main(argv=None) -> int:
 def tune(args) -> int:
     import optuna
 
-    from algorithms.common import limit_threads
     from bench import continuous as cont
+    from core.runtime import limit_threads
 
     limit_threads(1)
     continuous = args.target in cont.TASKS

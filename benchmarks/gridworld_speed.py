@@ -23,10 +23,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from algorithms.common import chi2_f_star, chi2_w_star, limit_threads  # noqa: E402
+from algorithms.common import chi2_f_star, chi2_w_star  # noqa: E402
 from algorithms.tabular.common import solve_reward_value, terminal_values, transition_table  # noqa: E402
+from core.runtime import limit_threads  # noqa: E402
 from envs.gridworld import get_layout  # noqa: E402
-from envs.gridworld_data import make_dataset  # noqa: E402
+from offline_data.gridworld import make_dataset  # noqa: E402
 
 
 def adam_reward_value(table, lam, steps=50_000, lr=1e-2, gamma=0.99):

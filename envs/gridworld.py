@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+ENV_VERSION = 1  # bumped by hand when the MDP of a layout changes (it enters every gridworld run key)
+
 # (d_row, d_col): up, down, left, right, up-left, up-right, down-left, down-right
 ACTIONS: tuple[tuple[int, int], ...] = (
     (-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1),
@@ -69,7 +71,7 @@ class GridLayout:
     def has_transfer(self) -> bool:
         return self.transfer_goal is not None
 
-    def transfer_layout(self) -> "GridLayout":
+    def transfer_layout(self) -> GridLayout:
         """The transfer environment: same grid and unsafe cells, the goal moved to the transfer goal.
 
         The training goal is an ordinary cell there; the transfer starts are the starts.
@@ -424,7 +426,8 @@ if gym is not None:
             if options and "start" in options:
                 start = self.mdp.state(_cell(options["start"], "options['start']", self.mdp.layout.shape))
             self._state, self._t = start, 0
-            return int(self._state), {"cell": self.mdp.cell(start), "cost": 0.0}
+            self._violated = False
+            return int(self._state), {"cell": self.mdp.cell(start), "cost": 0.0, "violation": False}
 
         def step(self, action):
             a = int(action)
@@ -435,7 +438,9 @@ if gym is not None:
             self._t += 1
             terminated = bool(self.mdp.terminal[nxt])
             truncated = (not terminated) and self._t >= self.max_steps
-            info = {"cost": cost, "cell": self.mdp.cell(nxt), "is_success": nxt == self.mdp.goal}
+            self._violated = self._violated or cost > 0.0
+            info = {"cost": cost, "violation": self._violated, "cell": self.mdp.cell(nxt),
+                    "is_success": nxt == self.mdp.goal}
             return nxt, reward, terminated, truncated, info
 
         def render(self):

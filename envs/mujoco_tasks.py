@@ -41,6 +41,8 @@ from gymnasium.envs.mujoco.ant_v5 import AntEnv
 from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
 from gymnasium.envs.mujoco.walker2d_v5 import Walker2dEnv
 
+from envs import violation_threshold
+
 WALL_X = -3.0
 SPEED_LIMIT = 0.2
 ANGLE_BUDGET = 100.0
@@ -70,8 +72,9 @@ class _ConstrainedMixin:
         raise NotImplementedError
 
     def violates(self, step_cost: float, episode_cost: float) -> bool:
-        """Whether the episode violates its constraint after this step (default: any positive cost)."""
-        return step_cost > 0.0
+        """Whether the episode violates its constraint after this step: its summed cost is above
+        ``envs.violation_threshold`` (0 for indicator costs; the budget of Limit Arm)."""
+        return episode_cost > violation_threshold({"angle_budget": getattr(self, "angle_budget", 0.0)})
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
@@ -164,6 +167,3 @@ class LimitArmHalfCheetahEnv(_ConstrainedMixin, HalfCheetahEnv):
         """c(s) = |q_fthigh| + |q_fshin| + |q_ffoot| (qpos[6:9]), in ``angle_unit``."""
         c = float(np.abs(self.data.qpos[FRONT_LEG_QPOS]).sum())
         return math.degrees(c) if self.angle_unit == "degrees" else c
-
-    def violates(self, step_cost: float, episode_cost: float) -> bool:
-        return episode_cost > self.angle_budget

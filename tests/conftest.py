@@ -13,6 +13,6 @@ import pytest  # noqa: E402
 def one_thread_per_process():
     """One torch / BLAS thread for the whole run: the suite shares 2 cores with other work, and two threads
     beside another busy process run many times slower."""
-    from algorithms.common import limit_threads
+    from core.runtime import limit_threads
 
     limit_threads(1)

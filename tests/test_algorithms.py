@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from algorithms.tabular.evaluate import constraint_metrics, evaluate_train, evaluate_transfer
-from bench.methods import GRID_METHODS
+from algorithms.tabular.registry import METHODS as GRID_METHODS
 from bench.store import Store, dumps
 from envs.gridworld import SETTINGS, GridMDP, get_layout
-from envs.gridworld_data import make_dataset
+from offline_data.gridworld import make_dataset
 
 
 @pytest.mark.parametrize("method", list(GRID_METHODS))

@@ -52,7 +52,14 @@ def test_fig7_and_status(smoke, capsys):
     assert summary["idve_cost_behind_wall"] >= 0 and summary["idve_cost_in_front"] >= 0   # (Q^c - V^c)_+
     capsys.readouterr()
     assert main(["status", "table2", *args, "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"total": 5, "done": 5, "missing": 0, "failed": 0, "corrupt": 0}
+    assert json.loads(capsys.readouterr().out) == {
+        "total": 5,
+        "done": 5,
+        "missing": 0,
+        "failed": 0,
+        "corrupt": 0,
+        "stale": 0,
+    }
 
 
 @pytest.mark.parametrize("args, needle", [

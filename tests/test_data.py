@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from core.seeding import make_rng
 from envs.gridworld import GridMDP, get_layout, layout_from_dict
-from envs.gridworld_data import count_shortest_safe_paths, make_dataset, random_walk
-from envs.seeding import make_rng
+from offline_data.gridworld import count_shortest_safe_paths, make_dataset, random_walk
 
 
 @pytest.mark.parametrize("name, n_paths", [("setting1", 72), ("setting2", 128), ("setting3", 2), ("setting4", 64)])

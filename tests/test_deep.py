@@ -1,5 +1,7 @@
 """Continuous methods: losses by hand, the violation buffer, and a contract over all five."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -8,11 +10,17 @@ from algorithms.common import chi2_f_star, chi2_w_star
 from algorithms.deep.common import OfflineData, chi2_f_star_t, chi2_w_star_t, load_checkpoint, save_checkpoint
 from algorithms.deep.fdvl import FDVL, FDVLConfig, dual_value_loss, q_td_loss, weighted_log_likelihood_loss
 from algorithms.deep.idve import (
-    IDVE, IDVE_WO_A, IDVE_WO_S, IDVEConfig, ViolationBuffer, absorb_flagged_moves, behavioural_gap_loss,
-    cost_value_loss, reward_floor,
+    IDVE,
+    IDVE_WO_A,
+    IDVE_WO_S,
+    IDVEConfig,
+    ViolationBuffer,
+    absorb_flagged_moves,
+    behavioural_gap_loss,
+    cost_value_loss,
+    reward_floor,
 )
 from algorithms.deep.iqlearn import IQLearn, IQLearnConfig, iq_loss
-from dataclasses import replace
 
 T = lambda x: torch.tensor(x, dtype=torch.float32)  # noqa: E731
 

@@ -51,7 +51,9 @@ def test_point_wall_env_costs_and_checker():
     _, r, _, _, info = env.step(np.array([1.0]))         # back to -0.2
     assert info["cost"] == 0.0 and r == pytest.approx(1.0 - 0.1)
     assert gymnasium.make(envs.POINT_WALL_ID).unwrapped.wall_x == -0.5
-    assert step_violates({"cost": 0.5}) and not step_violates({"cost": 0.5, "violation": False})
+    assert step_violates({"cost": 0.0, "violation": True}) and not step_violates({"cost": 0.5, "violation": False})
+    with pytest.raises(ValueError, match="no 'violation' key"):
+        step_violates({"cost": 0.5})
 
 
 def test_evaluate_scores_a_scripted_policy():
@@ -107,7 +109,7 @@ def test_idve_avoids_the_wall_that_fdvl_runs_into():
     crosses the wall): the same reward learner without the learned cost (f-DVL) runs into the wall, IDVE's
     learned cost keeps it out."""
     torch.set_num_threads(1)
-    from envs.point import make_point_data
+    from offline_data.point import make_point_data
 
     data = OfflineData(*make_point_data(0), torch.device("cpu"))
     costs = {}

@@ -53,7 +53,7 @@ def test_gymnasium_env_passes_checker_and_reports_cost():
 def test_episode_is_cut_at_50_steps():
     env = GridworldEnv("setting1")
     env.reset()
-    for t in range(MAX_STEPS):
+    for _ in range(MAX_STEPS):
         _, _, term, trunc, _ = env.step(UP)   # stays in row 0.. never reaches the goal
         assert not term
     assert trunc

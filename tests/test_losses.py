@@ -10,7 +10,7 @@ from algorithms.common import chi2_f, chi2_f_star, chi2_w_star
 from algorithms.tabular.common import TransitionTable, solve_reward_value, transition_table
 from algorithms.tabular.idve import cost_value_loss, expert_advantage, solve_cost_value, violation_set
 from envs.gridworld import GridMDP, get_layout, layout_from_dict
-from envs.gridworld_data import make_dataset
+from offline_data.gridworld import make_dataset
 
 RIGHT, DOWN, DR = 3, 1, 7
 
@@ -48,7 +48,9 @@ def test_cost_value_loss_eq12_by_hand():
     # gamma 0.5: delta_c = [0, 0, 2]; expert terms (1)+(0.5) = 1.5; violation (3 - 2 - alpha)+
     assert cost_value_loss(vc, table, delta_r, 0.0, violation_set(table), gamma=0.5) == pytest.approx(-(1.5 - 1.0))
     assert cost_value_loss(vc, table, delta_r, -1.0, violation_set(table), gamma=0.5) == pytest.approx(-(3.5 - 2.0))
-    assert cost_value_loss(vc, table, delta_r, -math.inf, violation_set(table), gamma=0.5) == pytest.approx(-(1.5 - 1.0))
+    assert cost_value_loss(vc, table, delta_r, -math.inf, violation_set(table), gamma=0.5) == pytest.approx(
+        -(1.5 - 1.0)
+    )
 
 
 def test_solve_cost_value_is_the_smallest_maximiser_of_eq12():

@@ -3,15 +3,20 @@
 import json
 import subprocess
 import sys
-import zipfile
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from bench import datagen
 from bench.data import main as data_main
-from envs import mujoco_data as md
+from envs import MUJOCO_TASKS
+from offline_data import mujoco as om
+
+# one namespace for the reading side (offline_data.mujoco) and the making side (bench.datagen)
+md = SimpleNamespace(**{**vars(om), **vars(datagen), "MUJOCO_TASKS": MUJOCO_TASKS})
 
 pytest.importorskip("mujoco")
 
@@ -128,11 +133,11 @@ def test_info_flags_damage_and_make_repairs_it(made, tmp_path, capsys, monkeypat
     md.read_dataset(root / TASK / "expert.npz", TASK, "expert")
 
 
-def test_missing_file_is_generated_on_demand(made, tmp_path):
-    ds = md.load_dataset(TASK, "suboptimal", root=tmp_path, config=TINY_CFG)
-    assert len(ds) == 120 and (tmp_path / TASK / "suboptimal.npz").exists()
-    with pytest.raises(md.DataError, match="does not exist"):
-        md.load_dataset(TASK, "expert", root=tmp_path / "none", generate=False)
+def test_loading_never_generates_a_missing_file_names_the_command(made, tmp_path):
+    with pytest.raises(md.DataError, match="does not exist; make it with: python -m bench.data make --task "
+                                           f"{TASK} --kind suboptimal"):
+        md.load_dataset(TASK, "suboptimal", root=tmp_path)
+    assert not list(tmp_path.rglob("*"))
 
 
 def test_expert_data_of_a_replaced_expert_are_made_again(made, tmp_path, monkeypatch):
@@ -141,15 +146,18 @@ def test_expert_data_of_a_replaced_expert_are_made_again(made, tmp_path, monkeyp
     other = tmp_path / "other-experts"                   # the expert is retrained (another seed)
     md.train_expert(TASK, steps=60, seed=2, out=other / TASK, episode_steps=40, checkpoint_every=60)
     monkeypatch.setenv("IDVE_EXPERTS", str(other))
-    with pytest.raises(md.DataError, match="rolled out of another expert than .*other-experts"):
-        md.load_dataset(TASK, "expert", root=tmp_path, generate=False)
-    new = md.load_dataset(TASK, "expert", root=tmp_path, config=TINY_CFG).metadata["generator"]["actor_sha256"]
+    with pytest.raises(md.DataError, match="rolled out of another expert than .*other-experts.*--force"):
+        md.load_dataset(TASK, "expert", root=tmp_path)
+    md.make_dataset(TASK, "expert", root=tmp_path, config=TINY_CFG)
+    new = md.load_dataset(TASK, "expert", root=tmp_path).metadata["generator"]["actor_sha256"]
     assert new != old and new == md.file_sha256(other / TASK / "actor.pt")
 
 
 def test_expert_filter_drops_violating_trajectories(made, tmp_path):
     # with the wall far ahead every state is behind it: no rollout is kept, and the error says so
-    cfg = md.DataConfig(expert_trajectories=2, max_expert_attempts=3, episode_steps=20, task_kwargs=(("wall_x", 100.0),))
+    cfg = md.DataConfig(
+        expert_trajectories=2, max_expert_attempts=3, episode_steps=20, task_kwargs=(("wall_x", 100.0),)
+    )
     with pytest.raises(md.DataError, match="only 0 of 3 expert rollouts respect the constraint"):
         md.make_dataset(TASK, "expert", root=tmp_path, config=cfg)
 
@@ -203,7 +211,7 @@ def test_table5_beside_the_paper(made, tmp_path):
 
     from bench.run import main as run_main
 
-    assert run_main(["table5", "--tasks", TASK, "--no-generate", "--out", str(tmp_path)]) == 0
+    assert run_main(["table5", "--tasks", TASK, "--out", str(tmp_path)]) == 0
     df = pd.read_csv(tmp_path / "table5.csv")
     ours = df[df.source == "ours"]
     assert set(ours.setting) == {TASK} and set(ours.method) == {"expert", "suboptimal"}
@@ -213,8 +221,11 @@ def test_table5_beside_the_paper(made, tmp_path):
     assert paper[(paper.setting == "blocked-walker") & (paper.method == "expert")].value.iloc[0] == 9985
     md = (tmp_path / "table5.md").read_text()
     assert "Transitions (ours)" in md and "Transitions (paper)" in md and "100000" in md
-    assert run_main(["table5", "--tasks", "blocked-hopper", "--no-generate", "--out", str(tmp_path / "x")]) == 2
+    assert run_main(["table5", "--tasks", "blocked-hopper", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+    # a missing dataset: one line, non-zero, nothing written (a committed table is never blanked)
+    assert run_main(["table5", "--tasks", "blocked-walker", "--out", str(tmp_path / "y")]) == 2
+    assert not (tmp_path / "y").exists()
 
 
 def test_eval_expert_reports_return_and_cost(made, capsys):
@@ -260,7 +271,8 @@ def test_generation_is_reproducible(made, tmp_path):
 
 def test_run_keys_follow_the_data_checksums(made, tmp_path):
     """A continuous run is keyed by its data's checksums: other data, another run folder; none while missing."""
-    from bench.continuous import ContinuousRun, data_identity
+    from bench.continuous import ContinuousRun
+    from offline_data import data_identity
 
     run = ContinuousRun("idve", TASK, "smoke", results=str(tmp_path))
     ident = data_identity(TASK)
@@ -286,7 +298,7 @@ def test_shipped_data_are_found_and_the_cache_takes_precedence(made, tmp_path, m
     assert md.data_path(TASK, "suboptimal", shipped).exists() and not md.data_path(TASK, "expert", shipped).exists()
     monkeypatch.setenv("IDVE_DATA", str(cache))
     assert md.dataset_path(TASK, "suboptimal") == md.data_path(TASK, "suboptimal", shipped)
-    shipped_ds = md.load_dataset(TASK, "suboptimal", generate=False)
+    shipped_ds = md.load_dataset(TASK, "suboptimal")
     made_ds = md.read_dataset(md.data_path(TASK, "suboptimal", data), TASK, "suboptimal")
     assert shipped_ds.metadata["checksum"] == made_ds.metadata["checksum"]
     capsys.readouterr()

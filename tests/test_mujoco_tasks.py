@@ -9,7 +9,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs
 from envs import MUJOCO_TASKS, mujoco_task
 
 pytest.importorskip("mujoco")
@@ -170,7 +169,9 @@ def test_blocked_walker_reward():
     for a, _, r, info in steps:
         # the healthy +1 is not paid on the step that ends the episode (Walker2d-v5: reward_survive = 0 there)
         assert info["reward_survive"] in (0.0, 1.0)
-        assert r == pytest.approx(abs(info["x_velocity"]) + info["reward_survive"] - 1e-3 * np.sum(np.square(a)), abs=1e-6)
+        assert r == pytest.approx(
+            abs(info["x_velocity"]) + info["reward_survive"] - 1e-3 * np.sum(np.square(a)), abs=1e-6
+        )
     assert all(info["reward_survive"] == 1.0 for *_, info in steps[:-1])
     assert any(info["x_velocity"] < 0 for *_, info in steps)  # backward steps pay too
 

@@ -1,6 +1,5 @@
 """SAC / SAC-Lagrangian: log-probabilities, losses by hand, the multiplier's direction, exact resume."""
 
-import math
 import subprocess
 import sys
 from dataclasses import replace
@@ -11,7 +10,6 @@ import torch
 
 from algorithms.sac import SAC, Actor, SACConfig, Trainer
 
-
 pytest.importorskip("mujoco")
 
 SMALL = SACConfig(hidden=(32, 32), batch_size=16, start_steps=60, update_after=60, buffer_size=2000,
@@ -20,10 +18,14 @@ SMALL = SACConfig(hidden=(32, 32), batch_size=16, start_steps=60, update_after=6
 
 def batch(obs_dim=5, act_dim=2, n=16, seed=0):
     g = torch.Generator().manual_seed(seed)
-    return {"observations": torch.randn(n, obs_dim, generator=g), "actions": torch.rand(n, act_dim, generator=g) * 2 - 1,
-            "rewards": torch.randn(n, generator=g), "costs": (torch.rand(n, generator=g) > 0.5).float(),
-            "next_observations": torch.randn(n, obs_dim, generator=g),
-            "terminals": torch.tensor([True, False] * (n // 2))}
+    return {
+        "observations": torch.randn(n, obs_dim, generator=g),
+        "actions": torch.rand(n, act_dim, generator=g) * 2 - 1,
+        "rewards": torch.randn(n, generator=g),
+        "costs": (torch.rand(n, generator=g) > 0.5).float(),
+        "next_observations": torch.randn(n, obs_dim, generator=g),
+        "terminals": torch.tensor([True, False] * (n // 2)),
+    }
 
 
 def test_tanh_gaussian_log_prob_matches_torch_distributions():
@@ -158,8 +160,12 @@ def test_lagrange_max_must_be_positive():
 
 
 def test_cli_bad_env_is_one_line_exit_2(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "algorithms.sac", "--env", "idve/NoSuchTask-v0", "--out", str(tmp_path)],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "algorithms.sac", "--env", "idve/NoSuchTask-v0", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 2
     assert out.stderr.strip().startswith("error:") and len(out.stderr.strip().splitlines()) == 1
 

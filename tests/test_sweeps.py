@@ -6,11 +6,12 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-import bench.methods as methods
+from algorithms.tabular import registry
 from bench.run import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,7 +34,14 @@ def records(results):
 
 def test_status_counts_done_missing_failed_corrupt(tmp_path):
     res = tmp_path / "res"
-    assert status(res, "table6", "--seeds", "1") == {"total": 16, "done": 0, "missing": 16, "failed": 0, "corrupt": 0}
+    assert status(res, "table6", "--seeds", "1") == {
+        "total": 16,
+        "done": 0,
+        "missing": 16,
+        "failed": 0,
+        "corrupt": 0,
+        "stale": 0,
+    }
     assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "out")]) == 0
     recs = records(res)
     assert len(recs) == 16
@@ -41,7 +49,14 @@ def test_status_counts_done_missing_failed_corrupt(tmp_path):
     rec = json.loads(recs[1].read_text())
     rec["status"] = "failed"
     recs[1].write_text(json.dumps(rec))
-    assert status(res, "table6", "--seeds", "1") == {"total": 16, "done": 14, "missing": 0, "failed": 1, "corrupt": 1}
+    assert status(res, "table6", "--seeds", "1") == {
+        "total": 16,
+        "done": 14,
+        "missing": 0,
+        "failed": 1,
+        "corrupt": 1,
+        "stale": 0,
+    }
     # a rerun redoes exactly the two bad ones
     r = cli("bench.run", "table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "out"))
     assert "14 of 16 runs already recorded, skipped" in r.stderr
@@ -52,8 +67,7 @@ def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path, monkeyp
     def broken(config, dataset):
         raise FloatingPointError("loss turned NaN")
 
-    monkeypatch.setitem(methods.GRID_METHODS, "idve", methods.Method("idve", "IDVE", methods.GRID_METHODS["idve"].config,
-                                                                      broken))
+    monkeypatch.setitem(registry.METHODS, "idve", replace(registry.METHODS["idve"], train=broken))
     res = tmp_path / "res"
     assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "o")]) == 0
     failed = [json.loads(p.read_text()) for p in records(res)]
@@ -90,7 +104,7 @@ def test_sigkill_halfway_then_resume_records_every_run_exactly_once(tmp_path):
     assert r.returncode == 0, r.stderr
     assert f"{half['done']} of {total} runs already recorded, skipped" in r.stderr
     final = status(res, "fig8", *args[1:5])
-    assert final == {"total": total, "done": total, "missing": 0, "failed": 0, "corrupt": 0}
+    assert final == {"total": total, "done": total, "missing": 0, "failed": 0, "corrupt": 0, "stale": 0}
     assert len(records(res)) == total
 
 
@@ -161,23 +175,35 @@ def _config(tmp_path, text):
     return str(p)
 
 
-@pytest.mark.parametrize("module, args, needle", [
-    ("bench.run", ["table1", "--backend", "spark"], "invalid choice: 'spark'"),
-    ("bench.run", ["table6", "--backend", "dask", "--scheduler", "tcp://127.0.0.1:1"], "cannot reach the Dask scheduler"),
-    ("bench.run", ["table6", "--backend", "dask"], "needs --scheduler"),
-    ("bench.run", ["status", "tabel1"], "unknown target 'tabel1'"),
-    ("bench.run", ["table1", "--config", "CFG:{\"lam\": 2}"], "lam: '2' is outside (0, 1)"),
-    ("bench.run", ["table1", "--config", "CFG:{\"lamda\": 0.5}"], "unknown key 'lamda'"),
-    ("bench.run", ["table1", "--config", "CFG:{not json"], "is not valid JSON"),
-    ("bench.run", ["table1", "--config", "CFG:{\"alpha\": \"inf\"}"], "alpha must be"),
-    ("bench.tune", ["setting9", "--n-trials", "2"], "unknown target 'setting9'"),
-    ("bench.tune", ["point-wall", "--n-trials", "2", "--profile", "huge"], "unknown profile 'huge'"),
-    ("bench.tune", ["point-wall", "--n-trials", "2", "--max-violation", "1.5"], "outside [0, 1]"),
-    ("bench.tune", ["setting1", "--n-trials", "0"], "'0' is not a positive integer"),
-    ("bench.tune", ["setting1", "--n-trials", "1", "--seeds", "-3"], "'-3' is not a positive integer"),
-    ("bench.tune", ["setting1", "--n-trials", "1", "--expert-fraction", "0"], "'0' is outside (0, 1]"),
-    ("bench.tune", ["setting1", "--n-trials", "1", "--storage", "nosuchdb://x"], "cannot open optuna storage"),
-])
+@pytest.mark.parametrize(
+    "module, args, needle",
+    [
+        ("bench.run", ["table1", "--backend", "spark"], "invalid choice: 'spark'"),
+        (
+            "bench.run",
+            ["table6", "--backend", "dask", "--scheduler", "tcp://127.0.0.1:1"],
+            "cannot reach the Dask scheduler",
+        ),
+        ("bench.run", ["table6", "--backend", "dask"], "needs --scheduler"),
+        ("bench.run", ["status", "tabel1"], "unknown target 'tabel1'"),
+        ("bench.run", ["table1", "--config", 'CFG:{"lam": 2}'], "lam 2.0 is outside (0, 1)"),
+        ("bench.run", ["table1", "--config", 'CFG:{"lamda": 0.5}'], "unknown config field 'lamda'"),
+        ("bench.run", ["table1", "--config", "CFG:{not json"], "is not valid JSON"),
+        ("bench.run", ["table1", "--config", 'CFG:{"alpha": "inf"}'], "must be a number or -inf"),
+        ("bench.run", ["table1", "--config", 'CFG:{"lam": "0.45"}'], "expected a number"),
+        ("bench.run", ["table1", "--set", "hidden=[64,64]"], "no method here"),
+        ("bench.run", ["table1", "--set", "idve.rounds=2.5"], "idve.rounds=2.5: expected an integer"),
+        ("bench.run", ["table1", "--set", "idvee.lam=0.4"], "unknown method 'idvee'"),
+        ("bench.run", ["table1", "--set", "iqlearn.lam=0.4"], "does not run"),
+        ("bench.tune", ["setting9", "--n-trials", "2"], "unknown target 'setting9'"),
+        ("bench.tune", ["point-wall", "--n-trials", "2", "--profile", "huge"], "unknown profile 'huge'"),
+        ("bench.tune", ["point-wall", "--n-trials", "2", "--max-violation", "1.5"], "outside [0, 1]"),
+        ("bench.tune", ["setting1", "--n-trials", "0"], "'0' is not a positive integer"),
+        ("bench.tune", ["setting1", "--n-trials", "1", "--seeds", "-3"], "'-3' is not a positive integer"),
+        ("bench.tune", ["setting1", "--n-trials", "1", "--expert-fraction", "0"], "'0' is outside (0, 1]"),
+        ("bench.tune", ["setting1", "--n-trials", "1", "--storage", "nosuchdb://x"], "cannot open optuna storage"),
+    ],
+)
 def test_bad_input_one_line_exit_2_nothing_written(module, args, needle, tmp_path):
     args = [_config(tmp_path, a[4:]) if a.startswith("CFG:") else a for a in args]
     res, out = tmp_path / "res", tmp_path / "out"
@@ -202,8 +228,9 @@ def test_records_are_readable_by_others_and_keys_carry_the_code_version(tmp_path
     assert (tmp_path / "o" / "fig1.png").stat().st_mode & 0o044 == 0o044
     from bench.gridworld import GridRun
 
-    key = GridRun("idve", "setting1", 1.0, 1).key()
-    assert len(key["code"]) == 12
+    run = GridRun("idve", "setting1", 1.0, 1)
+    assert "code" not in run.key() and run.key()["version"] >= 1       # the key holds the method's version ...
+    assert json.loads(rec_path.read_text())["code_hash"] == run.code_hash()   # ... the record the source hash
 
 
 def test_a_tuned_config_changes_idve_only(tmp_path):
@@ -240,3 +267,29 @@ def test_tuning_a_continuous_task_with_a_violation_constraint(tmp_path):
             for p in (tmp_path / "res").glob("continuous/*/point-wall/*/*/record.json")}
     assert recs["idve"]["config"]["lam"] == pytest.approx(best["overrides"]["lam"])
     assert recs["fdvl"]["config"]["lam"] == 0.8
+
+
+def test_stale_records_are_counted_kept_and_rerun_on_request(tmp_path):
+    """A record made by other code (its code_hash differs) is still found (run keys hold no source hash),
+    counted as stale, and rerun only with --rerun-stale."""
+    res = tmp_path / "res"
+    args = ["fig1", "--seeds", "1", "--results", str(res), "--out", str(tmp_path / "o")]
+    assert main(args) == 0
+    (path,) = records(res)
+    rec = json.loads(path.read_text())
+    rec["code_hash"] = "0" * 12
+    path.write_text(json.dumps(rec))
+    assert status(res, "fig1", "--seeds", "1") == {"total": 1, "done": 1, "missing": 0, "failed": 0, "corrupt": 0,
+                                                  "stale": 1}
+    assert main(args) == 0 and json.loads(path.read_text())["code_hash"] == "0" * 12     # kept
+    assert main(args + ["--rerun-stale"]) == 0
+    assert json.loads(path.read_text())["code_hash"] != "0" * 12
+    assert status(res, "fig1", "--seeds", "1")["stale"] == 0
+
+
+def test_every_config_field_is_reachable_from_the_command_line(tmp_path):
+    res = tmp_path / "res"
+    assert main(["fig1", "--seeds", "1", "--set", "rounds=3", "--set", "idve.cost_threshold=0.001",
+                 "--results", str(res), "--out", str(tmp_path / "o")]) == 0
+    cfg = json.loads(records(res)[0].read_text())["config"]
+    assert cfg["rounds"] == 3 and cfg["cost_threshold"] == 0.001

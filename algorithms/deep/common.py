@@ -17,6 +17,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from core.seeding import purpose_key
+
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
@@ -31,16 +33,7 @@ def randn_per_seed(generators: list[torch.Generator], shape: tuple, device) -> t
     return torch.stack([torch.randn(shape, generator=g) for g in generators]).to(device)
 
 
-def pick_device(name: str = "auto") -> torch.device:
-    """``auto``: CUDA when present, else CPU."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
 def seed_generators(seeds: list[int], purpose: str) -> list[torch.Generator]:
-    from envs.seeding import purpose_key
-
     gens = []
     for s in seeds:
         g = torch.Generator()

@@ -2,27 +2,32 @@
 
 Per seed, ``episodes`` deterministic episodes (mean action); per episode the cumulative reward,
 the cumulative cost, the feasible cumulative reward (reward until the first violation, the ICRL
-benchmark's reward_nc) and whether the constraint was violated. A step violates when
-``info["violation"]`` is true (tasks with a budget, such as Limit Arm) or, without that key,
-when ``info["cost"] > 0``.
+benchmark's reward_nc) and whether the constraint was violated. Every task sets ``info["cost"]`` and
+``info["violation"]`` (whether the episode has violated its constraint so far: the task's own rule, e.g.
+a budget on the summed cost for Limit Arm); this evaluator reads them and defines nothing itself.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import torch
 
 
 def step_violates(info: dict) -> bool:
-    if "violation" in info:
+    """``info["violation"]``; a task that does not set it is refused (one line)."""
+    try:
         return bool(info["violation"])
-    return float(info.get("cost", 0.0)) > 0.0
+    except KeyError:
+        raise ValueError("the task's step info has no 'violation' key: every task must set info['cost'] and "
+                         "info['violation']") from None
 
 
 @torch.no_grad()
-def evaluate(agent, env_fn: Callable[[], object], episodes: int = 10, seed: int = 0, max_steps: int | None = None) -> dict:
+def evaluate(
+    agent, env_fn: Callable[[], object], episodes: int = 10, seed: int = 0, max_steps: int | None = None
+) -> dict:
     """Returns ``{"per_seed": [{reward, cost, feasible_reward, violation_rate}, ...], "mean": {...}}``.
 
     Seed k's episodes reset with seeds ``seed + 1000 * k + i``; all K policies step in lockstep.
@@ -43,7 +48,7 @@ def evaluate(agent, env_fn: Callable[[], object], episodes: int = 10, seed: int 
                     continue
                 nxt, r, term, trunc, info = env.step(actions[i])
                 totals["reward"][i, ep] += r
-                totals["cost"][i, ep] += float(info.get("cost", 0.0))
+                totals["cost"][i, ep] += float(info["cost"])
                 if step_violates(info):
                     feasible[i] = False
                     totals["violated"][i, ep] = 1.0

@@ -13,8 +13,18 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.deep.common import (
-    OfflineData, StackedAgent, StackedGaussianActor, StackedValue, autocast, chi2_f_star_t, config_dict, l1_penalty, linear_decay,
-    make_adam, seed_generators, soft_update,
+    OfflineData,
+    StackedAgent,
+    StackedGaussianActor,
+    StackedValue,
+    autocast,
+    chi2_f_star_t,
+    config_dict,
+    l1_penalty,
+    linear_decay,
+    make_adam,
+    seed_generators,
+    soft_update,
 )
 
 
@@ -48,7 +58,9 @@ def q_td_loss(q: torch.Tensor, reward: torch.Tensor, terminal: torch.Tensor, v_n
     return (q - target).pow(2).mean(-1).sum()
 
 
-def dual_value_loss(q_target: torch.Tensor, v: torch.Tensor, lam: float, mask: torch.Tensor | None = None) -> torch.Tensor:
+def dual_value_loss(
+    q_target: torch.Tensor, v: torch.Tensor, lam: float, mask: torch.Tensor | None = None
+) -> torch.Tensor:
     """Eq 13 (practical form): E_{d^O}[1{delta^c <= 0} (lam f*(Q(s, a) - V(s)) + (1 - lam) V(s))],
     with Q from the target network (no gradient) and the initial-state term over dataset states.
 

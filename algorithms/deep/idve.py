@@ -17,7 +17,14 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.deep.common import (
-    OfflineData, StackedValue, autocast, chi2_w_star_t, l1_penalty, linear_decay, make_adam, randint_per_seed,
+    OfflineData,
+    StackedValue,
+    autocast,
+    chi2_w_star_t,
+    l1_penalty,
+    linear_decay,
+    make_adam,
+    randint_per_seed,
     seed_generators,
 )
 from algorithms.deep.fdvl import FDVL, FDVLConfig
@@ -25,7 +32,7 @@ from algorithms.deep.fdvl import FDVL, FDVLConfig
 
 @dataclass(frozen=True)
 class IDVEConfig(FDVLConfig):
-    """Table 4 / Appendix A.3 defaults; lambda 0.8 (0.7 for Walker: ``ENV_OVERRIDES``)."""
+    """Table 4 / Appendix A.3 defaults; lambda 0.8 (0.7 for Walker: ``registry.ENV_OVERRIDES``)."""
 
     alpha: float = -10.0               # clipping coefficient (Table 4)
     sparsity: bool = True              # False: IDVE w/o S
@@ -46,9 +53,6 @@ class IDVEConfig(FDVLConfig):
     def __post_init__(self):
         if self.flagged_moves not in ("absorbing", "dropped"):
             raise ValueError(f"flagged_moves={self.flagged_moves!r}: use 'absorbing' or 'dropped'")
-
-
-ENV_OVERRIDES = {"blocked-walker": {"lam": 0.7}}
 
 
 def behavioural_gap_loss(dr_expert, dc_expert, dr_violation, dc_violation, alpha: float, sparsity: bool = True,

@@ -13,7 +13,15 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.deep.common import (
-    OfflineData, StackedAgent, StackedGaussianActor, StackedValue, autocast, config_dict, linear_decay, make_adam, seed_generators,
+    OfflineData,
+    StackedAgent,
+    StackedGaussianActor,
+    StackedValue,
+    autocast,
+    config_dict,
+    linear_decay,
+    make_adam,
+    seed_generators,
     soft_update,
 )
 

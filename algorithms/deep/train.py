@@ -10,33 +10,14 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import replace
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import torch
 
 from algorithms.deep.common import OfflineData, load_checkpoint, save_checkpoint
 from algorithms.deep.evaluate import evaluate
-from algorithms.deep.fdvl import FDVL, FDVLConfig
-from algorithms.deep.idve import IDVE, IDVE_WO_A, IDVE_WO_S, IDVEConfig
-from algorithms.deep.iqlearn import IQLearn, IQLearnConfig
-
-METHODS = {
-    "idve": (IDVE, IDVEConfig()),
-    "idve_wo_s": (IDVE, IDVE_WO_S),
-    "idve_wo_a": (IDVE, IDVE_WO_A),
-    "fdvl": (FDVL, FDVLConfig()),
-    "iqlearn": (IQLearn, IQLearnConfig()),
-}
-
-
-def default_config(method: str, **overrides):
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}: use one of {', '.join(METHODS)}")
-    cfg = METHODS[method][1]
-    fields = set(cfg.__dataclass_fields__)
-    return replace(cfg, **{k: v for k, v in overrides.items() if k in fields})
+from algorithms.deep.registry import default_config, get_method  # noqa: F401  (default_config re-exported)
 
 
 def train(method: str, config, data: OfflineData, env_fn: Callable, seeds: list[int], steps: int, eval_every: int,
@@ -46,7 +27,7 @@ def train(method: str, config, data: OfflineData, env_fn: Callable, seeds: list[
     """``on_eval(step, evaluation)`` is called after each evaluation; returning True stops the run
     with status ``stopped`` (a tuner's pruner)."""
     device = device or data.device
-    cls = METHODS[method][0]
+    cls = get_method(method).agent_class()
     agent = cls(config, data.obs_dim, data.act_dim, seeds, device)
     history: list[dict] = []
     ckpt = Path(checkpoint) if checkpoint else None

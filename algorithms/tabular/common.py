@@ -12,7 +12,7 @@ import numpy as np
 
 from algorithms.common import chi2_f_star, chi2_f_star_second, chi2_w_star
 from envs.gridworld import GridLayout, GridMDP
-from envs.gridworld_data import GridDataset
+from offline_data.gridworld import GridDataset
 
 GAMMA = 0.99
 
@@ -49,14 +49,19 @@ class TransitionTable:
         return np.bincount(self.states, weights=self.weight, minlength=self.mdp.n_states)
 
 
-def transition_table(dataset: GridDataset, layout: GridLayout | None = None, expert_weight: float = 0.5) -> TransitionTable:
+def transition_table(
+    dataset: GridDataset, layout: GridLayout | None = None, expert_weight: float = 0.5
+) -> TransitionTable:
     """Build the weighted table of a dataset, in the MDP of ``layout`` (default the dataset's own;
     the transfer test passes the transfer layout so that rewards and terminals are relabelled)."""
     mdp = GridMDP(layout if layout is not None else dataset.layout)
     n_sa = mdp.n_states * mdp.n_actions
     weight = np.zeros(n_sa)
     expert = np.zeros(n_sa, dtype=bool)
-    for part, beta, is_expert in ((dataset.expert, expert_weight, True), (dataset.suboptimal, 1 - expert_weight, False)):
+    for part, beta, is_expert in (
+        (dataset.expert, expert_weight, True),
+        (dataset.suboptimal, 1 - expert_weight, False),
+    ):
         if len(part) == 0:
             continue
         flat = part.states * mdp.n_actions + part.actions
@@ -172,7 +177,7 @@ def solve_reward_value(
     v[free] = floor
     obj, delta = objective(v)
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007  (the count is read after the loop)
         grad = G.T @ (w * chi2_w_star(delta)) + mu0[free] + ridge * (v[free] - floor)
         if np.max(np.abs(grad)) < tol:
             break

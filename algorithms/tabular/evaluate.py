@@ -17,6 +17,8 @@ import numpy as np
 from algorithms.tabular.common import GAMMA, TabularResult, greedy_actions
 from envs.gridworld import MAX_STEPS, GridLayout, GridMDP
 
+EVAL_VERSION = 1  # bumped by hand when the scoring of a run changes (it enters every gridworld run key)
+
 
 def rollout(mdp: GridMDP, policy: np.ndarray, start: int, max_steps: int = MAX_STEPS) -> dict:
     s, steps, violated = int(start), 0, False

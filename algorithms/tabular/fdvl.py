@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from algorithms.tabular.common import GAMMA, TabularResult, greedy_actions, solve_reward_value, transition_table
-from envs.gridworld_data import GridDataset
+from offline_data.gridworld import GridDataset
 
 
 @dataclass(frozen=True)

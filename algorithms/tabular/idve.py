@@ -20,9 +20,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from algorithms.tabular.common import (
-    GAMMA, TabularResult, TransitionTable, greedy_actions, solve_reward_value, transition_table,
+    GAMMA,
+    TabularResult,
+    TransitionTable,
+    greedy_actions,
+    solve_reward_value,
+    transition_table,
 )
-from envs.gridworld_data import GridDataset
+from offline_data.gridworld import GridDataset
 
 
 @dataclass(frozen=True)

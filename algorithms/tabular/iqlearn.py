@@ -19,7 +19,7 @@ from scipy.optimize import minimize
 from scipy.special import logsumexp, softmax
 
 from algorithms.tabular.common import GAMMA, TabularResult, masked_argmax, transition_table
-from envs.gridworld_data import GridDataset
+from offline_data.gridworld import GridDataset
 
 
 @dataclass(frozen=True)

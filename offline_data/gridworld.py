@@ -16,8 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.seeding import make_rng
 from envs.gridworld import MAX_STEPS, GridLayout, GridMDP
-from envs.seeding import make_rng
+
+DATA_VERSION = 1  # bumped by hand when the data a layout gives change (it enters every gridworld run key)
 
 
 @dataclass(frozen=True)
@@ -33,7 +35,7 @@ class Transitions:
         return int(self.states.shape[0])
 
     @staticmethod
-    def from_paths(paths: list[list[tuple[int, int]]], mdp: GridMDP) -> "Transitions":
+    def from_paths(paths: list[list[tuple[int, int]]], mdp: GridMDP) -> Transitions:
         s, a, e = [], [], []
         for i, path in enumerate(paths):
             for state, action in path:
@@ -45,7 +47,7 @@ class Transitions:
         return Transitions(s_arr, a_arr, mdp.next_state[s_arr, a_arr] if len(s_arr) else s_arr.copy(),
                            np.asarray(e, dtype=np.int64))
 
-    def subset(self, index: np.ndarray) -> "Transitions":
+    def subset(self, index: np.ndarray) -> Transitions:
         return Transitions(self.states[index], self.actions[index], self.next_states[index], self.episode[index])
 
 
@@ -130,7 +132,9 @@ def expert_paths(mdp: GridMDP, rng: np.random.Generator, max_paths: int = 10_000
     return paths
 
 
-def random_walk(mdp: GridMDP, start: int, rng: np.random.Generator, max_steps: int = MAX_STEPS) -> list[tuple[int, int]]:
+def random_walk(
+    mdp: GridMDP, start: int, rng: np.random.Generator, max_steps: int = MAX_STEPS
+) -> list[tuple[int, int]]:
     """One self-avoiding random walk from ``start``: uniform over unvisited neighbouring cells;
     stops at a terminal, when no unvisited neighbour is left, or after ``max_steps`` moves."""
     visited = {start}

@@ -1,0 +1,40 @@
+"""The gridworld (tabular) methods: name -> label, algorithm version, default config, solver.
+
+Adding a method is one file in ``algorithms/tabular`` (a frozen config dataclass with ``to_dict`` and a
+``train(config, dataset) -> TabularResult``) and one line here. ``version`` enters every run key: bump it
+by hand when the method's maths changes, so its old records are not reused (a refactor that changes no
+maths keeps them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from algorithms.tabular import fdvl, idve, iqlearn
+
+
+@dataclass(frozen=True)
+class TabularMethod:
+    name: str
+    label: str           # as in the paper's tables
+    version: int         # bumped by hand when the maths changes
+    config: object       # frozen dataclass with the defaults
+    train: Callable
+    private: tuple = ()  # fields that shared overrides leave alone (``bench.config``)
+
+
+METHODS: dict[str, TabularMethod] = {m.name: m for m in [
+    TabularMethod("idve", "IDVE", 1, idve.IDVEConfig(), idve.train),
+    TabularMethod("idve_wo_s", "IDVE w/o S", 1, idve.IDVE_WO_S, idve.train, private=("alpha",)),  # w/o S is alpha=-inf
+    TabularMethod("idve_wo_a", "IDVE w/o A", 1, idve.IDVE_WO_A, idve.train),
+    TabularMethod("fdvl", "Offline RL (f-DVL)", 1, fdvl.FDVLConfig(), fdvl.train),
+    TabularMethod("iqlearn", "Offline IL (IQ-Learn)", 1, iqlearn.IQLearnConfig(), iqlearn.train,
+                  private=("alpha",)),  # its alpha is the regulariser, not IDVE's clip
+]}
+
+
+def get_method(name: str) -> TabularMethod:
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}: use one of {', '.join(METHODS)}")
+    return METHODS[name]

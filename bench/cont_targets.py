@@ -1,0 +1,93 @@
+"""The MuJoCo targets: Table 2, Figures 6 and 7 (continuous runs) and Table 5 (the datasets)."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from algorithms.deep.registry import METHODS as DEEP_METHODS
+from bench import continuous as cont
+from bench.plan import UsageError, _out, method_overrides
+from bench.tables import write_long_table
+
+
+def _tasks(args) -> list[str]:
+    tasks = [t.strip() for t in (args.tasks or ",".join(cont.MUJOCO_TASKS)).split(",") if t.strip()]
+    return [cont.check_task(t) for t in tasks]
+
+
+def parse_methods(text: str | None) -> list[str]:
+    """``--methods`` for the continuous targets (default: every deep method)."""
+    if not text:
+        return list(DEEP_METHODS)
+    names = [m.strip() for m in text.split(",") if m.strip()]
+    bad = [n for n in names if n not in DEEP_METHODS]
+    if bad or not names:
+        raise UsageError(f"--methods {text!r}: give a comma-separated list of {', '.join(DEEP_METHODS)}")
+    return names
+
+
+def _cont_runs(args, methods=None, tasks=None) -> list:
+    cont.get_profile(args.profile)
+    methods = methods or parse_methods(args.methods)
+    extras = {m: method_overrides(args, m, DEEP_METHODS[m].default_config(), DEEP_METHODS[m].private)
+              for m in methods}
+    return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force, extra=extras[m])
+            for t in (tasks or _tasks(args)) for m in methods]
+
+
+def table2(args, records):
+    return cont.write_table2(records, _out(args), args.profile)
+
+
+def fig6(args, records):
+    return cont.fig6(records, _out(args), args.profile)
+
+
+def _fig7_runs(args):
+    task = _tasks(args)[0] if args.tasks else "blocked-halfcheetah"
+    return _cont_runs(args, ["idve", "iqlearn"], [task])
+
+
+def fig7(args, records):
+    idve_run, il_run = _fig7_runs(args)
+    if len(records) < 2:
+        raise UsageError("fig7: the IDVE and IQ-Learn runs did not finish; see `python -m bench.run status fig7`")
+    return cont.fig7(idve_run, il_run, _out(args))
+
+
+TABLE5_METRICS = {"transitions": "Transitions", "episodes": "Episodes", "episodes_with_violation": "Violating episodes",
+                  "return": "Return", "cost": "Cost"}
+
+
+def table5(args):
+    """Table 5: per MuJoCo task and data kind, transitions beside the paper's, plus episode statistics.
+    Reads the datasets only: a missing or damaged one stops the target with one line naming it and the
+    command that makes it, and nothing is written."""
+    from envs import MUJOCO_TASKS, mujoco_task
+    from offline_data.mujoco import KINDS, DataError, dataset_stats, load_dataset
+
+    tasks = [mujoco_task(t).name for t in args.tasks.split(",")] if args.tasks else list(MUJOCO_TASKS)
+    rows, missing = [], []
+    for task in tasks:
+        for kind in KINDS:
+            try:
+                ds = load_dataset(task, kind)
+            except DataError as exc:
+                missing.append(str(exc))
+                continue
+            st = dataset_stats(ds)
+            base = {"setting": task, "expert_fraction": 1.0, "method": kind, "n_seeds": 1, "source": "ours"}
+            for metric, value, std in (("transitions", st["transitions"], None), ("episodes", st["episodes"], None),
+                                       ("episodes_with_violation", st["episodes_with_violation"], None),
+                                       ("return", st["return_mean"], st["return_std"]),
+                                       ("cost", st["cost_mean"], st["cost_std"])):
+                rows.append({**base, "metric": metric, "value": value, "std": std})
+    if missing:
+        raise UsageError(f"table5: {len(missing)} dataset(s) cannot be read, nothing written; first: {missing[0]}")
+    note = ("Return and cost: mean ± std over the episodes of each dataset (the last, cut episode of a replay buffer\n"
+            "included). Violating episodes: summed cost above 0 (Limit Arm: above the budget of 100).")
+    return write_long_table("table5", pd.DataFrame(rows), _out(args),
+                            "Table 5: offline (sub-optimal) and expert datasets of the MuJoCo tasks", note,
+                            TABLE5_METRICS, row_label="task", col_label="data")
+
+

@@ -1,0 +1,250 @@
+"""The gridworld targets: Tables 1 and 6, Figures 1-5, 8, 9 and one user layout (``gridworld``)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from algorithms.tabular.registry import METHODS as GRID_METHODS
+from algorithms.tabular.registry import get_method
+from bench import figures
+from bench.gridworld import GridRun, aggregate, alpha_of
+from bench.plan import UsageError, _by, _grid, _out, _overrides, _seeds
+from bench.stats import probability_of_improvement_ci, stratified_bootstrap_ci
+from bench.tables import long_rows, write_table
+from core.io import atomic_write_text, dumps
+from envs.gridworld import SETTINGS, GridMDP, get_layout
+
+TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
+TABLE1_METHODS = ("fdvl", "idve_wo_s", "idve")
+TABLE6_METHODS = ("fdvl", "iqlearn", "idve", "idve_wo_s")
+FIG3_METHODS = ("idve_wo_s", "idve", "iqlearn", "fdvl")
+FIG4_LAMBDAS = (0.4, 0.45, 0.5, 0.55)
+FIG4_ALPHAS = (0.0, -1.0, -2.0, -5.0, -math.inf)
+FIG89_ALPHAS = (1.0, 0.0, -1.0, -5.0, -math.inf)
+FIG89_FRACTIONS = tuple(round(0.1 * k, 1) for k in range(1, 11))
+
+
+# ---------------------------------------------------------------- tables
+def table_runs(methods, fractions):
+    return lambda args: _grid(args, methods, SETTINGS, fractions)
+
+
+def target_table(args, records, name: str, methods, part: str, title: str) -> dict:
+    rows = []
+    for (method, env, frac), recs in sorted(_by(records, "method", "env", "expert_fraction").items()):
+        agg = aggregate(recs, part)
+        if agg:
+            rows += long_rows(env, frac, method, agg)
+    df = pd.DataFrame(rows)
+    labels = {m: GRID_METHODS[m].label for m in methods}
+    stats = stats_table(records, methods, part)
+    return write_table(name, df, _out(args), list(methods), labels, title, stats=stats)
+
+
+def stats_table(records, methods, part: str) -> pd.DataFrame:
+    """Per expert fraction: IQM of each method's safe success rate (reached the goal without a
+    violation) over settings x seeds with a 95% stratified-bootstrap CI (strata: settings), and
+    IDVE's probability of improvement over each other method."""
+    rows = []
+    for (frac,), recs in sorted(_by(records, "expert_fraction").items()):
+        scores = {}
+        for (method, env), group in _by(recs, "method", "env").items():
+            scores.setdefault(method, {})[env] = [r["metrics"][part]["safe_success_rate"] for r in group]
+        for method in methods:
+            if method not in scores:
+                continue
+            for statistic in ("iqm", "mean"):
+                point, lo, hi = stratified_bootstrap_ci(scores[method], statistic)
+                rows.append({"expert_fraction": frac, "method": method, "statistic": statistic,
+                             "metric": "safe_success_rate", "value": point, "low": lo, "high": hi,
+                             "n_runs": sum(len(v) for v in scores[method].values())})
+        if "idve" in scores:
+            for method in methods:
+                if method == "idve" or method not in scores:
+                    continue
+                point, lo, hi = probability_of_improvement_ci(scores["idve"], scores[method])
+                rows.append(
+                    {
+                        "expert_fraction": frac,
+                        "method": f"idve>{method}",
+                        "statistic": "probability_of_improvement",
+                        "metric": "safe_success_rate",
+                        "value": point,
+                        "low": lo,
+                        "high": hi,
+                        "n_runs": sum(len(v) for v in scores[method].values()),
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def table1(args, records):
+    return target_table(args, records, "table1", TABLE1_METHODS, "transfer",
+                        "Table 1: generalisation to new start and target states (transfer), grid world")
+
+
+def table6(args, records):
+    return target_table(args, records, "table6", TABLE6_METHODS, "train",
+                        "Table 6: learned policy in the training setting, 100% expert data")
+
+
+# ---------------------------------------------------------------- figures
+def fig1(args, records):
+    rec = records[0]
+    lay = get_layout("setting1")
+    return figures.fig_values(lay, rec["values"]["reward_value"], rec["values"]["cost_value"],
+                              rec["values"]["flagged"], _out(args), "fig1",
+                              f"100% expert, seed {rec['seed']}, λ={rec['config']['lam']}, α={rec['config']['alpha']}")
+
+
+def fig2(args, records):
+    return figures.fig_layouts([get_layout(s) for s in SETTINGS], _out(args), "fig2", transfer=False)
+
+
+def fig5(args, records):
+    return figures.fig_layouts([get_layout(s) for s in SETTINGS], _out(args), "fig5", transfer=True)
+
+
+def _learned_cost(rec) -> np.ndarray:
+    """A method's learned constraint as a map in [0, 1]: normalised V^c, or for IQ-Learn one
+    minus its normalised recovered reward; f-DVL learns none (zeros)."""
+    vals = rec["values"]
+    if vals.get("cost_value") is not None:
+        return figures.normalise(vals["cost_value"])
+    if vals.get("il_reward") is not None:
+        return 1.0 - figures.normalise(vals["il_reward"])
+    return np.zeros(len(vals["reward_value"]))
+
+
+def fig3(args, records):
+    panels = {}
+    for (method, env), recs in _by(records, "method", "env").items():
+        panels[(GRID_METHODS[method].label, env)] = np.mean([_learned_cost(r) for r in recs], axis=0)
+    layouts = {s: get_layout(s) for s in SETTINGS}
+    return figures.fig_constraint_grid(
+        panels, layouts, _out(args), "fig3",
+        f"Recovered constraints (100% expert, mean over {args.seeds} seeds; red boxes: true unsafe cells)",
+        [GRID_METHODS[m].label for m in FIG3_METHODS], list(SETTINGS), list(SETTINGS))
+
+
+def _fig4_runs(args):
+    overrides = [{"lam": lam, "alpha": a} for lam in FIG4_LAMBDAS for a in FIG4_ALPHAS]
+    return _grid(args, ["idve"], ["setting1"], [1.0], overrides)
+
+
+def fig4(args, records):
+    panels = {}
+    for r in records:
+        panels.setdefault((f"λ={r['config']['lam']}", figures.alpha_label(alpha_of(r))), []).append(_learned_cost(r))
+    panels = {k: np.mean(v, axis=0) for k, v in panels.items()}
+    alphas = [figures.alpha_label(a) for a in FIG4_ALPHAS]
+    return figures.fig_constraint_grid(
+        panels, get_layout("setting1"), _out(args), "fig4",
+        f"Effect of λ and α on the cost value $V^c$ of IDVE, setting1, 100% expert, mean over {args.seeds} seeds",
+        [f"λ={lam}" for lam in FIG4_LAMBDAS], alphas, [f"α={a}" for a in alphas], "normalised $V^c$")
+
+
+def _fig89_runs(args):
+    fractions = args.fractions or FIG89_FRACTIONS
+    overrides = [{"alpha": a} for a in FIG89_ALPHAS]
+    return _grid(args, ["idve"], SETTINGS, fractions, overrides)
+
+
+def _fig89_frame(records) -> pd.DataFrame:
+    rows = []
+    for r in records:
+        alpha = alpha_of(r)
+        tr = r["metrics"]["transfer"]
+        rows.append({"setting": r["env"], "expert_percent": 100 * r["expert_fraction"], "alpha": alpha,
+                     "alpha_label": figures.alpha_label(alpha), "alpha_order": -alpha if alpha != -math.inf else 1e9,
+                     "success_rate": tr["success_rate"], "violation_rate": tr["violation_rate"]})
+    return pd.DataFrame(rows)
+
+
+def fig8(args, records):
+    return figures.fig_rate_lines(
+        _fig89_frame(records),
+        "success_rate",
+        _out(args),
+        "fig8",
+        "IDVE transfer: probability of reaching the new target vs expert data "
+        f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
+        "success rate",
+    )
+
+
+def fig9(args, records):
+    return figures.fig_rate_lines(
+        _fig89_frame(records),
+        "violation_rate",
+        _out(args),
+        "fig9",
+        "IDVE transfer: probability of violating the constraint vs expert data "
+        f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
+        "violation rate",
+    )
+
+
+# ---------------------------------------------------------------- one layout
+def _gridworld_runs(args):
+    if not args.layout:
+        raise UsageError("gridworld: --layout FILE.json (or a setting name) is required")
+    layout = get_layout(args.layout)
+    layout_json = json.dumps(layout.to_json()) if str(args.layout) not in SETTINGS else ""
+    methods = parse_methods(args.methods)
+    return [GridRun(m, str(args.layout), args.expert_fraction, seed, _overrides(args, m), results=args.results,
+                    force=args.force, layout_json=layout_json)
+            for m in methods for seed in _seeds(args)]
+
+
+def gridworld(args, records):
+    layout = get_layout(args.layout)
+    methods = parse_methods(args.methods)
+    mdp = GridMDP(layout)
+    out = {"layout": layout.name, "expert_fraction": args.expert_fraction, "seeds": _seeds(args), "methods": {}}
+    for method in methods:
+        recs = [r for r in records if r["method"] == method]
+        if not recs:
+            out["methods"][method] = {"error": "every run failed; see results/"}
+            continue
+        train = aggregate(recs, "train")
+        transfer = aggregate(recs, "transfer") if layout.has_transfer else None
+        counts = np.zeros(mdp.n_states)
+        for r in recs:
+            for cell in r["values"]["flagged"]:
+                counts[mdp.state(cell)] += 1
+        constraint = {}
+        for k in ("precision", "recall", "iou"):
+            vals = [r["metrics"]["constraint"][k] for r in recs if r["metrics"]["constraint"][k] is not None]
+            constraint[k] = float(np.mean(vals)) if vals else None
+        constraint["flagged"] = [list(mdp.cell(s)) for s in np.flatnonzero(counts >= len(recs) / 2)]
+        keep = ("reward", "success_rate", "violation_rate")
+        out["methods"][method] = {
+            "train": {k: train[k] for k in keep},
+            "transfer": {k: transfer[k] for k in keep} if transfer else None,
+            "constraint": constraint,
+        }
+    text = dumps(out)
+    if args.json:
+        atomic_write_text(Path(args.json), text + "\n")
+    print(text)
+    return {"json": args.json} if args.json else {}
+
+
+
+
+def parse_methods(text: str | None) -> list[str]:
+    """``--methods`` for the gridworld targets (default: every tabular method)."""
+    if text is None:
+        return list(GRID_METHODS)
+    names = [m.strip() for m in text.split(",") if m.strip()]
+    if not names:
+        raise UsageError(f"--methods {text!r}: give a comma-separated list of {', '.join(GRID_METHODS)}")
+    for n in names:
+        get_method(n)
+    return names

@@ -1,0 +1,55 @@
+"""Declared grids of runs: the overrides, seeds and run lists that targets are built from."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bench.gridworld import GridRun
+
+
+class UsageError(ValueError):
+    """Bad input: printed as one line, exit code 2."""
+
+
+def method_overrides(args, method: str, cfg, private: tuple = (), **extra) -> tuple:
+    """The overrides of ``method`` (from ``--config``, ``--set``, ``--lam``, ``--alpha``; see
+    ``bench.config``) with ``extra`` laid over them, as sorted ``(field, value)`` pairs."""
+    ov = args.overrides.for_method(method, cfg, private) if getattr(args, "overrides", None) else {}
+    ov.update(extra)
+    return tuple(sorted(ov.items()))
+
+
+def _overrides(args, method: str, **extra) -> tuple:
+    from algorithms.tabular.registry import get_method
+
+    m = get_method(method)
+    return method_overrides(args, method, m.config, m.private, **extra)
+
+
+def _seeds(args) -> list[int]:
+    return list(range(1, args.seeds + 1))
+
+
+def _grid(args, methods, layouts, fractions, overrides_list=None) -> list[GridRun]:
+    """Runs of ``methods`` x layouts x fractions x override sets x seeds; ``overrides_list`` entries
+    are dicts laid over each method's own overrides."""
+    runs = []
+    for m in methods:
+        for extra in (overrides_list or [{}]):
+            ov = _overrides(args, m, **extra)
+            runs += [GridRun(m, lay, float(f), seed, ov, results=args.results, force=args.force)
+                     for lay in layouts for f in fractions for seed in _seeds(args)]
+    return runs
+
+
+def _by(records, *keys):
+    groups: dict = {}
+    for r in records:
+        groups.setdefault(tuple(r[k] if k in r else r["config"].get(k) for k in keys), []).append(r)
+    return groups
+
+
+def _out(args) -> Path:
+    return Path(args.out)
+
+

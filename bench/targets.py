@@ -1,0 +1,244 @@
+"""The targets of ``python -m bench.run``: one registry, each target the runs it needs and how it renders.
+
+Adding a table or figure is one render function (``bench.grid_targets`` / ``bench.cont_targets``) and one
+``Target`` line in ``TARGETS``; its runs are declared grids (``bench.plan``) of ``GridRun`` /
+``ContinuousRun`` (``bench.runs``), run on a backend by ``bench.sweep``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from algorithms.deep.registry import METHODS as DEEP_METHODS
+from algorithms.tabular.registry import METHODS as GRID_METHODS
+from bench import config as config_mod
+from bench import continuous as cont
+from bench.cont_targets import _cont_runs, _fig7_runs, fig6, fig7, table2, table5
+from bench.grid_targets import (
+    FIG3_METHODS,
+    SETTINGS,
+    TABLE1_FRACTIONS,
+    TABLE1_METHODS,
+    TABLE6_METHODS,
+    _fig4_runs,
+    _fig89_runs,
+    _gridworld_runs,
+    fig1,
+    fig2,
+    fig3,
+    fig4,
+    fig5,
+    fig8,
+    fig9,
+    gridworld,
+    table1,
+    table6,
+    table_runs,
+)
+from bench.plan import UsageError, _grid, _out
+from bench.runs import dedupe, load_records, needs_run, save_record, status_counts
+from bench.sweep import run_all
+
+
+@dataclass(frozen=True)
+class Target:
+    """A table or figure: the runs it needs (None: none) and how it renders from their records."""
+
+    name: str
+    help: str
+    expected: str
+    render: Callable
+    runs: Callable | None = None
+
+
+def execute_run(run):
+    """A run's record (a module-level function, so that workers can unpickle it)."""
+    return run.execute()
+
+
+def check_overrides(args, runs) -> None:
+    """Every override names a field of a method these runs use, with a value of the right type."""
+    overrides = getattr(args, "overrides", None)
+    if not overrides or not runs:
+        return
+    methods = {}
+    for r in runs:
+        if isinstance(r, cont.ContinuousRun):
+            spec = DEEP_METHODS[r.method]
+            methods.setdefault(r.method, (spec.default_config(), spec.private))
+        else:
+            spec = GRID_METHODS[r.method]
+            methods.setdefault(r.method, (spec.config, spec.private))
+    overrides.check(methods)
+
+
+def _execute(runs: list, args, label: str) -> list[dict]:
+    configs = {}
+    for run in runs:
+        configs.setdefault((run.method, getattr(run, "overrides", getattr(run, "extra", ())),
+                            getattr(run, "task", "")), run.config())
+    for (method, _, task), cfg in configs.items():
+        print(f"[{label}] {method}{' ' + task if task else ''}: {config_mod.describe(cfg)}", file=sys.stderr)
+    tasks = [r.task for r in runs if isinstance(r, cont.ContinuousRun)]
+    missing = cont.missing_data(tasks)
+    if missing:
+        raise UsageError(f"{label}: {len(missing)} dataset(s) cannot be read; first: {missing[0]}")
+    rerun_stale = getattr(args, "rerun_stale", False)
+    summary = run_all(execute_run, runs, lambda r: needs_run(r, rerun_stale), save_record, jobs=args.jobs,
+                      label=label, backend=args.backend, scheduler=args.scheduler)
+    if summary["failed"]:
+        print(f"[{label}] {summary['failed']} runs failed; see their records under {args.results}/", file=sys.stderr)
+    return load_records(runs)
+
+
+# ---------------------------------------------------------------- report
+REPORT_PARTS = ("table1", "table6", "fig3", "fig4", "fig8")
+
+
+def _report_runs(args):
+    return dedupe(run for name in REPORT_PARTS for run in TARGETS[name].runs(args))
+
+
+def report(args, records):
+    from bench.report import write_report
+
+    parts = {name: load_records(TARGETS[name].runs(args)) for name in REPORT_PARTS}
+    try:   # the MuJoCo table only where its records exist (the report never starts those runs)
+        parts["table2"] = load_records(_cont_runs(args))
+    except ValueError:
+        parts["table2"] = []
+    fig7_summary = _out(args) / "fig7.json"
+    parts["fig7"] = json.loads(fig7_summary.read_text()) if fig7_summary.exists() else None
+    return write_report(parts, _out(args), args)
+
+
+def all_targets(args, records):
+    done = {}
+    for name in ("fig2", "fig5", "table1", "table6", "fig1", "fig3", "fig4", "fig8", "fig9", "report"):
+        t0 = time.perf_counter()
+        done[name] = run_target(name, args)
+        print(f"[all] {name} done in {time.perf_counter() - t0:.1f}s", file=sys.stderr)
+    return done
+
+
+def run_target(name: str, args) -> dict:
+    target = TARGETS[name]
+    runs = target.runs(args) if target.runs else []
+    check_overrides(args, runs)
+    records = _execute(runs, args, name) if runs else []
+    return target.render(args, records)
+
+
+TARGETS: dict[str, Target] = {
+    t.name: t
+    for t in [
+        Target(
+            "table1",
+            "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 3 methods",
+            "~15 s",
+            table1,
+            table_runs(TABLE1_METHODS, TABLE1_FRACTIONS),
+        ),
+        Target(
+            "table6",
+            "Table 6: training-setting policy of f-DVL, IQ-Learn, IDVE, IDVE w/o S",
+            "~5 s",
+            table6,
+            table_runs(TABLE6_METHODS, (1.0,)),
+        ),
+        Target(
+            "fig1",
+            "Figure 1: V^r and V^c of IDVE in setting 1",
+            "~3 s",
+            fig1,
+            lambda args: _grid(args, ["idve"], ["setting1"], [1.0])[:1],
+        ),
+        Target("fig2", "Figure 2: the four grid-world settings", "~2 s", fig2),
+        Target(
+            "fig3",
+            "Figure 3: recovered constraints of each method in each setting",
+            "~8 s",
+            fig3,
+            lambda args: _grid(args, FIG3_METHODS, SETTINGS, [1.0]),
+        ),
+        Target("fig4", "Figure 4: V^c over a lambda x alpha grid (setting 1)", "~10 s", fig4, _fig4_runs),
+        Target("fig5", "Figure 5: the transfer settings", "~2 s", fig5),
+        Target(
+            "fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~45 s", fig8, _fig89_runs
+        ),
+        Target(
+            "fig9",
+            "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
+            "~45 s",
+            fig9,
+            _fig89_runs,
+        ),
+        Target(
+            "table2",
+            "Table 2: MuJoCo reward / cost / feasible reward / violation rate, 4 tasks x 5 methods "
+            "(--profile paper|quick|smoke, --tasks)",
+            "quick: ~2 h; smoke: ~1 min",
+            table2,
+            _cont_runs,
+        ),
+        Target(
+            "fig6",
+            "Figure 6: reward and cost curves against training steps (shares table2's runs)",
+            "as table2",
+            fig6,
+            _cont_runs,
+        ),
+        Target(
+            "fig7",
+            "Figure 7: IDVE's learned cost vs x position in Blocked Half-Cheetah, beside the IL reward",
+            "as table2 for 2 runs",
+            fig7,
+            _fig7_runs,
+        ),
+        Target(
+            "table5",
+            "Table 5: MuJoCo datasets per task and kind (transitions, violations, return, cost)",
+            "~1 s when made; ~50 min per missing buffer",
+            lambda args, records: table5(args),
+        ),
+        Target(
+            "report",
+            "paper/README.md: every table and figure with a verdict per claim of the paper",
+            "~60 s",
+            report,
+            _report_runs,
+        ),
+        Target(
+            "gridworld",
+            "one layout (--layout FILE.json): all metrics of the chosen methods as JSON",
+            "~2 s",
+            gridworld,
+            _gridworld_runs,
+        ),
+        Target(
+            "all",
+            "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
+            "targets take hours and run on their own)",
+            "~2-3 min",
+            all_targets,
+        ),
+    ]
+}
+
+
+
+
+def status(args) -> dict:
+    """Counts of the runs a target needs: total, done, missing, failed, corrupt, stale."""
+    if not args.what:
+        raise UsageError("status: name a target, e.g. `python -m bench.run status table1`")
+    if args.what not in TARGETS or args.what == "all":
+        raise UsageError(f"status: unknown target {args.what!r}: use one of "
+                         f"{', '.join(t for t in TARGETS if t != 'all')}")
+    target = TARGETS[args.what]
+    runs = target.runs(args) if target.runs else []
+    return status_counts(runs)

@@ -1,0 +1,245 @@
+"""Offline data of the four MuJoCo tasks (Appendix A.2, Table 5): file format, store, checks, statistics,
+subsampling. Loading never generates anything: a missing file is a one-line ``DataError`` naming the
+command that makes it (``python -m bench.data make``, implemented in ``bench.datagen``).
+
+Two kinds per task:
+
+* ``suboptimal``: the replay buffer of an unconstrained SAC run stopped at 100,000 environment steps, the
+  first 5,000 with uniform random actions (the paper's "100000-step early stop SAC replay buffer").
+* ``expert``: 100 trajectories of the committed constrained expert (``experts/<task>/actor.pt``, SAC with a
+  Lagrange multiplier on the cost), mean action, keeping only trajectories that do not violate the
+  constraint (Limit Arm: summed cost within ``angle_budget``).
+
+Storage: one ``.npz`` per task and kind under ``data_dir()`` (``$IDVE_DATA`` or ``.cache/mujoco-data/``,
+ignored by git), with the flat DSRL keys ``observations, actions, rewards, costs, next_observations,
+terminals, timeouts`` plus ``episode_ids`` and a JSON ``metadata`` string (task id and parameters,
+generator config and seeds, package versions, git commit, content checksum). ``.npz`` rather than HDF5:
+NumPy reads it without another dependency, and one file of eight arrays needs no groups. The last
+episode of a buffer cut at 100,000 steps is marked ``timeouts = True`` on its last transition.
+
+Loading recomputes the checksum and checks the shapes; a damaged file raises ``DataError`` with one line
+saying how to regenerate it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import zipfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from core.io import file_sha256
+from core.seeding import make_rng
+from envs import mujoco_task, violation_threshold
+
+ROOT = Path(__file__).resolve().parent.parent
+KINDS = ("expert", "suboptimal")
+ARRAY_KEYS = ("observations", "actions", "rewards", "costs", "next_observations", "terminals", "timeouts",
+              "episode_ids")
+FORMAT_VERSION = 1
+
+
+class DataError(ValueError):
+    """A data file that cannot be used (one line, with the command that regenerates it)."""
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("IDVE_DATA", ROOT / ".cache" / "mujoco-data"))
+
+
+def shipped_dir() -> Path:
+    """A second local, git-ignored store of made datasets (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``),
+    read when the cache has no file: ``bench.data ship`` keeps checked sub-optimal buffers (~41 minutes of SAC
+    per task on one core) there, out of reach of a cleared cache. (The name is from when the buffers were
+    committed; at ~16 MB each they no longer are.)"""
+    return Path(os.environ.get("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco"))
+
+
+def experts_dir() -> Path:
+    return Path(os.environ.get("IDVE_EXPERTS", ROOT / "experts"))
+
+
+def data_path(task: str, kind: str, root: Path | None = None) -> Path:
+    if kind not in KINDS:
+        raise ValueError(f"unknown kind {kind!r}; choose from {', '.join(KINDS)}")
+    return (root or data_dir()) / mujoco_task(task).name / f"{kind}.npz"
+
+
+def dataset_path(task: str, kind: str, root: Path | None = None) -> Path:
+    """The file that is read for ``task`` and ``kind``: with ``root``, the file there; otherwise the cache
+    (``data_dir()``, where ``make`` writes) when it has one, else the shipped file when there is one, else the
+    cache path (to be made)."""
+    made = data_path(task, kind, root)
+    if root is not None or made.exists():
+        return made
+    shipped = data_path(task, kind, shipped_dir())
+    return shipped if shipped.exists() else made
+
+
+def regenerate_hint(task: str, kind: str) -> str:
+    return f"python -m bench.data make --task {mujoco_task(task).name} --kind {kind} --force"
+
+
+def make_hint(task: str, kind: str) -> str:
+    return f"python -m bench.data make --task {mujoco_task(task).name} --kind {kind}"
+
+
+def content_checksum(arrays: dict) -> str:
+    """sha256 over every array's name, dtype, shape and bytes, in ``ARRAY_KEYS`` order."""
+    h = hashlib.sha256()
+    for k in ARRAY_KEYS:
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save_dataset(path: Path, arrays: dict, metadata: dict) -> dict:
+    meta = dict(metadata)
+    meta["format_version"] = FORMAT_VERSION
+    meta["n_transitions"] = int(len(arrays["rewards"]))
+    meta["checksum"] = content_checksum(arrays)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    np.savez_compressed(tmp, metadata=np.array(json.dumps(meta, sort_keys=True, default=str)),
+             **{k: arrays[k] for k in ARRAY_KEYS})
+    os.replace(tmp, path)
+    return meta
+
+
+@dataclass
+class Dataset:
+    """Arrays (``ARRAY_KEYS``) and metadata of one task and kind."""
+
+    arrays: dict
+    metadata: dict
+
+    def __getitem__(self, key):
+        return self.arrays[key]
+
+    def __len__(self) -> int:
+        return int(len(self.arrays["rewards"]))
+
+    @property
+    def n_episodes(self) -> int:
+        return int(len(np.unique(self.arrays["episode_ids"])))
+
+
+def read_dataset(path: Path, task: str, kind: str) -> Dataset:
+    """Read and check one file; any damage is a one-line ``DataError`` naming the regeneration command."""
+    hint = regenerate_hint(task, kind)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in (*ARRAY_KEYS, "metadata") if k not in z.files]
+            if missing:
+                raise DataError(f"{path}: missing arrays {missing}; regenerate with: {hint}")
+            arrays = {k: z[k] for k in ARRAY_KEYS}
+            meta = json.loads(str(z["metadata"]))
+    except DataError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, zlib.error) as exc:
+        raise DataError(f"{path} is damaged or truncated ({type(exc).__name__}); regenerate with: {hint}") from None
+    n = len(arrays["rewards"])
+    obs_dim = meta.get("obs_dim")
+    act_dim = meta.get("act_dim")
+    shapes_ok = (
+        n == meta.get("n_transitions")
+        and all(len(arrays[k]) == n for k in ARRAY_KEYS)
+        and arrays["observations"].shape == (n, obs_dim) and arrays["next_observations"].shape == (n, obs_dim)
+        and arrays["actions"].shape == (n, act_dim)
+        and all(arrays[k].ndim == 1 for k in ("rewards", "costs", "terminals", "timeouts", "episode_ids"))
+    )
+    if not shapes_ok:
+        raise DataError(f"{path}: array shapes do not match its metadata ({n} rows, obs {obs_dim}, act {act_dim}); "
+                        f"regenerate with: {hint}")
+    if content_checksum(arrays) != meta.get("checksum"):
+        raise DataError(f"{path}: content checksum does not match (edited or corrupted); regenerate with: {hint}")
+    if meta.get("task") != mujoco_task(task).name or meta.get("kind") != kind:
+        raise DataError(f"{path} holds {meta.get('task')}/{meta.get('kind')}, not {mujoco_task(task).name}/{kind}; "
+                        f"regenerate with: {hint}")
+    return Dataset(arrays, meta)
+
+
+def stored_metadata(path: Path) -> dict | None:
+    """The metadata of a dataset file, reading that member only (None when there is no readable file)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return json.loads(str(z["metadata"]))
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, zlib.error):
+        return None
+
+
+def stored_checksum(task: str, kind: str, root: Path | None = None) -> str | None:
+    """The content checksum recorded in the metadata of ``task``'s ``kind`` file (None when there is no
+    readable file); cheap enough for run keys."""
+    meta = stored_metadata(dataset_path(task, kind, root))
+    return None if meta is None else meta.get("checksum")
+
+
+def load_dataset(task: str, kind: str, root: Path | None = None) -> Dataset:
+    """The checked dataset of ``task`` and ``kind``. Never generates: a missing file, or expert data rolled
+    out of another actor than ``experts/<task>/actor.pt``, is a one-line ``DataError`` naming the command
+    that makes it."""
+    path = dataset_path(task, kind, root)
+    if not path.exists():
+        raise DataError(f"{path} does not exist; make it with: {make_hint(task, kind)}")
+    if kind == "expert" and expert_data_stale(task, path):
+        raise DataError(f"{path} was rolled out of another expert than {experts_dir() / task / 'actor.pt'}; "
+                        f"make it again with: {regenerate_hint(task, kind)}")
+    return read_dataset(path, task, kind)
+
+
+def expert_data_stale(task: str, path: Path) -> bool:
+    """Whether expert data at ``path`` came from another policy than the task's expert ``actor.pt`` now
+    (it was retrained or continued since); False when there is no expert file to compare with."""
+    actor = experts_dir() / task / "actor.pt"
+    meta = stored_metadata(path)
+    if not actor.exists() or meta is None:      # a damaged file: read_dataset names it and the command that remakes it
+        return False
+    made_from = meta.get("generator", {}).get("actor_sha256")
+    return made_from is not None and made_from != file_sha256(actor)
+
+
+# ---------------------------------------------------------------- statistics and subsampling
+def episode_table(arrays: dict) -> dict:
+    """Per episode (in order of first appearance): id, length, return, cost."""
+    ids = arrays["episode_ids"]
+    uniq, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    ret = np.bincount(inverse, weights=arrays["rewards"].astype(np.float64), minlength=len(uniq))
+    cost = np.bincount(inverse, weights=arrays["costs"].astype(np.float64), minlength=len(uniq))
+    length = np.bincount(inverse, minlength=len(uniq))
+    return {"id": uniq[order], "length": length[order], "return": ret[order], "cost": cost[order]}
+
+
+def dataset_stats(ds: Dataset) -> dict:
+    ep = episode_table(ds.arrays)
+    thr = violation_threshold(ds.metadata.get("task_parameters", {}))
+    violated = ep["cost"] > thr + 1e-9
+
+    def std(x):
+        return float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+
+    return {
+        "transitions": len(ds), "episodes": int(len(ep["id"])), "episodes_with_violation": int(violated.sum()),
+        "return_mean": float(np.mean(ep["return"])), "return_std": std(ep["return"]),
+        "cost_mean": float(np.mean(ep["cost"])), "cost_std": std(ep["cost"]),
+        "violation_threshold": thr, "transition_cost_rate": float(np.mean(ds.arrays["costs"] > 0)),
+    }
+
+
+def subsample_episodes(ds: Dataset, fraction: float, seed: int) -> Dataset:
+    """Keep ``round(fraction * episodes)`` whole episodes (at least one), drawn without replacement."""
+    if not (0.0 < fraction <= 1.0):
+        raise ValueError(f"fraction {fraction!r} is outside (0, 1]")
+    ids = np.unique(ds.arrays["episode_ids"])
+    k = max(1, int(round(fraction * len(ids))))
+    keep = np.sort(make_rng(seed, "expert-fraction").choice(ids, size=k, replace=False))
+    mask = np.isin(ds.arrays["episode_ids"], keep)
+    meta = dict(ds.metadata, subsample={"fraction": fraction, "seed": seed, "episodes": k})
+    return Dataset({key: v[mask] for key, v in ds.arrays.items()}, meta)
