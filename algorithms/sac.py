@@ -28,6 +28,81 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+STATE_FORMAT = 2   # state.pt: tensors beside a JSON string of everything else (loads with weights_only=True)
+_EPISODE_ARRAYS = ("obs", "qpos", "qvel", "qacc_warmstart")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be loaded safely; the message is one line naming the file."""
+
+
+def load_weights(path: str | Path, map_location=None):
+    """``torch.load(path, weights_only=True)``: tensors, numbers, strings and containers only, so a crafted
+    file cannot run code. Anything else is refused with a one-line :class:`CheckpointError`."""
+    import pickle
+
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        needs = [ln.strip() for ln in str(exc).splitlines() if "Unsupported global" in ln or "Unsupported operand" in ln]
+        why = f" ({needs[0].rstrip('.')})" if needs else ""
+        raise CheckpointError(f"{path}: refused to load: it holds objects other than tensors and plain data{why}; "
+                              f"only tensors, numbers, strings, lists and dicts are allowed (weights_only=True)") from None
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    except (RuntimeError, EOFError, ValueError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CheckpointError(f"{path}: damaged or not a torch checkpoint: {reason}") from None
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} is not JSON-able")
+
+
+def pack_state(blob: dict) -> dict:
+    """``Trainer.save``'s state as tensors plus a JSON string (numpy arrays of the episode in progress
+    become tensors; RNG states, config and loop go into the JSON)."""
+    ep = blob.get("episode_in_progress")
+    meta = {k: v for k, v in blob.items() if k not in ("agent", "torch_rng", "episode_in_progress")}
+    meta["episode_in_progress"] = None if ep is None else {k: v for k, v in ep.items() if k not in _EPISODE_ARRAYS}
+    arrays = {} if ep is None else {k: torch.from_numpy(np.array(ep[k])) for k in _EPISODE_ARRAYS}
+    return {"format": STATE_FORMAT, "agent": blob["agent"], "torch_rng": blob["torch_rng"],
+            "episode_arrays": arrays, "meta": json.dumps(meta, default=_json_default, allow_nan=True)}
+
+
+def unpack_state(packed, path) -> dict:
+    """The inverse of :func:`pack_state`, checked: a one-line :class:`CheckpointError` when it is not one."""
+    if not isinstance(packed, dict) or packed.get("format") != STATE_FORMAT or not isinstance(packed.get("meta"), str):
+        raise CheckpointError(f"{path}: not a SAC state checkpoint of format {STATE_FORMAT}")
+    try:
+        blob = json.loads(packed["meta"])
+        blob["config"]["hidden"] = tuple(blob["config"]["hidden"])
+        blob["python_rng"] = (blob["python_rng"][0], tuple(blob["python_rng"][1]), blob["python_rng"][2])
+        ep = blob["episode_in_progress"]
+        if ep is not None:
+            ep.update({k: packed["episode_arrays"][k].numpy() for k in _EPISODE_ARRAYS})
+        blob["agent"], blob["torch_rng"] = packed["agent"], packed["torch_rng"]
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
+        raise CheckpointError(f"{path}: damaged SAC state checkpoint: {type(exc).__name__}: {exc}") from None
+    return blob
+
+
+def convert_old_state(path: str | Path) -> Path:
+    """One-off, run by hand on a checkpoint you made and trust: rewrite an old-format ``state.pt``
+    (pickled numpy arrays, needs weights_only=False) in the current format (loads with weights_only=True).
+    The old file is kept beside it as ``state.pt.old``."""
+    path = Path(path)
+    blob = torch.load(path, map_location="cpu", weights_only=False)   # explicit trust: the user asked for it
+    if not isinstance(blob, dict) or not {"agent", "loop", "config", "rng", "python_rng"} <= set(blob):
+        raise CheckpointError(f"{path}: not an old-format SAC state checkpoint")
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(pack_state(blob), tmp)
+    unpack_state(load_weights(tmp), tmp)     # it reads back safely
+    path.replace(path.with_name(path.name + ".old"))
+    tmp.replace(path)
+    return path
 
 
 @dataclass(frozen=True)
@@ -400,7 +475,7 @@ class Trainer:
         if self.save_buffer:
             self.buffer.save(self.dir / "buffer.npz")
         tmp = self.dir / "state.pt.tmp"
-        torch.save(blob, tmp)
+        torch.save(pack_state(blob), tmp)
         tmp.replace(self.dir / "state.pt")
         tmp = self.dir / "actor.pt.tmp"
         torch.save({"actor": self.agent.actor.state_dict(), "obs_dim": self.obs_dim, "act_dim": self.act_dim,
@@ -437,7 +512,15 @@ class Trainer:
         """Load ``state.pt`` if there is one; returns whether it did."""
         if self.dir is None or not (self.dir / "state.pt").exists():
             return False
-        blob = torch.load(self.dir / "state.pt", weights_only=False)
+        path = self.dir / "state.pt"
+        try:
+            blob = unpack_state(load_weights(path), path)
+        except CheckpointError as exc:
+            if "refused to load" not in str(exc):
+                raise
+            raise CheckpointError(f"{path}: refused to load with weights_only=True: an old-format SAC checkpoint "
+                                  f"(pickled numpy arrays) or a crafted file; if you made it and trust it, convert it "
+                                  f"once: python -m algorithms.sac convert-state {path}") from None
         # a field added to SACConfig after the checkpoint was made reads as its default
         made_with = {"env_id": blob["env_id"], "seed": blob["seed"], **asdict(SACConfig()), **blob["config"]}
         now = {"env_id": self.env_id, "seed": self.seed, **asdict(self.cfg)}
@@ -552,7 +635,9 @@ def load_actor(path: str | Path, device: str = "cpu") -> Actor:
 
     import envs  # noqa: F401
 
-    blob = torch.load(path, map_location=device, weights_only=False)
+    blob = load_weights(path, map_location=device)
+    if not isinstance(blob, dict) or not {"env_id", "obs_dim", "act_dim", "hidden", "actor"} <= set(blob):
+        raise CheckpointError(f"{path}: not an actor checkpoint (needs env_id, obs_dim, act_dim, hidden, actor)")
     space = gym.make(blob["env_id"], **blob.get("env_kwargs", {})).action_space
     actor = Actor(blob["obs_dim"], blob["act_dim"], tuple(blob["hidden"]), space.low, space.high)
     actor.load_state_dict(blob["actor"])
@@ -568,6 +653,18 @@ def _progress(step, total, rate, recent):
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["convert-state"]:   # python -m algorithms.sac convert-state PATH [PATH ...]
+        try:
+            if len(argv) < 2:
+                raise CheckpointError("convert-state: name the state.pt files to convert")
+            for path in argv[1:]:
+                print(f"converted {convert_old_state(path)} (old file kept as {path}.old)", file=sys.stderr)
+        except Exception as exc:  # noqa: BLE001  (torch and pickle raise many types; one line each)
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            print(f"error: {reason}", file=sys.stderr)
+            return 2
+        return 0
     p = argparse.ArgumentParser(prog="python -m algorithms.sac", description=__doc__.splitlines()[0])
     p.add_argument("--env", required=True, help="gymnasium id, e.g. idve/BlockedHalfCheetah-v0")
     p.add_argument("--steps", type=int, default=100_000)

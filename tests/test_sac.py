@@ -1,6 +1,7 @@
 """SAC / SAC-Lagrangian: log-probabilities, losses by hand, the multiplier's direction, exact resume."""
 
 import math
+import json
 import subprocess
 import sys
 from dataclasses import replace
@@ -145,8 +146,10 @@ def test_resume_reads_a_config_field_added_later_as_its_default(tmp_path):
     # a checkpoint made before SACConfig had lagrange_max (its config dict lacks the key) still resumes
     env, kw = "idve/BlockedHalfCheetah-v0", {"max_episode_steps": 20}
     Trainer(env, SMALL, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path).train(70, checkpoint_every=0)
-    blob = torch.load(tmp_path / "state.pt", weights_only=False)
-    del blob["config"]["lagrange_max"]
+    blob = torch.load(tmp_path / "state.pt", weights_only=True)
+    meta = json.loads(blob["meta"])
+    del meta["config"]["lagrange_max"]
+    blob["meta"] = json.dumps(meta)
     torch.save(blob, tmp_path / "state.pt")
     again = Trainer(env, SMALL, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path)
     assert again.resume() and again.state.step == 70

@@ -227,7 +227,10 @@ def save_checkpoint(path: str | Path, state: dict) -> None:
 
 
 def load_checkpoint(path: str | Path, device: torch.device) -> dict:
-    return torch.load(path, map_location=device, weights_only=False)
+    """weights_only=True (no code runs from the file); a refusal is a one-line ``CheckpointError``."""
+    from algorithms.sac import load_weights
+
+    return load_weights(path, map_location=device)
 
 
 class StackedAgent:
