@@ -1,15 +1,22 @@
 """Run a declared list of runs on a backend, with progress and ETA on stderr.
 
 Backends: ``joblib`` (local loky workers, one BLAS / torch thread each; default 2 workers) and
-``dask`` (the same runs sent to a ``dask.distributed`` scheduler through joblib's Dask backend).
-Workers compute a run's record and return it; this process writes it into the results store
-(atomically), so the store stays the single place results land and an interrupted sweep loses
-at most the runs in flight.
+``dask`` (each run submitted as one task to a ``dask.distributed`` scheduler, which places it on
+whatever workers it has, one of them or many). Workers compute a run's record and return it; this
+process writes it into the results store (atomically) as each arrives, so the store stays the single
+place results land and an interrupted sweep loses at most the runs in flight.
+
+Faults: loky workers exit when this process dies (even by SIGKILL: each polls its parent), and are
+killed when the sweep stops on an error. A Dask scheduler with no worker, or one that loses every
+worker mid-sweep, ends the sweep after ``IDVE_DASK_WORKER_TIMEOUT`` seconds (default 60) with a
+one-line :class:`BackendError`; the runs that finished before are saved.
 """
 
 from __future__ import annotations
 
+import os
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from typing import Callable, Sequence
@@ -19,6 +26,46 @@ BACKENDS = ("joblib", "dask")
 
 class BackendError(ValueError):
     """A backend that cannot be used (one-line message)."""
+
+
+DEFAULT_DASK_WORKER_TIMEOUT_S = 60.0
+PARENT_POLL_S = 0.5
+
+
+def dask_worker_timeout() -> float:
+    """Seconds a Dask sweep waits for a worker (at the start, or after losing every worker):
+    ``IDVE_DASK_WORKER_TIMEOUT``, default 60."""
+    text = os.environ.get("IDVE_DASK_WORKER_TIMEOUT", "")
+    try:
+        value = float(text) if text else DEFAULT_DASK_WORKER_TIMEOUT_S
+    except ValueError:
+        raise BackendError(f"IDVE_DASK_WORKER_TIMEOUT={text!r} is not a number of seconds") from None
+    if not value > 0:
+        raise BackendError(f"IDVE_DASK_WORKER_TIMEOUT={text!r} must be > 0 seconds")
+    return value
+
+
+def exit_with_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
+    """Worker initialiser: a daemon thread that ends this process as soon as ``parent_pid`` is no
+    longer its parent (the parent died, even by SIGKILL, and this process was re-parented)."""
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(poll_s)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def kill_loky_workers() -> None:
+    """Kill the reusable loky executor's workers now (after an error: nothing waits for them)."""
+    try:
+        from joblib.externals.loky import get_reusable_executor
+
+        get_reusable_executor().shutdown(wait=False, kill_workers=True)
+    except Exception:  # noqa: BLE001  (best effort on the way out)
+        pass
 
 
 def _worker(fn: Callable, spec):
@@ -90,24 +137,87 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
             progress.update()
 
     if backend == "dask":
-        from joblib import Parallel, delayed, parallel_config
-
-        with dask_client(scheduler):
-            with parallel_config(backend="dask"):
-                gen = Parallel(n_jobs=-1, return_as="generator_unordered")(
-                    delayed(_pair)(fn, s) for s in pending)
-                consume(gen)
+        failed += _run_dask(fn, pending, save, progress, scheduler, label)
     elif jobs == 1 or len(pending) < 8:
         consume((s, _worker(fn, s)) for s in pending)
     else:
         from joblib import Parallel, delayed, parallel_config
 
-        with parallel_config(backend="loky", inner_max_num_threads=1):
-            gen = Parallel(n_jobs=jobs, return_as="generator_unordered", batch_size="auto")(
-                delayed(_pair)(fn, s) for s in pending)
-            consume(gen)
+        try:
+            with parallel_config(backend="loky", inner_max_num_threads=1):
+                gen = Parallel(n_jobs=jobs, return_as="generator_unordered", batch_size="auto",
+                               initializer=exit_with_parent, initargs=(os.getpid(),))(
+                    delayed(_pair)(fn, s) for s in pending)
+                consume(gen)
+        except BaseException:
+            kill_loky_workers()
+            raise
     return {"ran": len(pending), "skipped": skipped, "failed": failed}
 
 
 def _pair(fn, spec):
     return spec, _worker(fn, spec)
+
+
+def _dask_task(fn, spec):
+    return _worker(fn, spec)
+
+
+def _run_dask(fn, pending, save, progress, scheduler, label) -> int:
+    """Each run one task on the scheduler (whatever the number of workers); results saved as they
+    arrive. Returns the number of failed runs; a one-line :class:`BackendError` when there is no
+    worker for ``dask_worker_timeout()`` seconds, at the start or mid-sweep."""
+    from dask.distributed import as_completed
+
+    wait_s = dask_worker_timeout()
+    failed = saved = 0
+    with dask_client(scheduler) as client:
+        try:
+            client.wait_for_workers(1, timeout=wait_s)
+        except (TimeoutError, OSError) as exc:
+            if not isinstance(exc, TimeoutError) and "timed out" not in str(exc).lower():
+                raise BackendError(f"lost the Dask scheduler at {scheduler!r}: {_first_line(exc)}") from None
+            raise BackendError(f"the Dask scheduler at {scheduler!r} has no worker after {wait_s:g} s; start one "
+                               f"with `dask worker {scheduler} --nthreads 1` (IDVE_DASK_WORKER_TIMEOUT sets the wait)"
+                               ) from None
+        futures = {client.submit(_dask_task, fn, spec, pure=False): spec for spec in pending}
+        ac = as_completed(futures)
+        no_worker_since = None
+        while not ac.is_empty():
+            batch = ac.next_batch(block=False)
+            for fut in batch:
+                spec = futures[fut]
+                try:
+                    result = fut.result()
+                except Exception as exc:  # noqa: BLE001  (a task the scheduler gave up on, e.g. KilledWorker)
+                    failed += 1
+                    print(f"[{label}] run {spec!r} was not computed: {type(exc).__name__}: {_first_line(exc)}",
+                          file=sys.stderr, flush=True)
+                    progress.update()
+                    continue
+                save(spec, result)
+                saved += 1
+                failed += result.get("status") == "failed"
+                progress.update()
+            if batch:
+                no_worker_since = None
+                continue
+            try:
+                n_workers = len(client.nthreads())
+            except Exception as exc:  # noqa: BLE001  (the scheduler itself went away)
+                raise BackendError(f"lost the Dask scheduler at {scheduler!r} after {saved} of {len(pending)} runs "
+                                   f"(saved): {_first_line(exc)}") from None
+            if n_workers:
+                no_worker_since = None
+            elif no_worker_since is None:
+                no_worker_since = time.monotonic()
+            elif time.monotonic() - no_worker_since > wait_s:
+                client.cancel(list(futures))
+                raise BackendError(f"every Dask worker of {scheduler!r} left and none came back in {wait_s:g} s; "
+                                   f"{saved} of {len(pending)} runs finished and are saved, rerun to do the rest")
+            time.sleep(0.2)
+    return failed
+
+
+def _first_line(exc) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -134,3 +134,110 @@ def test_old_format_state_gives_one_line_with_the_converter_and_converts_exactly
     assert again.resume() and again.state.step == 25
     np.testing.assert_array_equal(again._obs, tr._obs)
     assert again.rng.bit_generator.state == tr.rng.bit_generator.state
+
+
+# ---------------------------------------------------------------- 2. the Dask backend really uses the cluster
+def _pid_run(spec):
+    time.sleep(spec.get("sleep", 0.0))
+    return {"status": "ok", "pid": os.getpid(), "n": spec["n"]}
+
+
+def _specs(n, sleep=0.0):
+    return [{"n": i, "sleep": sleep} for i in range(n)]
+
+
+@pytest.fixture
+def by_value():
+    cloudpickle = pytest.importorskip("cloudpickle")
+    module = sys.modules[__name__]
+    cloudpickle.register_pickle_by_value(module)
+    yield
+    cloudpickle.unregister_pickle_by_value(module)
+
+
+def test_dask_one_worker_cluster_gets_every_run(by_value):
+    distributed = pytest.importorskip("distributed")
+    from bench.sweep import run_all
+
+    saved = []
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            worker_pids = set(client.run(os.getpid).values())
+        summary = run_all(_pid_run, _specs(3), lambda s: True, lambda s, r: saved.append(r), backend="dask",
+                          scheduler=cluster.scheduler_address)
+    assert summary == {"ran": 3, "skipped": 0, "failed": 0}
+    assert sorted(r["n"] for r in saved) == [0, 1, 2]
+    assert {r["pid"] for r in saved} == worker_pids and os.getpid() not in worker_pids
+
+
+def test_dask_scheduler_without_workers_is_one_line_after_the_timeout(monkeypatch, by_value):
+    distributed = pytest.importorskip("distributed")
+    from bench.sweep import BackendError, run_all
+
+    monkeypatch.setenv("IDVE_DASK_WORKER_TIMEOUT", "2")
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
+        t0 = time.monotonic()
+        with pytest.raises(BackendError, match=r"has no worker after 2 s") as err:
+            run_all(_pid_run, _specs(2), lambda s: True, lambda s, r: None, backend="dask",
+                    scheduler=cluster.scheduler_address)
+        assert time.monotonic() - t0 < 20
+    assert "\n" not in str(err.value)
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for status in Path("/proc").glob("[0-9]*/status"):
+        try:
+            fields = dict(line.split(":\t", 1) for line in status.read_text().splitlines() if ":\t" in line)
+        except OSError:
+            continue
+        if fields.get("PPid", "").strip() == str(pid):
+            out.append(int(status.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie waiting for a reaper counts as gone: it holds no memory)."""
+    try:
+        state = [ln for ln in Path(f"/proc/{pid}/status").read_text().splitlines() if ln.startswith("State:")]
+    except OSError:
+        return False
+    return bool(state) and "Z" not in state[0].split()[1]
+
+
+SLOW_SWEEP = """
+import sys, time
+from bench.sweep import run_all
+def slow(spec):
+    time.sleep(60)
+    return {"status": "ok"}
+print("started", flush=True)
+run_all(slow, list(range(8)), lambda s: True, lambda s, r: None, jobs=2)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc")
+def test_loky_workers_die_with_a_sigkilled_parent():
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_SWEEP], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(ROOT),
+                                                            "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.time() + 90
+        kids = []
+        while time.time() < deadline and proc.poll() is None:
+            kids = [k for k in _children(proc.pid) if _alive(k)]
+            if len(kids) >= 2:
+                break
+            time.sleep(0.2)
+        assert len(kids) >= 2, "the loky workers never started"
+        time.sleep(1.0)   # the workers are busy in their 60 s task
+        kids = [k for k in _children(proc.pid) if _alive(k)]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.time() + 10
+        while time.time() < deadline and any(_alive(k) for k in kids):
+            time.sleep(0.2)
+        assert not [k for k in kids if _alive(k)], "loky workers outlived their SIGKILLed parent"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
