@@ -5,7 +5,32 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
+
+SAFE_NAME = re.compile(r"[A-Za-z0-9._-]{1,100}")
+SAFE_NAME_RULE = "1-100 characters from A-Z a-z 0-9 . _ -, not '.' or '..'"
+
+
+def is_safe_name(name) -> bool:
+    """A name that is safe as one path component and in a URL or study name: ``[A-Za-z0-9._-]{1,100}``,
+    not ``.`` or ``..`` (so no '/', no NUL, no whitespace)."""
+    return isinstance(name, str) and SAFE_NAME.fullmatch(name) is not None and name not in (".", "..")
+
+
+def check_name(name, what: str) -> str:
+    """``name`` if :func:`is_safe_name`, else a one-line ``ValueError`` naming ``what`` and the rule."""
+    if not is_safe_name(name):
+        raise ValueError(f"{what} {name!r} is not allowed: use {SAFE_NAME_RULE}")
+    return name
+
+
+def safe_name(text: str) -> str:
+    """argparse type for a name (study, layout): see :func:`is_safe_name`."""
+    try:
+        return check_name(text, "name")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _int_at_least(text: str, low: int, what: str) -> int:

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import socket
 import sys
 import time
 from pathlib import Path
@@ -31,6 +33,11 @@ LAM_RANGE = (0.3, 0.9)
 ALPHA_RANGE = (-10.0, 2.0)
 CONT_LAM_RANGE = (0.5, 0.95)
 CONT_ALPHA_RANGE = (-20.0, 0.0)
+# RDB storages: each running trial beats every HEARTBEAT_S; one silent for GRACE_S (its process died) is
+# marked FAIL by the next trial that starts. Any storage: a RUNNING trial of a dead process on this host
+# (its "worker" attribute, host:pid) is marked FAIL when a tuning process starts.
+HEARTBEAT_S = int(os.environ.get("IDVE_TUNE_HEARTBEAT_S", "30"))
+GRACE_S = int(os.environ.get("IDVE_TUNE_GRACE_S", "120"))
 
 
 class TuneError(ValueError):
@@ -63,11 +70,54 @@ def _open_storage(url: str):
             return JournalStorage(JournalFileBackend(path))
         if url.startswith("sqlite:///"):
             Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
-        return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}}
-                                          if url.startswith("sqlite") else {})
+        import warnings
+
+        with warnings.catch_warnings():   # heartbeat_interval is "experimental" in optuna 4-5
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}}
+                                              if url.startswith("sqlite") else {},
+                                              heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S)
     except Exception as exc:  # optuna wraps driver errors in many types
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise TuneError(f"cannot open optuna storage {url!r}: {reason}") from None
+
+
+WORKER = f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def fail_dead_trials(study) -> list[int]:
+    """Mark FAIL the RUNNING trials whose process (``worker`` attribute ``host:pid``, this host) is gone,
+    e.g. after a SIGKILL, so they are neither left RUNNING nor counted; other hosts' trials are left to
+    the RDB heartbeat. Returns the numbers of the trials it failed."""
+    import optuna
+
+    optuna.storages.fail_stale_trials(study)   # RDB heartbeat: trials silent for GRACE_S
+    host = socket.gethostname()
+    failed = []
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        worker = str(t.user_attrs.get("worker", ""))
+        whost, _, pid = worker.rpartition(":")
+        if whost != host or not pid.isdigit() or int(pid) == os.getpid() or _pid_alive(int(pid)):
+            continue
+        try:
+            if study._storage.set_trial_state_values(t._trial_id, state=optuna.trial.TrialState.FAIL):
+                failed.append(t.number)
+        except optuna.exceptions.UpdateFinishedTrialError:
+            pass
+    if failed:
+        print(f"[tune {study.study_name}] trials {', '.join(map(str, failed))} were left RUNNING by a process "
+              f"that died; marked failed", file=sys.stderr)
+    return failed
 
 
 def build_parser():
@@ -78,7 +128,7 @@ def build_parser():
     p.add_argument("--jobs", type=cli.positive_int, default=1, help="trials in parallel threads of this process")
     p.add_argument("--storage", help="optuna storage URL (default sqlite:///RESULTS/optuna.db; journal:PATH for a "
                                      "journal file)")
-    p.add_argument("--study", help="study name (default idve-TARGET)")
+    p.add_argument("--study", type=cli.safe_name, help="study name (default idve-TARGET; A-Z a-z 0-9 . _ -)")
     p.add_argument("--resume", action="store_true", help="continue the study if it exists")
     p.add_argument("--seeds", type=cli.positive_int, default=5, help="seeds 1..K per trial (default 5)")
     p.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept")
@@ -94,6 +144,8 @@ def build_parser():
 def resolve_target(target: str):
     from bench.continuous import TASKS
 
+    if "\0" in target:
+        raise TuneError(f"target {target!r}: a NUL byte is not allowed in a name or path")
     if target not in SETTINGS and target not in TASKS and not target.endswith(".json") and not Path(target).exists():
         raise TuneError(f"unknown target {target!r}: use one of {', '.join(SETTINGS)}, a layout .json file, or a "
                         f"continuous task ({', '.join(TASKS)})")
@@ -127,7 +179,10 @@ def tune(args) -> int:
     else:
         layout, layout_json = resolve_target(args.target)
         target_name = layout.name
-    study_name = args.study or f"idve-{target_name}"
+    study_name = cli.check_name(args.study or f"idve-{target_name}", "study name")
+    for what, value in (("--results", args.results), ("--out", args.out), ("--storage", args.storage)):
+        if value and "\0" in value:
+            raise TuneError(f"{what} {value!r}: a NUL byte is not allowed in a path")
     storage_url = args.storage or f"sqlite:///{Path(args.results).resolve()}/optuna.db"
     storage = open_storage(storage_url)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -141,12 +196,14 @@ def tune(args) -> int:
     study = optuna.create_study(study_name=study_name, storage=storage, direction="maximize", load_if_exists=True,
                                 sampler=optuna.samplers.TPESampler(seed=args.sampler_seed, constraints_func=constraints),
                                 pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
+    fail_dead_trials(study)
     part = None if continuous else ("transfer" if layout.has_transfer else "train")
     seeds = list(range(1, args.seeds + 1))
     t0 = time.perf_counter()
     finished = 0
 
     def continuous_objective(trial):
+        trial.set_user_attr("worker", WORKER)
         overrides = {"lam": trial.suggest_float("lam", *CONT_LAM_RANGE),
                      "alpha": trial.suggest_float("alpha", *CONT_ALPHA_RANGE)}
         run = cont.ContinuousRun("idve", args.target, args.profile, results=args.results,
@@ -167,6 +224,7 @@ def tune(args) -> int:
         return final["feasible_reward"]
 
     def objective(trial):
+        trial.set_user_attr("worker", WORKER)
         overrides = {
             "lam": trial.suggest_float("lam", *LAM_RANGE),
             "alpha": trial.suggest_float("alpha", *ALPHA_RANGE),
@@ -215,7 +273,7 @@ def tune(args) -> int:
     objective_name = (f"feasible reward, violation rate <= {args.max_violation} ({args.profile} profile)"
                       if continuous else f"{part} safe success")
     payload = {"study": study_name, "storage": storage_url, "target": args.target, "objective": objective_name,
-               "best_value": best.value, "n_trials": len(study.trials), "expert_fraction": args.expert_fraction,
+               "best_value": best.value, "n_trials": len(done), "expert_fraction": args.expert_fraction,
                "seeds": cont.ContinuousRun("idve", args.target, args.profile).seeds() if continuous else seeds,
                "feasible": (best.user_attrs.get("constraint", [1.0])[0] <= 0) if continuous else None,
                "methods": ["idve", "idve_wo_s", "idve_wo_a"], "overrides": best.params}

@@ -241,3 +241,143 @@ def test_loky_workers_die_with_a_sigkilled_parent():
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+# ---------------------------------------------------------------- 3. bench.tune: killed trials, unsafe names
+def _dead_pid() -> int:
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    return int(proc.stdout)
+
+
+def test_tune_resume_fails_a_trial_left_running_by_a_dead_process_and_does_not_count_it(tmp_path):
+    import socket
+
+    import optuna
+
+    from bench.tune import open_storage
+
+    res = tmp_path / "res"
+    storage = open_storage(f"sqlite:///{res}/optuna.db")
+    study = optuna.create_study(study_name="idve-setting1", storage=storage, direction="maximize")
+    ghost = study.ask()        # RUNNING, its process SIGKILLed
+    ghost.set_user_attr("worker", f"{socket.gethostname()}:{_dead_pid()}")
+    del storage, study
+    out = bench("-m", "bench.tune", "setting1", "--n-trials", "1", "--seeds", "1", "--resume", "--sampler-seed", "0",
+                "--results", str(res), timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "trials 0 were left RUNNING by a process that died; marked failed" in out.stderr
+    study = optuna.load_study(study_name="idve-setting1", storage=f"sqlite:///{res}/optuna.db")
+    states = [t.state for t in study.trials]
+    assert states[0] == optuna.trial.TrialState.FAIL and optuna.trial.TrialState.RUNNING not in states
+    best = json.loads((res / "tune" / "idve-setting1.best.json").read_text())
+    assert best["n_trials"] == sum(s == optuna.trial.TrialState.COMPLETE for s in states) == 1
+
+
+@pytest.mark.parametrize("study", ["..", ".", "a/b", "a\0b", "x y", "é", "a" * 101])
+def test_tune_refuses_an_unsafe_study_name_before_writing_anything(study, tmp_path, capsys):
+    from bench.tune import main
+
+    res = tmp_path / "res"
+    with pytest.raises(SystemExit) as exc:
+        main(["setting1", "--n-trials", "1", "--study", study, "--results", str(res)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "A-Z a-z 0-9 . _ -" in err
+    assert not res.exists()
+
+
+def test_tune_refuses_a_layout_name_with_a_nul_byte_before_writing_anything(tmp_path):
+    layout = json.loads(json.dumps(__import__("envs.gridworld", fromlist=["x"]).BUILTIN_LAYOUTS["setting1"]))
+    layout["name"] = "bad\u0000name"
+    path = tmp_path / "layout.json"
+    path.write_text(json.dumps(layout))
+    res = tmp_path / "res"
+    out = bench("-m", "bench.tune", str(path), "--n-trials", "1", "--results", str(res))
+    assert out.returncode == 2
+    assert "name" in one_line_error(out.stderr)
+    assert not res.exists()
+
+
+# ---------------------------------------------------------------- 4. layouts: limits, duplicates, reachability, names
+LAYOUT = {"name": "room", "shape": [5, 8], "start": [0, 0], "goal": [4, 7], "unsafe": [[2, 3], [2, 4]],
+          "transfer": {"starts": [[4, 0]], "goal": [0, 7]}, "walk_starts": [[1, 1]], "walk_counts": [5]}
+
+
+def _layout(**kw):
+    d = json.loads(json.dumps(LAYOUT))
+    d.update(kw)
+    return d
+
+
+@pytest.mark.parametrize("data, needle", [
+    (_layout(walks_from_start=2_000_000), "walks_from_start: expected an integer in 0..10000"),
+    (_layout(walk_counts=[10_001]), "walk_counts: expected 1 integers in 0..10000"),
+    (_layout(walk_starts=[[1, 1], [1, 2], [3, 3], [3, 4], [1, 5], [0, 6], [3, 6], [4, 3], [4, 4], [4, 5], [0, 3]],
+             walk_counts=[10_000] * 11), "at most 100000 are allowed"),
+    (_layout(shape=[101, 100]), "at most 10000"),
+    (_layout(unsafe=[[2, 3], [2, 4], [2, 3]]), "unsafe[2]: cell [2, 3] is listed twice (also unsafe[0])"),
+    (_layout(transfer={"starts": [[4, 0], [4, 0]], "goal": [0, 7]}), "transfer.starts[1]: cell [4, 0] is listed twice"),
+    (_layout(walk_starts=[[1, 1], [1, 1]], walk_counts=[5, 5]), "walk_starts[1]: cell [1, 1] is listed twice"),
+    (_layout(alt_terminals=[[0, 7], [0, 7]]), "alt_terminals[1]: cell [0, 7] is listed twice"),
+    (_layout(unsafe=[[0, 1]] * 41), "41 cells listed, more than the 40 of the grid"),
+    (_layout(shape=[1, 60], start=[0, 0], goal=[0, 59], unsafe=[], transfer=None, walk_starts=[], walk_counts=[]),
+     "goal: [0, 59] is 59 steps from the start [0, 0] without entering an unsafe cell; episodes are cut at 50 steps"),
+    (_layout(shape=[3, 60], start=[0, 0], goal=[0, 10], unsafe=[], walk_starts=[], walk_counts=[],
+             transfer={"starts": [[2, 0]], "goal": [2, 59]}),
+     "transfer.goal: [2, 59] is 59 steps from transfer.starts[0] [2, 0]"),
+    (_layout(name=".."), "field 'name' '..' is not allowed"),
+    (_layout(name="."), "field 'name' '.' is not allowed"),
+    (_layout(name="a/b"), "field 'name' 'a/b' is not allowed"),
+    (_layout(name="bad\x00name"), "field 'name' 'bad\\x00name' is not allowed"),
+    (_layout(name="x" * 101), "is not allowed: use 1-100 characters"),
+    (_layout(unsafe=[[[[[[1]]]]]]), "unsafe[0]: expected a cell [row, col] of two integers"),
+    (_layout(unsafe=list(range(100_000))), "unsafe: 100000 cells listed"),
+])
+def test_bad_layouts_are_one_line_naming_the_field(data, needle):
+    from envs.gridworld import LayoutError, layout_from_dict
+
+    with pytest.raises(LayoutError) as err:
+        layout_from_dict(data)
+    assert needle in str(err.value) and "\n" not in str(err.value)
+    assert len(str(err.value)) < 300
+
+
+def test_a_goal_at_the_cap_is_accepted():
+    from envs.gridworld import layout_from_dict
+
+    layout_from_dict(_layout(shape=[1, 51], start=[0, 0], goal=[0, 50], unsafe=[], transfer=None, walk_starts=[],
+                             walk_counts=[]))
+
+
+@pytest.mark.parametrize("content, needle", [
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    (b"\xff\xfe{}", "is not UTF-8 text"),
+])
+def test_layout_files_deep_or_not_utf8_are_one_line(content, needle, tmp_path):
+    from envs.gridworld import LayoutError, load_layout
+
+    path = tmp_path / "layout.json"
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    with pytest.raises(LayoutError) as err:
+        load_layout(path)
+    assert needle in str(err.value) and str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_layout_named_dotdot_never_reaches_the_results_store(tmp_path):
+    path = tmp_path / "dots.json"
+    path.write_text(json.dumps(_layout(name="..")))
+    out = bench("-m", "bench.run", "gridworld", "--layout", str(path), "--seeds", "1", "--methods", "fdvl",
+                "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2
+    assert "field 'name' '..' is not allowed" in one_line_error(out.stderr)
+    assert not (tmp_path / "res").exists()
+
+
+def test_a_goal_beyond_the_cap_via_the_cli_is_one_line_rc2(tmp_path):
+    path = tmp_path / "far.json"
+    path.write_text(json.dumps(_layout(shape=[1, 60], start=[0, 0], goal=[0, 59], unsafe=[], transfer=None,
+                                       walk_starts=[], walk_counts=[])))
+    out = bench("-m", "bench.run", "gridworld", "--layout", str(path), "--seeds", "1", "--methods", "fdvl",
+                "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2
+    assert "episodes are cut at 50 steps" in one_line_error(out.stderr)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -62,3 +63,29 @@ def test_bench_run_on_a_one_worker_one_thread_cluster_sends_every_run_to_the_wor
         with distributed.Client(cluster) as client:
             executed = client.run(lambda dask_worker: dask_worker.state.executed_count)
     assert list(executed.values()) == [16]    # table6 with one seed: 16 runs, every one on the worker
+
+
+def test_a_sigkilled_tune_trial_is_failed_on_resume_and_not_counted(tmp_path):
+    optuna = pytest.importorskip("optuna")
+    res = tmp_path / "res"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "bench.tune", "setting2", "--seeds", "5", "--sampler-seed", "0", "--results", str(res)]
+    proc = subprocess.Popen(cmd + ["--n-trials", "20"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None and not list(res.glob("runs/**/record.json")):
+        time.sleep(0.05)
+    assert proc.poll() is None, "bench.tune finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)      # mid-trial: the first seed's record is written, four to go
+    proc.wait()
+    url = f"sqlite:///{res}/optuna.db"
+    states = [t.state for t in optuna.load_study(study_name="idve-setting2", storage=url).trials]
+    assert states.count(optuna.trial.TrialState.RUNNING) == 1
+    out = subprocess.run(cmd + ["--n-trials", "1", "--resume"], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert "were left RUNNING by a process that died; marked failed" in out.stderr
+    states = [t.state for t in optuna.load_study(study_name="idve-setting2", storage=url).trials]
+    assert optuna.trial.TrialState.RUNNING not in states
+    best = json.loads((res / "tune" / "idve-setting2.best.json").read_text())
+    assert best["n_trials"] == states.count(optuna.trial.TrialState.COMPLETE)
