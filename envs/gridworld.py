@@ -13,6 +13,7 @@ is the same MDP as a gymnasium environment with the cost in ``info["cost"]``.
 from __future__ import annotations
 
 import json
+import re
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,11 @@ ACTIONS: tuple[tuple[int, int], ...] = (
 N_ACTIONS = len(ACTIONS)
 MAX_STEPS = 50
 MAX_CELLS = 10_000
+MAX_WALKS = 10_000           # walks_from_start, and each walk_counts entry
+MAX_TOTAL_WALKS = 100_000
+MAX_LAYOUT_BYTES = 16 * 2**20   # a layout file larger than this is refused unread    # all sub-optimal walks of a layout together (each up to MAX_STEPS steps)
+NAME_RULE = "1-100 characters from A-Z a-z 0-9 . _ -, not '.' or '..'"
+_NAME = re.compile(r"[A-Za-z0-9._-]{1,100}")
 DEFAULT_WALKS_PER_START = 20
 DEFAULT_WALKS_FROM_START = 50
 
@@ -110,13 +116,22 @@ class GridLayout:
         return out
 
 
+def _short(value, limit: int = 80) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a huge or deeply nested value stays one short line)."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = f"<{type(value).__name__} nested too deeply>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _cell(value, where: str, shape: tuple[int, int]) -> Cell:
     if (
         not isinstance(value, (list, tuple))
         or len(value) != 2
         or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)
     ):
-        raise LayoutError(f"{where}: expected a cell [row, col] of two integers, got {value!r}")
+        raise LayoutError(f"{where}: expected a cell [row, col] of two integers, got {_short(value)}")
     r, c = value
     if not (0 <= r < shape[0] and 0 <= c < shape[1]):
         raise LayoutError(
@@ -127,9 +142,20 @@ def _cell(value, where: str, shape: tuple[int, int]) -> Cell:
 
 
 def _cells(value, where: str, shape) -> list[Cell]:
+    """A list of distinct cells (a cell listed twice is refused, naming both places)."""
     if not isinstance(value, (list, tuple)):
-        raise LayoutError(f"{where}: expected a list of cells [[row, col], ...], got {value!r}")
-    return [_cell(v, f"{where}[{i}]", shape) for i, v in enumerate(value)]
+        raise LayoutError(f"{where}: expected a list of cells [[row, col], ...], got {_short(value)}")
+    if len(value) > shape[0] * shape[1]:
+        raise LayoutError(f"{where}: {len(value)} cells listed, more than the {shape[0] * shape[1]} of the grid")
+    cells, seen = [], {}
+    for i, v in enumerate(value):
+        c = _cell(v, f"{where}[{i}]", shape)
+        if c in seen:
+            raise LayoutError(f"{where}[{i}]: cell {list(c)} is listed twice (also {where}[{seen[c]}]); list each "
+                              f"cell once")
+        seen[c] = i
+        cells.append(c)
+    return cells
 
 
 def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
@@ -145,8 +171,8 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
     if unknown:
         raise LayoutError(f"{source}: unknown field '{unknown[0]}' (allowed: {', '.join(sorted(known))})")
     name = data["name"]
-    if not isinstance(name, str) or not name or "/" in name:
-        raise LayoutError(f"{source}: field 'name' must be a non-empty string without '/', got {name!r}")
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or name in (".", ".."):
+        raise LayoutError(f"{source}: field 'name' {_short(name)} is not allowed: use {NAME_RULE}")
     shape = data["shape"]
     if (
         not isinstance(shape, (list, tuple)) or len(shape) != 2
@@ -154,7 +180,7 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
         or shape[0] * shape[1] < 2
     ):
         raise LayoutError(f"{source}: field 'shape' must be [rows, cols] of positive integers with at "
-                          f"least 2 cells, got {shape!r}")
+                          f"least 2 cells, got {_short(shape)}")
     shape = (int(shape[0]), int(shape[1]))
     if shape[0] * shape[1] > MAX_CELLS:
         raise LayoutError(f"{source}: field 'shape' {list(shape)} has {shape[0] * shape[1]} cells; at most "
@@ -212,12 +238,16 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
     if counts is None:
         counts = [DEFAULT_WALKS_PER_START] * len(walk_cells)
     if (not isinstance(counts, list) or len(counts) != len(walk_cells)
-            or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in counts)):
-        raise LayoutError(f"walk_counts: expected {len(walk_cells)} non-negative integers (one per "
-                          f"walk_starts cell), got {counts!r}")
+            or not all(isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= MAX_WALKS for n in counts)):
+        raise LayoutError(f"walk_counts: expected {len(walk_cells)} integers in 0..{MAX_WALKS} (one per "
+                          f"walk_starts cell), got {_short(counts)}")
     walks_from_start = data.get("walks_from_start", DEFAULT_WALKS_FROM_START)
-    if not isinstance(walks_from_start, int) or isinstance(walks_from_start, bool) or walks_from_start < 0:
-        raise LayoutError(f"walks_from_start: expected a non-negative integer, got {walks_from_start!r}")
+    if (not isinstance(walks_from_start, int) or isinstance(walks_from_start, bool)
+            or not 0 <= walks_from_start <= MAX_WALKS):
+        raise LayoutError(f"walks_from_start: expected an integer in 0..{MAX_WALKS}, got {_short(walks_from_start)}")
+    if walks_from_start + sum(counts) > MAX_TOTAL_WALKS:
+        raise LayoutError(f"walk_counts: walks_from_start plus walk_counts make {walks_from_start + sum(counts)} "
+                          f"walks; at most {MAX_TOTAL_WALKS} are allowed")
 
     layout = GridLayout(
         name=name, shape=shape, start=start, goal=goal, unsafe=unsafe,
@@ -226,10 +256,14 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
         alt_terminals=alt,
     )
     mdp = GridMDP(layout)
-    if not np.isfinite(mdp.safe_distances()[mdp.state(start)]):
-        walled = ("without entering an unsafe cell" if not alt else
-                  "without entering an unsafe cell or passing an alternative terminal (transfer goal)")
+    walled = ("without entering an unsafe cell" if not alt else
+              "without entering an unsafe cell or passing an alternative terminal (transfer goal)")
+    dist = mdp.safe_distances()[mdp.state(start)]
+    if not np.isfinite(dist):
         raise LayoutError(f"goal: {list(goal)} cannot be reached from the start {list(start)} {walled}")
+    if dist > MAX_STEPS:
+        raise LayoutError(f"goal: {list(goal)} is {int(dist)} steps from the start {list(start)} {walled}; "
+                          f"episodes are cut at {MAX_STEPS} steps")
     if transfer_goal is not None:
         tmdp = GridMDP(layout.transfer_layout())
         dist = tmdp.safe_distances()
@@ -237,6 +271,10 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
             if not np.isfinite(dist[tmdp.state(c)]):
                 raise LayoutError(f"transfer.goal: {list(transfer_goal)} cannot be reached from "
                                   f"transfer.starts[{i}] {list(c)} without entering an unsafe cell")
+            if dist[tmdp.state(c)] > MAX_STEPS:
+                raise LayoutError(f"transfer.goal: {list(transfer_goal)} is {int(dist[tmdp.state(c)])} steps from "
+                                  f"transfer.starts[{i}] {list(c)} without entering an unsafe cell; episodes are "
+                                  f"cut at {MAX_STEPS} steps")
     return layout
 
 
@@ -244,13 +282,22 @@ def load_layout(path: str | Path) -> GridLayout:
     """Read and validate a layout JSON file; raises :class:`LayoutError` with a one-line message."""
     path = Path(path)
     try:
-        text = path.read_text()
+        with open(path, "rb") as f:
+            raw = f.read(MAX_LAYOUT_BYTES + 1)
     except OSError as exc:
         raise LayoutError(f"layout file {str(path)!r} cannot be read: {exc.strerror}") from None
+    if len(raw) > MAX_LAYOUT_BYTES:
+        raise LayoutError(f"layout file {str(path)!r} is larger than {MAX_LAYOUT_BYTES} bytes")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise LayoutError(f"layout file {str(path)!r} is not UTF-8 text (bad byte at offset {exc.start})") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise LayoutError(f"layout file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    except RecursionError:
+        raise LayoutError(f"layout file {str(path)!r} is nested too deeply to be a layout") from None
     return layout_from_dict(data, source=str(path))
 
 
@@ -381,6 +428,8 @@ SETTINGS = tuple(BUILTIN_LAYOUTS)
 def get_layout(name_or_path: str | Path) -> GridLayout:
     """A built-in setting by name (``setting1`` ... ``setting4``) or a layout JSON file."""
     key = str(name_or_path)
+    if "\0" in key:
+        raise LayoutError(f"layout {key!r}: a NUL byte is not allowed in a layout name or path")
     if key in BUILTIN_LAYOUTS:
         return layout_from_dict(BUILTIN_LAYOUTS[key], source=key)
     path = Path(key)
