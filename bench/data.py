@@ -2,6 +2,8 @@
 
     python -m bench.data make --task NAME|all [--kind expert|suboptimal|all] [--force]
     python -m bench.data info --task NAME|all [--json]
+    python -m bench.data verify [--task NAME|all] [--json]      (shipped files against datasets/mujoco/manifest.json)
+    python -m bench.data ship --task NAME|all [--kind K]        (promote made files into datasets/mujoco)
     python -m bench.data train-expert --task NAME [--steps N] [--seed S]     (resumes from experts/NAME/)
     python -m bench.data eval-expert --task NAME|all [--episodes 10] [--json]
 
@@ -126,11 +128,41 @@ def cmd_info(args) -> int:
     return 1 if any(r["present"] and not r["checksum_ok"] for r in rows) else 0
 
 
+def manifest_entry(path: Path, ds) -> dict:
+    """What the manifest records of one shipped file: checksums, size, how it was made, Table 5's statistics."""
+    from core.io import file_sha256
+    from offline_data.mujoco import dataset_stats
+
+    meta = ds.metadata
+    return {"checksum": meta["checksum"], "file_sha256": file_sha256(path), "bytes": path.stat().st_size,
+            "path": f"{meta['task']}/{meta['kind']}.npz",
+            "generator": meta.get("generator", {}), "git_commit": meta.get("git_commit"),
+            "command": f"python -m bench.data make --task {meta['task']} --kind {meta['kind']}"
+                       + (f" --set suboptimal_seed={meta['generator'].get('seed')}"
+                          if meta["kind"] == "suboptimal" and meta.get("generator", {}).get("seed", 1) != 1 else ""),
+            "stats": dataset_stats(ds)}
+
+
+def write_manifest(entries: dict) -> Path:
+    from core.io import atomic_write_text
+    from offline_data.mujoco import manifest_path
+
+    path = manifest_path()
+    total = sum(e["bytes"] for e in entries.values())
+    doc = {"about": "The shipped MuJoCo datasets of idve-bench: one entry per task/kind (content checksum of the "
+                    "arrays, sha256 and size of the file, the command and commit that made it, Table 5's statistics). "
+                    "Checked by `python -m bench.data verify`; written by `python -m bench.data ship`.",
+           "total_bytes": total, "files": dict(sorted(entries.items()))}
+    atomic_write_text(path, json.dumps(doc, indent=1, sort_keys=False, default=str) + "\n")
+    return path
+
+
 def cmd_ship(args) -> int:
-    """Copy checked made files into datasets/mujoco, a git-ignored store read when the cache has none."""
-    from offline_data.mujoco import data_path, read_dataset, save_dataset, shipped_dir
+    """Promote checked made files into the shipped store (datasets/mujoco) and record them in its manifest."""
+    from offline_data.mujoco import data_path, read_dataset, read_manifest, save_dataset, shipped_dir
 
     root = Path(args.data_dir) if args.data_dir else None
+    entries = read_manifest()
     for task in _tasks(args.task):
         for kind in _kinds(args.kind):
             src = data_path(task, kind, root)
@@ -140,9 +172,49 @@ def cmd_ship(args) -> int:
                 return 2
             ds = read_dataset(src, task, kind)
             dst = data_path(task, kind, shipped_dir())
-            save_dataset(dst, ds.arrays, ds.metadata)   # rewritten compressed; same content, same checksum
+            if src.resolve() != dst.resolve():   # (re-recording a shipped file leaves its bytes alone)
+                save_dataset(dst, ds.arrays, ds.metadata)   # rewritten compressed; same content, same checksum
+            entries[f"{task}/{kind}"] = manifest_entry(dst, read_dataset(dst, task, kind))
             print(f"[ship] {task}/{kind}: {src} -> {dst} ({dst.stat().st_size / 1e6:.1f} MB)", file=sys.stderr)
+    write_manifest(entries)
     return 0
+
+
+def verify_rows(tasks, kinds) -> list[dict]:
+    """Each shipped file against the manifest: present, content checksum, file sha256."""
+    from core.io import file_sha256
+    from offline_data.mujoco import DataError, data_path, read_dataset, read_manifest, shipped_dir
+
+    entries = read_manifest()
+    rows = []
+    for task in tasks:
+        for kind in kinds:
+            path = data_path(task, kind, shipped_dir())
+            entry = entries.get(f"{task}/{kind}")
+            row = {"task": task, "kind": kind, "path": str(path), "present": path.exists(),
+                   "in_manifest": entry is not None, "ok": False}
+            if path.exists() and entry is not None:
+                try:
+                    ds = read_dataset(path, task, kind)
+                    row["checksum_ok"] = ds.metadata["checksum"] == entry["checksum"]
+                    row["file_sha256_ok"] = file_sha256(path) == entry["file_sha256"]
+                    row["ok"] = row["checksum_ok"] and row["file_sha256_ok"]
+                except DataError as exc:
+                    row["error"] = str(exc)
+            rows.append(row)
+    return rows
+
+
+def cmd_verify(args) -> int:
+    rows = verify_rows(_tasks(args.task), _kinds(args.kind))
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        for r in rows:
+            why = ("ok" if r["ok"] else "missing" if not r["present"] else "not in the manifest" if not r["in_manifest"]
+                   else r.get("error") or "checksum differs from the manifest")
+            print(f"{r['task']:<22} {r['kind']:<10} {why}")
+    return 0 if all(r["ok"] for r in rows) else 1
 
 
 def cmd_train_expert(args) -> int:
@@ -201,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="per task and kind: transitions, episodes, violations, return / cost, checksum")
     common(i)
     i.add_argument("--kind", default="all", help="expert, suboptimal or all")
-    i.add_argument("--json", action="store_true")
+    i.add_argument("--json", action="store_true", help="print the rows as JSON")
     i.set_defaults(fn=cmd_info)
 
     s = sub.add_parser(
@@ -210,6 +282,12 @@ def build_parser() -> argparse.ArgumentParser:
     common(s)
     s.add_argument("--kind", default="suboptimal", help="expert, suboptimal or all (default suboptimal)")
     s.set_defaults(fn=cmd_ship)
+
+    v = sub.add_parser("verify", help="check every shipped file against datasets/mujoco/manifest.json")
+    v.add_argument("--task", default="all", help=f"one of {names} or all (default all)")
+    v.add_argument("--kind", default="all", help="expert, suboptimal or all")
+    v.add_argument("--json", action="store_true", help="print the rows as JSON")
+    v.set_defaults(fn=cmd_verify)
 
     t = sub.add_parser("train-expert", help="train (or resume) the SAC-Lagrangian expert of one task")
     common(t, all_ok=False)
@@ -221,13 +299,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--seed", type=cli.nonneg_int, default=None, help="default 1")
     t.add_argument("--out", default=None, help="checkpoint folder (default experts/TASK)")
-    t.add_argument("--checkpoint-every", dest="checkpoint_every", type=cli.positive_int, default=10_000)
+    t.add_argument("--checkpoint-every", dest="checkpoint_every", type=cli.positive_int, default=10_000,
+                   help="env steps between checkpoints (default 10000)")
     t.set_defaults(fn=cmd_train_expert)
 
     e = sub.add_parser("eval-expert", help="return / cost of the committed expert (mean action, 10 episodes)")
     common(e)
-    e.add_argument("--episodes", type=cli.positive_int, default=10)
-    e.add_argument("--json", action="store_true")
+    e.add_argument("--episodes", type=cli.positive_int, default=10, help="evaluation episodes (default 10)")
+    e.add_argument("--json", action="store_true", help="print the rows as JSON")
     e.add_argument("--record", action="store_true", help="append the result to experts/TASK/evals.jsonl")
     e.set_defaults(fn=cmd_eval_expert)
     return p

@@ -49,15 +49,31 @@ class DataError(ValueError):
 
 
 def data_dir() -> Path:
+    """Where ``bench.data make`` writes (``$IDVE_DATA`` or ``.cache/mujoco-data``, git-ignored)."""
     return Path(os.environ.get("IDVE_DATA", ROOT / ".cache" / "mujoco-data"))
 
 
 def shipped_dir() -> Path:
-    """A second local, git-ignored store of made datasets (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``),
-    read when the cache has no file: ``bench.data ship`` keeps checked sub-optimal buffers (~41 minutes of SAC
-    per task on one core) there, out of reach of a cleared cache. (The name is from when the buffers were
-    committed; at ~16 MB each they no longer are.)"""
+    """The shipped datasets, committed with the repository (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``),
+    with their ``manifest.json``: the benchmark's data, the same on every machine. ``bench.data ship``
+    promotes a made, checked file into it."""
     return Path(os.environ.get("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco"))
+
+
+def manifest_path() -> Path:
+    return shipped_dir() / "manifest.json"
+
+
+def read_manifest() -> dict:
+    """``{"task/kind": {checksum, file_sha256, bytes, generator, git_commit, stats}}``; {} when absent."""
+    path = manifest_path()
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        raise DataError(f"{path} is not a readable JSON manifest; restore it with: git checkout -- {path}") from None
+    return data.get("files", {}) if isinstance(data, dict) else {}
 
 
 def experts_dir() -> Path:
@@ -71,14 +87,16 @@ def data_path(task: str, kind: str, root: Path | None = None) -> Path:
 
 
 def dataset_path(task: str, kind: str, root: Path | None = None) -> Path:
-    """The file that is read for ``task`` and ``kind``: with ``root``, the file there; otherwise the cache
-    (``data_dir()``, where ``make`` writes) when it has one, else the shipped file when there is one, else the
-    cache path (to be made)."""
-    made = data_path(task, kind, root)
-    if root is not None or made.exists():
-        return made
-    shipped = data_path(task, kind, shipped_dir())
-    return shipped if shipped.exists() else made
+    """The file that is read for ``task`` and ``kind``: with ``root``, the file there; otherwise the shipped
+    file (``shipped_dir()``). Only when ``$IDVE_DATA`` is set does a file made there shadow the shipped one
+    (a user's own data); made files in the default cache are read once ``bench.data ship`` promotes them."""
+    if root is not None:
+        return data_path(task, kind, root)
+    if os.environ.get("IDVE_DATA"):
+        made = data_path(task, kind)
+        if made.exists():
+            return made
+    return data_path(task, kind, shipped_dir())
 
 
 def regenerate_hint(task: str, kind: str) -> str:
@@ -86,7 +104,9 @@ def regenerate_hint(task: str, kind: str) -> str:
 
 
 def make_hint(task: str, kind: str) -> str:
-    return f"python -m bench.data make --task {mujoco_task(task).name} --kind {kind}"
+    name = mujoco_task(task).name
+    return (f"python -m bench.data make --task {name} --kind {kind} && "
+            f"python -m bench.data ship --task {name} --kind {kind}")
 
 
 def content_checksum(arrays: dict) -> str:
