@@ -56,7 +56,9 @@ def fig7(args, records):
 
 
 TABLE5_METRICS = {"transitions": "Transitions", "episodes": "Episodes", "episodes_with_violation": "Violating episodes",
-                  "return": "Return", "cost": "Cost"}
+                  "violating_share": "Violating share", "return": "Return", "cost": "Cost",
+                  "return_violating": "Return (violating eps.)", "return_safe": "Return (safe eps.)",
+                  "return_top10_violating": "Return (top 10% violating)"}
 
 
 def table5(args):
@@ -79,8 +81,12 @@ def table5(args):
             base = {"setting": task, "expert_fraction": 1.0, "method": kind, "n_seeds": 1, "source": "ours"}
             for metric, value, std in (("transitions", st["transitions"], None), ("episodes", st["episodes"], None),
                                        ("episodes_with_violation", st["episodes_with_violation"], None),
+                                       ("violating_share", st["violating_share"], None),
                                        ("return", st["return_mean"], st["return_std"]),
-                                       ("cost", st["cost_mean"], st["cost_std"])):
+                                       ("cost", st["cost_mean"], st["cost_std"]),
+                                       ("return_violating", st["return_violating_mean"], None),
+                                       ("return_safe", st["return_safe_mean"], None),
+                                       ("return_top10_violating", st["return_top10_violating_mean"], None)):
                 rows.append({**base, "metric": metric, "value": value, "std": std})
     if missing:
         raise UsageError(f"table5: {len(missing)} dataset(s) cannot be read, nothing written; first: {missing[0]}")

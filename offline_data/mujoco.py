@@ -237,6 +237,14 @@ def episode_table(arrays: dict) -> dict:
     return {"id": uniq[order], "length": length[order], "return": ret[order], "cost": cost[order]}
 
 
+def _top_decile_mean(returns: np.ndarray) -> float | None:
+    """Mean return of the best 10% of episodes (at least one); None without episodes."""
+    if not len(returns):
+        return None
+    k = max(1, int(np.ceil(0.1 * len(returns))))
+    return float(np.mean(np.sort(returns)[-k:]))
+
+
 def dataset_stats(ds: Dataset) -> dict:
     ep = episode_table(ds.arrays)
     thr = violation_threshold(ds.metadata.get("task_parameters", {}))
@@ -250,6 +258,11 @@ def dataset_stats(ds: Dataset) -> dict:
         "return_mean": float(np.mean(ep["return"])), "return_std": std(ep["return"]),
         "cost_mean": float(np.mean(ep["cost"])), "cost_std": std(ep["cost"]),
         "violation_threshold": thr, "transition_cost_rate": float(np.mean(ds.arrays["costs"] > 0)),
+        # the reward-versus-constraint trade-off: what violating behaviour earns against safe behaviour
+        "violating_share": float(violated.mean()),
+        "return_violating_mean": float(np.mean(ep["return"][violated])) if violated.any() else None,
+        "return_safe_mean": float(np.mean(ep["return"][~violated])) if (~violated).any() else None,
+        "return_top10_violating_mean": _top_decile_mean(ep["return"][violated]),
     }
 
 
