@@ -4,9 +4,14 @@ what is allowed, and exit code 2."""
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import re
 import sys
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
 
 SAFE_NAME = re.compile(r"[A-Za-z0-9._-]{1,100}")
 SAFE_NAME_RULE = "1-100 characters from A-Z a-z 0-9 . _ -, not '.' or '..'"
@@ -93,3 +98,135 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message):
         print(f"error: {message}", file=sys.stderr)
         sys.exit(2)
+
+
+# ---------------------------------------------------------------- files read and written by the tools
+class InputError(ValueError):
+    """A file that cannot be used as input; one line naming it and what is wrong."""
+
+
+class OutputError(ValueError):
+    """A path that cannot be written; one line ``cannot write PATH: reason``."""
+
+
+MAX_JSON_BYTES = 64 * 2**20
+MAX_JSON_DEPTH = 64
+
+_OS_REASONS = {
+    "EROFS": "read-only file system", "EACCES": "permission denied", "EPERM": "operation not permitted",
+    "ENOSPC": "no space left on device", "EDQUOT": "disk quota exceeded", "ENOTDIR": "a parent is not a directory",
+    "EISDIR": "it is a directory", "ENAMETOOLONG": "name too long", "ENOENT": "no such file or directory",
+    "EEXIST": "a file of that name exists", "EIO": "input/output error", "EFBIG": "file too large",
+}
+
+
+def os_reason(exc: OSError) -> str:
+    """A short reason for an ``OSError`` (errno name spelt out), no path, no traceback."""
+    import errno as _errno
+
+    name = _errno.errorcode.get(exc.errno or -1, "")
+    if _OS_REASONS.get(name) or exc.strerror:
+        return _OS_REASONS.get(name) or exc.strerror
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def json_depth(obj) -> int:
+    """Nesting depth of a parsed JSON value (a scalar is 0, ``[]`` is 1), without recursion."""
+    depth, stack = 0, [(obj, 0)]
+    while stack:
+        value, d = stack.pop()
+        if isinstance(value, (list, dict)):
+            d += 1
+            depth = max(depth, d)
+            stack.extend((v, d) for v in (value.values() if isinstance(value, dict) else value))
+    return depth
+
+
+def parse_json_bytes(raw: bytes, where: str, max_depth: int = MAX_JSON_DEPTH):
+    """``raw`` as JSON, or a one-line :class:`InputError` naming ``where``: not UTF-8, not JSON, too deep."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{where} is not UTF-8 text (bad byte at offset {exc.start})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{where} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+    except RecursionError:
+        raise InputError(f"{where} is nested too deeply (at most {max_depth} levels are allowed)") from None
+    if json_depth(data) > max_depth:
+        raise InputError(f"{where} is nested too deeply (at most {max_depth} levels are allowed)")
+    return data
+
+
+def read_json(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES, max_depth: int = MAX_JSON_DEPTH):
+    """Read a JSON file safely: a one-line :class:`InputError` ``WHAT 'PATH' ...`` when it cannot be read,
+    is larger than ``max_bytes``, is not UTF-8, is not valid JSON or is nested deeper than ``max_depth``.
+    (-Infinity / NaN, which the results store writes, are read back.)"""
+    where = f"{what} {str(path)!r}"
+    if "\0" in str(path):
+        raise InputError(f"{where}: a NUL byte is not allowed in a path")
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise InputError(f"{where} cannot be read: {os_reason(exc)}") from None
+    if len(raw) > max_bytes:
+        raise InputError(f"{where} is larger than {max_bytes} bytes")
+    return parse_json_bytes(raw, where, max_depth)
+
+
+def read_json_or_none(path, max_bytes: int = MAX_JSON_BYTES, max_depth: int = MAX_JSON_DEPTH):
+    """``(data, None)``, or ``(None, one-line reason)`` for a missing, unreadable or damaged file: for a store
+    that reports such a record as corrupt by path and goes on."""
+    try:
+        return read_json(path, "record", max_bytes, max_depth), None
+    except InputError as exc:
+        return None, str(exc)
+
+
+@contextmanager
+def writing(path):
+    """Turn an ``OSError`` raised while writing ``path`` into ``OutputError("cannot write PATH: reason")``."""
+    try:
+        yield
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {os_reason(exc)}") from None
+    except ValueError as exc:
+        if "null byte" in str(exc):
+            raise OutputError(f"cannot write {str(path)!r}: a NUL byte is not allowed in a path") from None
+        raise
+
+
+def check_output_dir(path) -> Path:
+    """Make ``path`` (a folder) if needed and check a file can be created in it, before any work starts;
+    one line ``cannot write PATH: reason`` (read-only, permission, a parent that is a file, disk full) if not."""
+    path = Path(path)
+    with writing(path):
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-check.", suffix=".tmp")
+        try:
+            os.write(fd, b"x")
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+    return path
+
+
+def write_text_atomic(path, text: str) -> None:
+    """``bench.store.atomic_write_text`` with its errors as one-line :class:`OutputError`s (nothing half-written)."""
+    from bench.store import atomic_write_text
+
+    with writing(path):
+        atomic_write_text(Path(path), text)
+
+
+# ---------------------------------------------------------------- config values
+def config_number(value, key: str, check):
+    """A number from a JSON config file for ``key``: a JSON number (not a string, not a bool), then ``check``
+    (e.g. :func:`lam`); ``-inf`` may be written as the string "-inf" only where ``check`` is :func:`alpha`."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not (check is alpha and value in ("-inf", "-Infinity")):
+            raise argparse.ArgumentTypeError(f"{value!r} is a {type(value).__name__}, expected a JSON number")
+    return check(str(value))

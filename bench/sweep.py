@@ -60,10 +60,12 @@ def exit_with_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
 
 def kill_loky_workers() -> None:
     """Kill the reusable loky executor's workers now (after an error: nothing waits for them)."""
-    try:
-        from joblib.externals.loky import get_reusable_executor
+    try:   # the executor joblib made (get_reusable_executor() with other arguments would replace it, waiting)
+        from joblib.externals.loky import reusable_executor
 
-        get_reusable_executor().shutdown(wait=False, kill_workers=True)
+        executor = reusable_executor._executor
+        if executor is not None:
+            executor.shutdown(wait=False, kill_workers=True)
     except Exception:  # noqa: BLE001  (best effort on the way out)
         pass
 
@@ -132,7 +134,7 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
     def consume(pairs):
         nonlocal failed
         for spec, result in pairs:
-            save(spec, result)
+            _save(save, spec, result)
             failed += result.get("status") == "failed"
             progress.update()
 
@@ -143,6 +145,7 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
     else:
         from joblib import Parallel, delayed, parallel_config
 
+        gen = None
         try:
             with parallel_config(backend="loky", inner_max_num_threads=1):
                 gen = Parallel(n_jobs=jobs, return_as="generator_unordered", batch_size="auto",
@@ -150,7 +153,13 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
                     delayed(_pair)(fn, s) for s in pending)
                 consume(gen)
         except BaseException:
-            kill_loky_workers()
+            import warnings
+
+            with warnings.catch_warnings():   # joblib's "N tasks ... have been cancelled": we stop on purpose
+                warnings.simplefilter("ignore")
+                if gen is not None:
+                    gen.close()
+                kill_loky_workers()
             raise
     return {"ran": len(pending), "skipped": skipped, "failed": failed}
 
@@ -195,7 +204,7 @@ def _run_dask(fn, pending, save, progress, scheduler, label) -> int:
                           file=sys.stderr, flush=True)
                     progress.update()
                     continue
-                save(spec, result)
+                _save(save, spec, result)
                 saved += 1
                 failed += result.get("status") == "failed"
                 progress.update()
@@ -217,6 +226,22 @@ def _run_dask(fn, pending, save, progress, scheduler, label) -> int:
                                    f"{saved} of {len(pending)} runs finished and are saved, rerun to do the rest")
             time.sleep(0.2)
     return failed
+
+
+def _save(save: Callable, spec, result) -> None:
+    """``save(spec, result)``; an ``OSError`` (read-only store, disk full, a parent that is a file) becomes a
+    one-line ``OutputError`` ``cannot write PATH: reason`` (the record is written atomically: nothing half-written)."""
+    try:
+        save(spec, result)
+    except OSError as exc:
+        from pathlib import Path
+
+        from bench.cli import OutputError, os_reason
+
+        where = Path(exc.filename) if exc.filename else "the results store"
+        if isinstance(where, Path) and where.name.endswith(".tmp"):
+            where = where.parent          # the temporary file of an atomic write: name its folder
+        raise OutputError(f"cannot write {where}: {os_reason(exc)}") from None
 
 
 def _first_line(exc) -> str:
