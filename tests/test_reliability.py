@@ -381,3 +381,212 @@ def test_a_goal_beyond_the_cap_via_the_cli_is_one_line_rc2(tmp_path):
                 "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out"))
     assert out.returncode == 2
     assert "episodes are cut at 50 steps" in one_line_error(out.stderr)
+
+
+# ---------------------------------------------------------------- 5. bench.cli helpers: reading JSON, writing paths
+@pytest.mark.parametrize("content, needle", [
+    (None, "cannot be read: no such file or directory"),
+    (b"\xff\xfe{}", "is not UTF-8 text (bad byte at offset 0)"),
+    (b'{"lam": 0.4', "is not valid JSON"),
+    (b"[" * 100_000 + b"]" * 100_000, "is nested too deeply"),
+    (b"[" * 65 + b"]" * 65, "is nested too deeply (at most 64 levels are allowed)"),
+    (b" " * 2000, "is larger than 1000 bytes"),
+])
+def test_read_json_is_one_line_naming_the_file(content, needle, tmp_path):
+    from bench.cli import InputError, read_json, read_json_or_none
+
+    path = tmp_path / "f.json"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(InputError) as err:
+        read_json(path, "config file", max_bytes=1000 if len(content or b"") == 2000 else 64 * 2**20)
+    msg = str(err.value)
+    assert msg.startswith(f"config file {str(path)!r}") and needle in msg and "\n" not in msg
+    if len(content or b"") != 2000:
+        assert read_json_or_none(path)[0] is None and needle in read_json_or_none(path)[1]
+
+
+def test_read_json_reads_what_the_store_writes(tmp_path):
+    import math
+
+    from bench.cli import read_json
+    from bench.store import dumps
+
+    path = tmp_path / "record.json"
+    path.write_text(dumps({"reward": -math.inf, "a": [[1, 2], [3]]}))
+    assert read_json(path) == {"reward": -math.inf, "a": [[1, 2], [3]]}
+
+
+def _readonly_dir(tmp_path) -> Path:
+    if os.geteuid() != 0:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        return ro / "out"
+    probe = Path("/sys/idve-write-check")
+    try:
+        probe.mkdir()
+    except OSError:
+        return probe        # /sys refuses new entries even to root: a read-only stand-in
+    probe.rmdir()
+    pytest.skip("no read-only place to write to")
+
+
+def test_check_output_dir_is_one_line_for_read_only_impossible_and_full(tmp_path, monkeypatch):
+    from bench import cli
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(cli.OutputError, match=r"^cannot write .*afile/out: a parent is not a directory$"):
+        cli.check_output_dir(afile / "out")
+    ro = _readonly_dir(tmp_path)
+    with pytest.raises(cli.OutputError, match=rf"^cannot write {ro}: (permission denied|operation not permitted|"
+                                              rf"read-only file system)$"):
+        cli.check_output_dir(ro)
+    with pytest.raises(cli.OutputError, match="NUL byte"):
+        cli.check_output_dir(tmp_path / "a\0b")
+    import errno
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    ok = cli.check_output_dir(tmp_path / "fine")
+    assert ok.is_dir() and not list(ok.iterdir())          # the probe file is gone
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(cli.OutputError, match=r"^cannot write .*full: no space left on device$"):
+        cli.check_output_dir(tmp_path / "full")
+    with pytest.raises(cli.OutputError, match=r"^cannot write .*t.json: no space left on device$"):
+        cli.write_text_atomic(tmp_path / "t.json", "{}")
+    assert not list((tmp_path).glob("*.tmp")) and not (tmp_path / "t.json").exists()   # nothing half-written
+
+
+@pytest.mark.parametrize("value, ok", [(0.45, True), ("0.45", False), (True, False), (None, False), ([0.4], False)])
+def test_config_number_takes_json_numbers_only(value, ok):
+    import argparse
+
+    from bench import cli
+
+    if ok:
+        assert cli.config_number(value, "lam", cli.lam) == 0.45
+    else:
+        with pytest.raises(argparse.ArgumentTypeError, match="expected a JSON number"):
+            cli.config_number(value, "lam", cli.lam)
+    assert cli.config_number("-inf", "alpha", cli.alpha) == float("-inf")
+
+
+# ---------------------------------------------------------------- 6. the command lines
+GRID = ["gridworld", "--layout", "setting1", "--seeds", "1", "--methods", "fdvl"]
+
+
+def test_results_store_on_an_impossible_path_is_one_line(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    out = bench("-m", "bench.run", *GRID, "--results", str(afile / "res"), "--out", str(tmp_path / "out"))
+    assert out.returncode != 0
+    assert "cannot write" in one_line_error(out.stderr) and "a parent is not a directory" in out.stderr
+
+
+@pytest.mark.xfail(strict=False, reason="needs fix in bench/run.py main: check_output_dir(args.out) before the runs, "
+                                        "and OSError while rendering -> one line")
+@pytest.mark.parametrize("where", ["impossible", "read-only"])
+def test_out_on_a_read_only_or_impossible_path_is_one_line(where, tmp_path):
+    if where == "impossible":
+        (tmp_path / "afile").write_text("x")
+        out_dir = tmp_path / "afile" / "out"
+    else:
+        out_dir = _readonly_dir(tmp_path)
+    out = bench("-m", "bench.run", *GRID, "--results", str(tmp_path / "res"), "--out", str(out_dir),
+                "--json", str(out_dir / "g.json"))
+    assert out.returncode != 0
+    assert f"cannot write {out_dir}" in one_line_error(out.stderr)
+
+
+@pytest.mark.xfail(strict=False, reason="needs fix in bench/store.py Store.load (UnicodeDecodeError / RecursionError "
+                                        "-> None: cli.read_json_or_none) so the record counts as corrupt")
+def test_a_non_utf8_record_is_reported_corrupt_and_the_rest_goes_on(tmp_path):
+    res = tmp_path / "res"
+    first = bench("-m", "bench.run", *GRID, "--seeds", "2", "--results", str(res), "--out", str(tmp_path / "out"))
+    assert first.returncode == 0, first.stderr
+    records = sorted(res.glob("runs/**/record.json"))
+    assert len(records) == 2
+    records[0].write_bytes(b"\xff\xfe" + records[0].read_bytes()[2:])
+    status = bench("-m", "bench.run", "status", *GRID, "--seeds", "2", "--results", str(res), "--json")
+    assert status.returncode == 0 and "Traceback" not in status.stderr, status.stderr
+    assert json.loads(status.stdout)["corrupt"] == 1
+    again = bench("-m", "bench.run", *GRID, "--seeds", "2", "--results", str(res), "--out", str(tmp_path / "out"))
+    assert again.returncode == 0 and "Traceback" not in again.stderr, again.stderr
+    assert json.loads(records[0].read_text())["status"] == "ok"       # rerun and rewritten
+
+
+@pytest.mark.xfail(strict=False, reason="needs fix in bench/run.py load_config_file: values through "
+                                        "cli.config_number (a JSON number, not a string)")
+def test_a_string_for_a_float_in_a_config_file_is_refused(tmp_path):
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text('{"lam": "0.45"}')
+    out = bench("-m", "bench.run", *GRID, "--config", str(cfg), "--results", str(tmp_path / "res"),
+                "--out", str(tmp_path / "out"))
+    assert out.returncode == 2
+    msg = one_line_error(out.stderr)
+    assert str(cfg) in msg and "lam" in msg and "JSON number" in msg
+    assert not (tmp_path / "res").exists()
+
+
+@pytest.mark.xfail(strict=False, reason="needs fix in bench/run.py load_config_file: read with cli.read_json "
+                                        "(RecursionError -> one line)")
+def test_a_deeply_nested_config_file_is_one_line(tmp_path):
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text('{"lam": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    out = bench("-m", "bench.run", *GRID, "--config", str(cfg), "--results", str(tmp_path / "res"),
+                "--out", str(tmp_path / "out"))
+    assert out.returncode == 2
+    assert str(cfg) in one_line_error(out.stderr)
+
+
+def _tiny_dataset(root: Path):
+    import numpy as np
+
+    from envs import mujoco_data as md
+
+    rng = np.random.default_rng(0)
+    n = 400
+    arrays = {"observations": rng.normal(size=(n, 3)), "actions": rng.normal(size=(n, 2)).astype(np.float32),
+              "rewards": rng.normal(size=n), "costs": np.zeros(n), "next_observations": rng.normal(size=(n, 3)),
+              "terminals": np.zeros(n, bool), "timeouts": np.zeros(n, bool), "episode_ids": np.repeat(np.arange(8), 50)}
+    path = md.data_path("blocked-halfcheetah", "suboptimal", root)
+    md.save_dataset(path, arrays, {"task": "blocked-halfcheetah", "kind": "suboptimal", "obs_dim": 3, "act_dim": 2})
+    return path
+
+
+def _zlib_flip(path: Path) -> bytes | None:
+    """A single-byte flip of ``path`` that makes numpy's read raise zlib.error (the issue's 4 in 300)."""
+    import zlib
+
+    import numpy as np
+
+    good = path.read_bytes()
+    for pos in range(60, len(good), 7):
+        data = bytearray(good)
+        data[pos] ^= 0xFF
+        path.write_bytes(bytes(data))
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                for k in z.files:
+                    z[k]
+        except zlib.error:
+            return bytes(data)
+        except Exception:  # noqa: BLE001  (other damage: already a DataError)
+            pass
+    path.write_bytes(good)
+    return None
+
+
+@pytest.mark.xfail(strict=False, reason="needs fix in envs/mujoco_data.py read_dataset: catch zlib.error "
+                                        "(-> DataError 'damaged')")
+def test_a_bit_flipped_dataset_is_reported_damaged_in_one_line(tmp_path):
+    pytest.importorskip("mujoco")
+    path = _tiny_dataset(tmp_path / "data")
+    if _zlib_flip(path) is None:
+        pytest.skip("no single-byte flip of this file reaches zlib")
+    out = bench("-m", "bench.data", "info", "--task", "blocked-halfcheetah", env={"IDVE_DATA": str(tmp_path / "data")})
+    assert "Traceback" not in out.stderr and "zlib" not in out.stderr, out.stderr
+    assert "damaged" in out.stdout + out.stderr and str(path) in out.stdout + out.stderr
