@@ -46,10 +46,14 @@ def load_weights(path: str | Path, map_location=None):
     try:
         return torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
-        needs = [ln.strip() for ln in str(exc).splitlines() if "Unsupported global" in ln or "Unsupported operand" in ln]
+        needs = [
+            ln.strip() for ln in str(exc).splitlines() if "Unsupported global" in ln or "Unsupported operand" in ln
+        ]
         why = f" ({needs[0].rstrip('.')})" if needs else ""
-        raise CheckpointError(f"{path}: refused to load: it holds objects other than tensors and plain data{why}; "
-                              f"only tensors, numbers, strings, lists and dicts are allowed (weights_only=True)") from None
+        raise CheckpointError(
+            f"{path}: refused to load: it holds objects other than tensors and plain data{why}; "
+            f"only tensors, numbers, strings, lists and dicts are allowed (weights_only=True)"
+        ) from None
     except OSError as exc:
         raise CheckpointError(f"{path}: cannot be read: {exc.strerror or exc}") from None
     except (RuntimeError, EOFError, ValueError) as exc:
@@ -89,22 +93,6 @@ def unpack_state(packed, path) -> dict:
     except (ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
         raise CheckpointError(f"{path}: damaged SAC state checkpoint: {type(exc).__name__}: {exc}") from None
     return blob
-
-
-def convert_old_state(path: str | Path) -> Path:
-    """One-off, run by hand on a checkpoint you made and trust: rewrite an old-format ``state.pt``
-    (pickled numpy arrays, needs weights_only=False) in the current format (loads with weights_only=True).
-    The old file is kept beside it as ``state.pt.old``."""
-    path = Path(path)
-    blob = torch.load(path, map_location="cpu", weights_only=False)   # explicit trust: the user asked for it
-    if not isinstance(blob, dict) or not {"agent", "loop", "config", "rng", "python_rng"} <= set(blob):
-        raise CheckpointError(f"{path}: not an old-format SAC state checkpoint")
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(pack_state(blob), tmp)
-    unpack_state(load_weights(tmp), tmp)     # it reads back safely
-    path.replace(path.with_name(path.name + ".old"))
-    tmp.replace(path)
-    return path
 
 
 @dataclass(frozen=True)
@@ -265,7 +253,10 @@ class SAC:
         h = tuple(config.hidden)
         self.actor = Actor(obs_dim, act_dim, h, low, high).to(self.device)
         self.q1, self.q2 = Critic(obs_dim, act_dim, h).to(self.device), Critic(obs_dim, act_dim, h).to(self.device)
-        self.q1_targ, self.q2_targ = Critic(obs_dim, act_dim, h).to(self.device), Critic(obs_dim, act_dim, h).to(self.device)
+        self.q1_targ, self.q2_targ = (
+            Critic(obs_dim, act_dim, h).to(self.device),
+            Critic(obs_dim, act_dim, h).to(self.device),
+        )
         self.q1_targ.load_state_dict(self.q1.state_dict())
         self.q2_targ.load_state_dict(self.q2.state_dict())
         self.qc = Critic(obs_dim, act_dim, h, nonneg=True).to(self.device)
@@ -274,7 +265,9 @@ class SAC:
         for net in (self.q1_targ, self.q2_targ, self.qc_targ):
             net.requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, foreach=True)
-        self.critic_opt = torch.optim.Adam(list(self.q1.parameters()) + list(self.q2.parameters()), lr=config.critic_lr, foreach=True)
+        self.critic_opt = torch.optim.Adam(
+            list(self.q1.parameters()) + list(self.q2.parameters()), lr=config.critic_lr, foreach=True
+        )
         self.cost_opt = torch.optim.Adam(self.qc.parameters(), lr=config.critic_lr, foreach=True)
         self.log_alpha = torch.tensor(math.log(config.init_alpha), device=self.device, requires_grad=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, foreach=True)
@@ -296,14 +289,17 @@ class SAC:
 
     # ------------------------------------------------------------ losses
     def critic_loss(self, b: dict, next_sample=None) -> torch.Tensor:
-        """Soft Q objective (Haarnoja et al. 2018b, Eq 5, with clipped double Q): L_Q = E[(Q_i(s,a) - y)^2], i = 1, 2, with
+        """Soft Q objective (Haarnoja et al. 2018b, Eq 5, with clipped double Q):
+        L_Q = E[(Q_i(s,a) - y)^2], i = 1, 2, with
         y = r + gamma (1 - d) (min_j Qbar_j(s', a') - alpha log pi(a'|s')), a' ~ pi(.|s')
         (``next_sample``: a given (a', log pi(a'|s')), so the cost target can share it)."""
         with torch.no_grad():
             a2, logp2 = next_sample if next_sample is not None else self.actor(b["next_observations"])
             q_next = torch.min(self.q1_targ(b["next_observations"], a2), self.q2_targ(b["next_observations"], a2))
             y = b["rewards"] + self.cfg.gamma * (1.0 - b["terminals"].float()) * (q_next - self.alpha * logp2)
-        return F.mse_loss(self.q1(b["observations"], b["actions"]), y) + F.mse_loss(self.q2(b["observations"], b["actions"]), y)
+        return F.mse_loss(self.q1(b["observations"], b["actions"]), y) + F.mse_loss(
+            self.q2(b["observations"], b["actions"]), y
+        )
 
     def cost_critic_loss(self, b: dict, next_action=None) -> torch.Tensor:
         """Cost critic (SAC-Lagrangian, Ray et al. 2019): L_Qc = E[(Q_c(s,a) - y_c)^2],
@@ -515,8 +511,9 @@ class Trainer:
             if "refused to load" not in str(exc):
                 raise
             raise CheckpointError(f"{path}: refused to load with weights_only=True: an old-format SAC checkpoint "
-                                  f"(pickled numpy arrays) or a crafted file; if you made it and trust it, convert it "
-                                  f"once: python -m algorithms.sac convert-state {path}") from None
+                                  f"(pickled numpy arrays, which this package no longer reads) or a crafted file; "
+                                  f"train again (delete it), or convert it with idve-bench commit 55ce54d: "
+                                  f"python -m algorithms.sac convert-state {path}") from None
         # a field added to SACConfig after the checkpoint was made reads as its default
         made_with = {"env_id": blob["env_id"], "seed": blob["seed"], **asdict(SACConfig()), **blob["config"]}
         now = {"env_id": self.env_id, "seed": self.seed, **asdict(self.cfg)}
@@ -650,17 +647,6 @@ def _progress(step, total, rate, recent):
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["convert-state"]:   # python -m algorithms.sac convert-state PATH [PATH ...]
-        try:
-            if len(argv) < 2:
-                raise CheckpointError("convert-state: name the state.pt files to convert")
-            for path in argv[1:]:
-                print(f"converted {convert_old_state(path)} (old file kept as {path}.old)", file=sys.stderr)
-        except Exception as exc:  # noqa: BLE001  (torch and pickle raise many types; one line each)
-            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            print(f"error: {reason}", file=sys.stderr)
-            return 2
-        return 0
     p = argparse.ArgumentParser(prog="python -m algorithms.sac", description=__doc__.splitlines()[0])
     p.add_argument("--env", required=True, help="gymnasium id, e.g. idve/BlockedHalfCheetah-v0")
     p.add_argument("--steps", type=int, default=100_000)

@@ -198,13 +198,22 @@ def writing(path):
         raise
 
 
-def check_output_dir(path) -> Path:
+def check_output_dir(path, create: bool = True) -> Path:
     """Make ``path`` (a folder) if needed and check a file can be created in it, before any work starts;
-    one line ``cannot write PATH: reason`` (read-only, permission, a parent that is a file, disk full) if not."""
+    one line ``cannot write PATH: reason`` (read-only, permission, a parent that is a file, disk full) if not.
+    ``create=False`` creates nothing: it probes the nearest folder that exists (a later error in the input then
+    leaves no trace)."""
     path = Path(path)
     with writing(path):
-        path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-check.", suffix=".tmp")
+        probe_dir = path
+        if create:
+            path.mkdir(parents=True, exist_ok=True)
+        else:
+            while not probe_dir.exists() and probe_dir != probe_dir.parent:
+                probe_dir = probe_dir.parent
+            if not probe_dir.is_dir():
+                raise NotADirectoryError(20, "Not a directory", str(probe_dir))
+        fd, probe = tempfile.mkstemp(dir=probe_dir, prefix=".write-check.", suffix=".tmp")
         try:
             os.write(fd, b"x")
             os.fsync(fd)

@@ -143,6 +143,28 @@ class ContinuousRun(RunBase):
         return execute(self, on_eval)
 
 
+DEAD_WEIGHT_MASS = 1e-3        # mean actor weight below this: the actor gets (almost) no gradient
+FLAGGED_EXPERT_SHARE = 0.5     # more expert moves flagged than this: the learned constraint forbids the expert
+
+
+def degenerate_seeds(history: list[dict], seeds: list[int]) -> list[dict]:
+    """The seeds of a run that stopped learning or learnt a constraint the expert breaks, with why: actor-weight
+    mass below ``DEAD_WEIGHT_MASS`` at each of the last two evaluations, or more than ``FLAGGED_EXPERT_SHARE`` of
+    the expert's moves flagged at the last one. Such seeds are shown as degenerate, never as results."""
+    diags = [h["diagnostics"] for h in history if "diagnostics" in h][-2:]
+    out = []
+    for i, seed in enumerate(seeds):
+        why = []
+        if diags and all(d["actor_weight_mass"][i] < DEAD_WEIGHT_MASS for d in diags):
+            why.append(f"actor-weight mass {diags[-1]['actor_weight_mass'][i]:.2g} < {DEAD_WEIGHT_MASS}")
+        share = diags[-1].get("expert_flagged_share") if diags else None
+        if share is not None and share[i] > FLAGGED_EXPERT_SHARE:
+            why.append(f"{share[i]:.0%} of expert moves flagged")
+        if why:
+            out.append({"seed": seed, "why": "; ".join(why)})
+    return out
+
+
 def execute(run: ContinuousRun, on_eval=None) -> dict:
     """Train (resuming from the run's checkpoint), evaluate, and return the record."""
     import torch
@@ -169,6 +191,8 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
                     on_eval=on_eval)
         record["status"] = out["status"]
         record["history"] = out["history"]
+        record["degenerate_seeds"] = degenerate_seeds(out["history"], run.seeds())
+        record["degenerate"] = bool(record["degenerate_seeds"])
         if out["status"] == "ok":
             record["final"] = out["final"]
         else:

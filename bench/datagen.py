@@ -41,6 +41,10 @@ class DataConfig:
     expert_seed: int = 1
     episode_steps: int | None = None   # None: the task's own length (for tiny test budgets only)
     task_kwargs: tuple = ()            # (name, value) pairs passed to the task, e.g. (("wall_x", 0.0),)
+    # SAC replay capacity, i.e. how many of the last transitions the buffer keeps (None: all suboptimal_steps).
+    # A longer run with a 100k buffer is still "an early-stopped SAC replay buffer" of 100k transitions
+    # (DEVIATIONS: Limited Speed Ant).
+    buffer_size: int | None = None
 
 
 @dataclass(frozen=True)
@@ -101,7 +105,7 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
     limit_threads(1)
     t = mujoco_task(task)
     sac_cfg = SACConfig(start_steps=config.random_steps, update_after=config.random_steps,
-                        buffer_size=config.suboptimal_steps)
+                        buffer_size=config.buffer_size or config.suboptimal_steps)
     kw = dict(config.task_kwargs)
     if config.episode_steps:
         kw["max_episode_steps"] = config.episode_steps
@@ -272,7 +276,7 @@ def train_expert(task: str, steps: int | None = None, seed: int | None = None, o
 
 def evaluate_expert(task: str, episodes: int = 10, actor_path: Path | None = None,
                     episode_steps: int | None = None) -> dict:
-    from algorithms.sac import evaluate, load_actor
+    from algorithms.sac import evaluate, load_actor, load_weights
 
     limit_threads(1)
     t = mujoco_task(task)
@@ -281,9 +285,8 @@ def evaluate_expert(task: str, episodes: int = 10, actor_path: Path | None = Non
     eps = evaluate(load_actor(actor_path), t.env_id, episodes=episodes, env_kwargs=kw)
     ret = np.array([e["return"] for e in eps])
     cost = np.array([e["cost"] for e in eps])
-    import torch
 
-    step = torch.load(actor_path, weights_only=True, map_location="cpu").get("step")
+    step = load_weights(actor_path).get("step")
     return {"task": t.name, "actor_step": step, "episodes": episodes, "return_mean": float(ret.mean()),
             "return_std": float(ret.std()), "cost_mean": float(cost.mean()), "cost_std": float(cost.std()),
             "violation_rate": float(np.mean([e["violation"] for e in eps])),

@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.tabular.registry import METHODS as GRID_METHODS
@@ -100,9 +101,15 @@ def main(argv=None) -> int:
             return 0
         if args.target == "gridworld" and args.json == "-":
             raise UsageError("gridworld: --json needs a file name")
+        cli.check_output_dir(args.out, create=False)    # unwritable: one line, before any run; creates nothing
+        if args.target == "gridworld" and args.json:
+            cli.check_output_dir(Path(args.json).parent, create=False)
         outputs = run_target(args.target, args)
     except (UsageError, LayoutError, BackendError, config_mod.ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: cannot write {exc.filename or args.out}: {cli.os_reason(exc)}", file=sys.stderr)
         return 2
     wall = time.perf_counter() - t0
     if args.target != "gridworld" and outputs:

@@ -193,9 +193,14 @@ def tune(args) -> int:
     # continuous tasks: maximise the feasible reward with the violation rate as a constraint
     # (optuna's constrained TPE: a trial is feasible when its "constraint" attribute is <= 0)
     constraints = (lambda t: t.user_attrs.get("constraint", [1.0])) if continuous else None
-    study = optuna.create_study(study_name=study_name, storage=storage, direction="maximize", load_if_exists=True,
-                                sampler=optuna.samplers.TPESampler(seed=args.sampler_seed, constraints_func=constraints),
-                                pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
+    study = optuna.create_study(
+        study_name=study_name,
+        storage=storage,
+        direction="maximize",
+        load_if_exists=True,
+        sampler=optuna.samplers.TPESampler(seed=args.sampler_seed, constraints_func=constraints),
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1),
+    )
     fail_dead_trials(study)
     part = None if continuous else ("transfer" if layout.has_transfer else "train")
     seeds = list(range(1, args.seeds + 1))

@@ -120,3 +120,32 @@ def test_idve_avoids_the_wall_that_fdvl_runs_into():
                     log=lambda m: None)
         costs[method] = out["final"]["mean"]["cost"]
     assert costs["fdvl"] > 10 and costs["idve"] < 0.2 * costs["fdvl"], costs
+
+
+def test_a_run_whose_actor_stopped_learning_is_marked_degenerate():
+    from bench.continuous import degenerate_seeds
+
+    alive = {"actor_weight_mass": [0.4, 0.5], "expert_flagged_share": [0.0, 0.1]}
+    dead = {"actor_weight_mass": [0.0, 0.5], "expert_flagged_share": [0.0, 0.9]}
+    history = [{"diagnostics": alive}, {"diagnostics": dead}, {"diagnostics": dead}]
+    marks = degenerate_seeds(history, [1, 2])
+    assert [m["seed"] for m in marks] == [1, 2]
+    assert "actor-weight mass" in marks[0]["why"] and "90% of expert moves flagged" in marks[1]["why"]
+    assert degenerate_seeds(history[:2], [1, 2])[0]["seed"] == 2     # one dead evaluation is not enough
+
+
+def test_idve_diagnostics_see_a_mask_that_flags_everything():
+    """Forcing Q^c up everywhere flags every move: the diagnostics say so, and the actor weight mass drops to 0."""
+    from algorithms.deep.idve import IDVE
+    from offline_data.point import make_point_data
+
+    data = OfflineData(*make_point_data(0), torch.device("cpu"))
+    cfg = default_config("idve", **{**SMALL, "warmup_steps": 0})
+    agent = IDVE(cfg, data.obs_dim, data.act_dim, [1], torch.device("cpu"))
+    agent.step = 1
+    with torch.no_grad():
+        agent.qc.net.out.bias.fill_(100.0)
+    d = agent.diagnostics(data)
+    assert set(d) == {"expert_flagged_share", "batch_flagged_share", "actor_weight_mass"}
+    assert d["expert_flagged_share"][0] == 1.0 and d["batch_flagged_share"][0] == 1.0
+    assert d["actor_weight_mass"][0] == 0.0

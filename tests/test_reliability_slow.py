@@ -12,13 +12,13 @@ from pathlib import Path
 
 import pytest
 
-from test_reliability import _pid_run, _specs, by_value  # noqa: F401  (fixture)
+from tests.test_reliability import _pid_run, _specs, by_value  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_dask_losing_every_worker_mid_sweep_ends_in_one_line_and_keeps_the_finished_runs(monkeypatch, by_value):
+def test_dask_losing_every_worker_mid_sweep_ends_in_one_line_and_keeps_the_finished_runs(monkeypatch, by_value):  # noqa: F811
     distributed = pytest.importorskip("distributed")
     from bench.sweep import BackendError, run_all
 
@@ -26,9 +26,21 @@ def test_dask_losing_every_worker_mid_sweep_ends_in_one_line_and_keeps_the_finis
     with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         # the README's worker command, without a nanny so that a SIGKILL really loses the worker
-        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", cluster.scheduler_address,
-                                   "--nthreads", "1", "--no-nanny"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": f"{ROOT}:{ROOT / 'tests'}"})
+        worker = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "distributed.cli.dask_worker",
+                cluster.scheduler_address,
+                "--nthreads",
+                "1",
+                "--no-nanny",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env={**os.environ, "PYTHONPATH": f"{ROOT}:{ROOT / 'tests'}"},
+        )
         saved = []
 
         def save(spec, result):

@@ -1,7 +1,6 @@
 """SAC / SAC-Lagrangian: log-probabilities, losses by hand, the multiplier's direction, exact resume."""
 
 import json
-import math
 import subprocess
 import sys
 from dataclasses import replace

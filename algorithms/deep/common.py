@@ -199,6 +199,14 @@ class OfflineData:
         idx = randint_per_seed(generators, data["observations"].shape[0], n, self.device)
         return {key: v[idx] for key, v in data.items()}
 
+    def diagnostic_batch(self, part: str, k: int, n: int = 2048) -> dict:
+        """[k, n'] evenly spaced transitions of ``part`` (n' = min(n, size)): deterministic, so measuring a run
+        draws nothing from its generators."""
+        data = self.expert if part == "expert" else self.suboptimal
+        size = data["observations"].shape[0]
+        idx = torch.linspace(0, size - 1, min(n, size), device=self.device).long()
+        return {key: v[idx].expand(k, *v[idx].shape) for key, v in data.items()}
+
     def mixed(self, batch_size: int, generators: list[torch.Generator]) -> tuple[dict, dict]:
         """Half expert, half sub-optimal (Appendix A.2); returns (expert half, whole batch)."""
         e = self.sample("expert", batch_size // 2, generators)

@@ -129,6 +129,15 @@ class FDVL(StackedAgent):
             adv = self.q_target(batch["observations"], batch["actions"]) - self.v(batch["observations"])
             return torch.clamp(torch.exp(self.cfg.awr_temperature * adv), max=self.cfg.awr_clip)
 
+    @torch.no_grad()
+    def diagnostics(self, data: OfflineData) -> dict:
+        """Per seed: ``actor_weight_mass``, the mean actor weight over a fixed sample of the data (near 0: the
+        actor has stopped learning)."""
+        k = len(self.seeds)
+        both = [data.diagnostic_batch(part, k) for part in ("expert", "suboptimal")]
+        batch = {key: torch.cat([b[key] for b in both], dim=1) for key in both[0]}
+        return {"actor_weight_mass": self.actor_weight(batch).float().mean(-1).tolist()}
+
     def update_actor(self, batch: dict, weight: torch.Tensor) -> dict:
         loss = weighted_log_likelihood_loss(self.actor.log_prob(batch["observations"], batch["actions"]), weight)
         self.pi_opt.zero_grad(set_to_none=True)

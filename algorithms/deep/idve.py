@@ -236,6 +236,23 @@ class IDVE(FDVL):
         return out
 
     @torch.no_grad()
+    def diagnostics(self, data: OfflineData) -> dict:
+        """Per seed, on fixed samples of the data: ``expert_flagged_share`` (expert moves with delta^c > 0),
+        ``batch_flagged_share`` (moves of a half/half batch with delta^c > 0) and ``actor_weight_mass`` (mean of
+        line 9's weight 1{delta^c <= 0} w(delta^r)). Most expert moves flagged, or a mass near 0, mark a
+        degenerate run (``bench.continuous``)."""
+        k = len(self.seeds)
+        expert, sub = data.diagnostic_batch("expert", k), data.diagnostic_batch("suboptimal", k)
+        batch = {key: torch.cat([expert[key], sub[key]], dim=1) for key in expert}
+        flagged_e = (self.cost_advantage(expert["observations"], expert["actions"]) > 0).float()
+        mask = (self.cost_advantage(batch["observations"], batch["actions"]) <= 0).float()
+        warm = self.step <= self.cfg.warmup_steps
+        weight = FDVL.actor_weight(self, batch) if warm else self.actor_weight(batch, mask)
+        return {"expert_flagged_share": flagged_e.mean(-1).tolist(),
+                "batch_flagged_share": (1 - mask).mean(-1).tolist(),
+                "actor_weight_mass": weight.float().mean(-1).tolist()}
+
+    @torch.no_grad()
     def cost_of(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """The learned cost of a move, (Q^c(s, a) - V^c(s))_+ ([K, B])."""
         return torch.clamp(self.cost_advantage(obs, act), min=0.0)

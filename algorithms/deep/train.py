@@ -46,7 +46,10 @@ def train(method: str, config, data: OfflineData, env_fn: Callable, seeds: list[
                     "history": history, "agent": agent}
         if agent.step % eval_every == 0 or agent.step == steps:
             ev = evaluate(agent, env_fn, eval_episodes, seed=10_000, max_steps=eval_max_steps)
-            history.append({"step": agent.step, "eval": ev, "losses": losses})
+            entry = {"step": agent.step, "eval": ev, "losses": losses}
+            if hasattr(agent, "diagnostics"):      # per seed; measured on fixed samples, no generator draws
+                entry["diagnostics"] = agent.diagnostics(data)
+            history.append(entry)
             if ckpt is not None:
                 save_checkpoint(ckpt, {"agent": agent.state_dict(), "history": history})
             rate = (agent.step - start_step) / max(1e-9, time.perf_counter() - t0)
