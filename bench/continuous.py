@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -63,6 +64,11 @@ PROFILES = {
                                              ("refresh_every", 10), ("candidates", 64), ("violation_k", 16),
                                              ("buffer_size", 64), ("total_steps", 40)),
                      eval_max_steps=30, expected="a few seconds per run (tests)"),
+    # the toy task's effect in seconds: f-DVL runs into point-wall's wall, IDVE does not (tests/test_toy_profile.py)
+    "toy": Profile("toy", 1000, 500, 3, 2, (("hidden", (32, 32)), ("batch_size", 128), ("warmup_steps", 250),
+                                          ("refresh_every", 125), ("candidates", 256), ("violation_k", 64),
+                                          ("buffer_size", 1024), ("total_steps", 1000)),
+                   expected="1k updates x 2 seeds, 2x32 networks: ~6 s per run on point-wall"),
 }
 
 
@@ -165,8 +171,8 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
         data = OfflineData(expert, sub, device)
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
                     prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
-                    eval_max_steps=prof.eval_max_steps, log=lambda m: print(f"[{run.task}] {m}", flush=True),
-                    on_eval=on_eval)
+                    eval_max_steps=prof.eval_max_steps,
+                    log=lambda m: print(f"[{run.task}] {m}", file=sys.stderr, flush=True), on_eval=on_eval)
         record["status"] = out["status"]
         record["history"] = out["history"]
         if out["status"] == "ok":
@@ -214,9 +220,20 @@ def table_rows(records: list[dict]) -> list[dict]:
 
 
 # ---------------------------------------------------------------- rendering
+TABLE2_ABS_TOL, TABLE2_REL_TOL = 10.0, 0.25   # Table 2's agreement mark: |ours - paper| > max(10, 25% of |paper|)
+
+
 def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
+    """``table2.csv`` (long: ours + the paper's) and ``table2.md`` / ``.tex``: one row per (task, method), per metric
+    ours (mean ± std over seeds) | paper | ✗ beyond the tolerance, footnotes from ``paper/reference/notes.csv``.
+    Refuses to write anything without records (so a committed table is never blanked)."""
     import pandas as pd
 
+    from bench.glance import differs_by, glance_frame, latex, markdown, read_notes
+    from bench.outputs import markdown_stamp, tex_stamp
+
+    if not records:
+        raise ValueError(f"table2: no finished records for profile {profile!r}; nothing written to {out_dir}/")
     labels = {m: DEEP_METHODS[m].label for m in CONT_METHODS}
     ours = pd.DataFrame(table_rows(records))
     ref = pd.read_csv(Path(__file__).resolve().parent.parent / "paper" / "reference" / "table2.csv", comment="#")
@@ -226,32 +243,26 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
     paths = {"csv": out_dir / "table2.csv", "md": out_dir / "table2.md", "tex": out_dir / "table2.tex"}
     atomic_write_text(paths["csv"], both.to_csv(index=False, float_format="%.6g"))
 
-    def cell(task, method, metric, source):
-        hit = both[(both.task == task) & (both.method == method) & (both.metric == metric) & (both.source == source)]
-        if not len(hit):
+    def fmt(metric, v, sd):
+        if v is None or math.isnan(float(v)):
             return ""
-        v, sd = float(hit.value.iloc[0]), float(hit["std"].iloc[0])
-        return f"{v:.1f} ± {sd:.1f}" if not math.isnan(sd) else f"{v:.1f}"
+        return f"{float(v):.1f} ± {float(sd):.1f}" if not math.isnan(float(sd)) else f"{float(v):.1f}"
 
     tasks = [t for t in TASKS if t in set(both.task)]
-    wide = []
-    for metric in ("reward", "cost", "feasible_reward", "violation_rate"):
-        for method in CONT_METHODS:
-            row = {"metric": metric, "method": labels[method]}
-            for t in tasks:
-                row[f"{t} (ours)"] = cell(t, method, metric, "ours")
-                row[f"{t} (paper)"] = cell(t, method, metric, "paper") if metric in ("reward", "cost") else ""
-            wide.append(row)
-    wide = pd.DataFrame(wide)
-    md = (f"# Table 2: MuJoCo testing performance (profile `{profile}`)\n\n"
+    keys = [(t, m) for t in tasks for m in CONT_METHODS]
+    names = {"reward": "reward", "cost": "cost", "feasible_reward": "feasible reward",
+             "violation_rate": "violation rate"}
+    wide, footnotes = glance_frame(both, keys, ["task", "method"], ["task", "method"], names, fmt,
+                                   differs_by(TABLE2_ABS_TOL, TABLE2_REL_TOL), labels, read_notes("table2"),
+                                   paper_metrics=("reward", "cost"))
+    md = (f"# Table 2: MuJoCo testing performance (profile `{profile}`)\n\n" + markdown_stamp() +
           "Mean ± std over seeds of the last evaluation (deterministic actor). reward / cost: cumulative per episode;\n"
-          "feasible_reward: reward until the first violation; violation_rate: share of episodes that violate.\n"
-          "(paper): the published numbers (`paper/reference/table2.csv`, 1M steps); (ours): this profile's budget.\n\n"
-          + wide.to_markdown(index=False, disable_numparse=True) + "\n")
+          "feasible reward: reward until the first violation; violation rate: share of episodes that violate.\n"
+          "paper: the published numbers (`paper/reference/table2.csv`, 1M steps); ours: this profile's budget.\n"
+          f"✗: ours and the paper's differ by more than max({TABLE2_ABS_TOL:g}, {100 * TABLE2_REL_TOL:.0f}% of "
+          "|paper|).\n\n" + markdown(wide, footnotes))
     atomic_write_text(paths["md"], md)
-    atomic_write_text(
-        paths["tex"], wide.to_latex(index=False, escape=True, caption="Table 2 (MuJoCo)", label="tab:table2")
-    )
+    atomic_write_text(paths["tex"], tex_stamp() + latex(wide, footnotes, "Table 2 (MuJoCo)", "tab:table2"))
     return {k: str(v) for k, v in paths.items()}
 
 
@@ -333,6 +344,10 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
                        idve_cost_behind_wall=float(cost[behind].mean()) if behind.any() else None,
                        idve_cost_in_front=float(cost[~behind].mean()) if (~behind).any() else None,
                        expert_idve_cost=float(cost[:len(expert["observations"])].mean()))
+    from bench.outputs import stamp
+
+    if stamp() is not None:
+        summary["provenance"] = stamp()
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     atomic_write_text(Path(out_dir) / "fig7.json", json.dumps(summary, indent=1) + "\n")
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.outputs import figure_metadata
 from envs.gridworld import GridLayout, GridMDP
 
 
@@ -27,6 +28,7 @@ def save(fig, out_dir: Path, name: str) -> list[str]:
         tmp = out_dir / f".{name}.tmp.{ext}"
         # no creation date in the PDF: the same records give byte-identical files
         meta = {"CreationDate": None} if ext == "pdf" else {}
+        meta.update(figure_metadata(ext))   # a non-canonical figure names its profile / config
         fig.savefig(tmp, dpi=150, bbox_inches="tight", metadata=meta)
         tmp.replace(p)
         paths.append(str(p))
@@ -132,6 +134,36 @@ def fig_values(layout: GridLayout, reward_value: np.ndarray, cost_value: np.ndar
     fig.colorbar(im, ax=axes[1], fraction=0.046)
     fig.suptitle(f"Recovered $V^r$ and $V^c$ in {layout.name} (red boxes: true unsafe cells). {note}", fontsize=9)
     fig.tight_layout()
+    return save(fig, out_dir, name)
+
+
+def fig_layout_panel(layout: GridLayout, out_dir: Path, name: str) -> list[str]:
+    """One layout: training view (S, G, T, grey unsafe) and, when it has one, the transfer view."""
+    plt = _plt()
+    n = 2 if layout.has_transfer else 1
+    fig, axes = plt.subplots(1, n, figsize=(3.4 * n, 3.4), squeeze=False)
+    layout_panel(axes[0, 0], layout, title=f"{layout.name}: training")
+    if n == 2:
+        layout_panel(axes[0, 1], layout, transfer=True, title=f"{layout.name}: transfer")
+    fig.suptitle("S start, G target, T absorbing terminal, grey unsafe cells", fontsize=9)
+    fig.tight_layout()
+    return save(fig, out_dir, name)
+
+
+def fig_flagged(panels: dict, flagged: dict, layout: GridLayout, out_dir: Path, name: str, title: str) -> list[str]:
+    """Per method (``panels[label]``, values in [0, 1]) its learned cost with its flagged cells outlined (cyan,
+    dashed) and the true unsafe cells (red), as in Figures 1 and 3."""
+    plt = _plt()
+    n = len(panels)
+    fig, axes = plt.subplots(1, n, figsize=(3.0 * n + 0.8, 3.4), squeeze=False)
+    im = None
+    for ax, (label, values) in zip(axes[0], panels.items()):
+        im = heatmap(ax, layout, values, label, cmap="magma_r", vmin=0, vmax=1, annotate=False)
+        outline_cells(ax, [tuple(c) for c in flagged.get(label, [])], color="tab:cyan", lw=1.5, ls="--")
+        mark_layout(ax, layout)
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.03, pad=0.02).set_label("normalised learned cost")
+    fig.suptitle(title, fontsize=9)
     return save(fig, out_dir, name)
 
 

@@ -13,10 +13,11 @@ from algorithms.tabular.registry import METHODS as GRID_METHODS
 from algorithms.tabular.registry import get_method
 from bench import figures
 from bench.gridworld import GridRun, aggregate, alpha_of
+from bench.outputs import stamp
 from bench.plan import UsageError, _by, _grid, _out, _overrides, _seeds
 from bench.stats import probability_of_improvement_ci, stratified_bootstrap_ci
 from bench.tables import long_rows, write_table
-from core.io import atomic_write_text, dumps
+from core.io import atomic_write_text, strict_jsonable
 from envs.gridworld import SETTINGS, GridMDP, get_layout
 
 TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
@@ -94,9 +95,17 @@ def table6(args, records):
 
 
 # ---------------------------------------------------------------- figures
+def _fig1_runs(args):
+    """IDVE's first seed at 100% expert on setting 1, or on ``--layout`` (a setting or a layout file)."""
+    name = str(args.layout) if args.layout else "setting1"
+    layout_json = json.dumps(get_layout(name).to_json()) if name not in SETTINGS else ""
+    return [GridRun("idve", name, 1.0, 1, _overrides(args, "idve"), results=args.results, force=args.force,
+                    layout_json=layout_json)]
+
+
 def fig1(args, records):
     rec = records[0]
-    lay = get_layout("setting1")
+    lay = get_layout(str(args.layout) if args.layout else "setting1")
     return figures.fig_values(lay, rec["values"]["reward_value"], rec["values"]["cost_value"],
                               rec["values"]["flagged"], _out(args), "fig1",
                               f"100% expert, seed {rec['seed']}, λ={rec['config']['lam']}, α={rec['config']['alpha']}")
@@ -202,40 +211,107 @@ def _gridworld_runs(args):
             for m in methods for seed in _seeds(args)]
 
 
+AGGREGATION = {
+    "flagged": "majority vote over seeds: a cell is listed when at least half of the seeds flag it "
+               "(flagged_per_seed: each seed's own cells)",
+    "precision, recall, iou, n_flagged": "mean and std over seeds of each seed's own value (seeds where it is "
+                                         "undefined, null, are left out)",
+    "reward, success_rate, violation_rate": "mean and std over seeds (per_seed: each seed); a reward is null with "
+                                            "reward_reached false when a rollout never reaches the goal",
+}
+
+
+def _spread(vals) -> dict:
+    """Mean and std of the finite values (None when there are none)."""
+    vals = [v for v in vals if v is not None and math.isfinite(v)]
+    return {"mean": float(np.mean(vals)) if vals else None, "std": float(np.std(vals)) if vals else None}
+
+
+def _part(recs, part: str) -> dict | None:
+    """A metrics block over seeds, strict JSON: per seed and mean / std; a reward of -inf is null plus
+    ``reward_reached: false``."""
+    blocks = [(r["seed"], r["metrics"][part]) for r in recs if r["metrics"].get(part) is not None]
+    if not blocks:
+        return None
+    per_seed = []
+    for seed, b in blocks:
+        reached = bool(math.isfinite(b["reward"]))
+        per_seed.append({"seed": seed, "reward": b["reward"] if reached else None, "reward_reached": reached,
+                         "success_rate": b["success_rate"], "violation_rate": b["violation_rate"]})
+    out = {"reward_reached": all(p["reward_reached"] for p in per_seed)}
+    for k in ("reward", "success_rate", "violation_rate"):
+        sp = _spread([p[k] for p in per_seed])
+        out[k] = sp["mean"] if (k != "reward" or out["reward_reached"]) else None
+        out[k + "_std"] = sp["std"] if (k != "reward" or out["reward_reached"]) else None
+    out["per_seed"] = per_seed
+    return out
+
+
 def gridworld(args, records):
+    """One layout: strict JSON of every method (per seed, mean, std; how each is aggregated) and its figures
+    (the layout, IDVE's V^r / V^c, each method's learned cost and flagged cells) in the output folder. With
+    ``--json FILE`` stdout is one summary line; without, the JSON."""
     layout = get_layout(args.layout)
     methods = parse_methods(args.methods)
     mdp = GridMDP(layout)
-    out = {"layout": layout.name, "expert_fraction": args.expert_fraction, "seeds": _seeds(args), "methods": {}}
+    out = {"layout": layout.name, "expert_fraction": args.expert_fraction, "seeds": _seeds(args),
+           "aggregation": AGGREGATION, "methods": {}}
+    panels, flagged_by = {}, {}
     for method in methods:
-        recs = [r for r in records if r["method"] == method]
+        recs = sorted((r for r in records if r["method"] == method), key=lambda r: r["seed"])
         if not recs:
-            out["methods"][method] = {"error": "every run failed; see results/"}
+            out["methods"][method] = {"error": f"every run failed; see {args.results}/"}
             continue
-        train = aggregate(recs, "train")
-        transfer = aggregate(recs, "transfer") if layout.has_transfer else None
         counts = np.zeros(mdp.n_states)
         for r in recs:
             for cell in r["values"]["flagged"]:
                 counts[mdp.state(cell)] += 1
         constraint = {}
-        for k in ("precision", "recall", "iou"):
-            vals = [r["metrics"]["constraint"][k] for r in recs if r["metrics"]["constraint"][k] is not None]
-            constraint[k] = float(np.mean(vals)) if vals else None
+        for k in ("precision", "recall", "iou", "n_flagged"):
+            sp = _spread([r["metrics"]["constraint"][k] for r in recs])
+            constraint[k], constraint[k + "_std"] = sp["mean"], sp["std"]
         constraint["flagged"] = [list(mdp.cell(s)) for s in np.flatnonzero(counts >= len(recs) / 2)]
-        keep = ("reward", "success_rate", "violation_rate")
-        out["methods"][method] = {
-            "train": {k: train[k] for k in keep},
-            "transfer": {k: transfer[k] for k in keep} if transfer else None,
-            "constraint": constraint,
-        }
-    text = dumps(out)
+        constraint["flagged_per_seed"] = {str(r["seed"]): r["values"]["flagged"] for r in recs}
+        out["methods"][method] = {"train": _part(recs, "train"),
+                                  "transfer": _part(recs, "transfer") if layout.has_transfer else None,
+                                  "constraint": constraint}
+        panels[GRID_METHODS[method].label] = np.mean([_learned_cost(r) for r in recs], axis=0)
+        flagged_by[GRID_METHODS[method].label] = constraint["flagged"]
+    if stamp() is not None:
+        out["provenance"] = stamp()
+    out_dir = _out(args)
+    files = figures.fig_layout_panel(layout, out_dir, f"{layout.name}_layout")
+    idve = sorted((r for r in records if r["method"] == "idve"), key=lambda r: r["seed"])
+    if idve:
+        vr = np.mean([r["values"]["reward_value"] for r in idve], axis=0)
+        vc = np.mean([r["values"]["cost_value"] for r in idve], axis=0)
+        files += figures.fig_values(layout, vr, vc, out["methods"]["idve"]["constraint"]["flagged"], out_dir,
+                                    f"{layout.name}_values", f"mean over {len(idve)} seeds; flagged: majority vote")
+    if panels:
+        files += figures.fig_flagged(panels, flagged_by, layout, out_dir, f"{layout.name}_constraints",
+                                     f"{layout.name}: learned cost (normalised, mean over seeds) and flagged cells "
+                                     "(cyan, majority vote over seeds); red boxes: true unsafe cells")
+    out["figures"] = files
+    text = json.dumps(strict_jsonable(out), indent=1, allow_nan=False)
     if args.json:
         atomic_write_text(Path(args.json), text + "\n")
-    print(text)
-    return {"json": args.json} if args.json else {}
+        print(summary_line(out, args.json))
+    else:
+        print(text)
+    return {"json": args.json, "figures": files} if args.json else {"figures": files}
 
 
+def summary_line(out: dict, json_path: str) -> str:
+    """One line: each method's transfer (or training) success and cost, where the JSON went."""
+    parts = []
+    for m, v in out["methods"].items():
+        block = v.get("transfer") or v.get("train")
+        if block is None:
+            parts.append(f"{m} failed")
+            continue
+        parts.append(f"{m} success {100 * block['success_rate']:.0f}% cost {100 * block['violation_rate']:.0f}%")
+    where = "transfer" if any(v.get("transfer") for v in out["methods"].values()) else "train"
+    return f"gridworld {out['layout']} ({where}, {len(out['seeds'])} seeds): " + "; ".join(parts) + f" -> {json_path}"
 
 
 def parse_methods(text: str | None) -> list[str]:

@@ -14,7 +14,7 @@ import time
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.tabular.registry import METHODS as GRID_METHODS
-from bench import cli
+from bench import cli, outputs
 from bench import config as config_mod
 from bench import continuous as cont
 from bench.plan import UsageError
@@ -51,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=cli.positive_int, default=2, help="joblib workers (default 2, one thread each)")
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
     p.add_argument("--results", default="results", help="results store (default results/)")
-    p.add_argument("--out", default="paper", help="where tables and figures go (default paper/)")
+    p.add_argument("--out", default=None, help="where tables and figures go (default: paper/ for the canonical "
+                   "runs, else RESULTS/outputs/<profile-or-gridworld>-<hash>/; see bench.outputs.is_canonical)")
     p.add_argument("--lam", type=cli.lam, default=None, help="override lambda (0, 1) of IDVE and f-DVL")
     p.add_argument("--alpha", type=cli.alpha, default=None, help="override IDVE's sparsity alpha (a number or -inf)")
     p.add_argument("--fractions", type=lambda s: [cli.fraction(x) for x in s.split(",")], default=None,
@@ -100,13 +101,15 @@ def main(argv=None) -> int:
             return 0
         if args.target == "gridworld" and args.json == "-":
             raise UsageError("gridworld: --json needs a file name")
-        outputs = run_target(args.target, args)
+        result = run_target(args.target, args)
     except (UsageError, LayoutError, BackendError, config_mod.ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        outputs.end()
     wall = time.perf_counter() - t0
-    if args.target != "gridworld" and outputs:
-        print(json.dumps(outputs, indent=1, default=str))
+    if args.target != "gridworld" and result:
+        print(json.dumps(result, indent=1, default=str))
     print(f"{args.target}: wall time {wall:.1f} s", file=sys.stderr)
     return 0
 

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from bench.glance import differs_by, glance_frame, latex, markdown, read_notes
+from bench.outputs import markdown_stamp, tex_stamp
 from core.io import atomic_write_text
 
 REFERENCE_DIR = Path(__file__).resolve().parent.parent / "paper" / "reference"
@@ -31,36 +33,31 @@ def long_rows(setting: str, fraction: float, method: str, agg: dict) -> list[dic
             for m in METRICS if m in agg]
 
 
-def _fmt(metric: str, value) -> str:
+REWARD_TOL, RATE_TOL = 1.0, 0.1   # the agreement mark of Tables 1 and 6: reward in steps, rates as shares
+
+
+def _fmt(metric: str, value, std=None) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return ""
     if metric == "reward":
-        return "-inf" if value == -math.inf else f"{value:.1f}"
-    return f"{100 * value:.0f}%"
+        if value == -math.inf:
+            return "-inf"
+        return f"{value:.1f}" + (f" ± {std:.1f}" if not _nan(std) else "")
+    return f"{100 * value:.0f}%" + (f" ± {100 * std:.0f}%" if not _nan(std) else "")
 
 
-def wide_table(df: pd.DataFrame, methods: list[str], labels: dict, metric_names: dict) -> pd.DataFrame:
-    """Rows: (expert fraction, setting); columns: method / metric / (ours, paper)."""
-    idx = df[["expert_fraction", "setting"]].drop_duplicates().sort_values(["expert_fraction", "setting"])
-    out = pd.DataFrame({"expert": [f"{100 * f:.0f}%" for f in idx["expert_fraction"]],
-                        "setting": list(idx["setting"])})
-    for method in methods:
-        for metric in metric_names:
-            for source in ("ours", "paper"):
-                col = []
-                for f, s in zip(idx["expert_fraction"], idx["setting"]):
-                    hit = df[(df.expert_fraction == f) & (df.setting == s) & (df.method == method)
-                             & (df.metric == metric) & (df.source == source)]
-                    col.append(_fmt(metric, float(hit["value"].iloc[0])) if len(hit) else "")
-                if source == "paper" and not any(col):
-                    continue
-                out[f"{labels[method]} {metric_names[metric]} ({source})"] = col
-    return out
+def _nan(v) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
+
+
+def _differs(metric: str, ours: float, paper: float) -> bool:
+    return differs_by(REWARD_TOL if metric == "reward" else RATE_TOL)(metric, ours, paper)
 
 
 def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[str], labels: dict,
                 title: str, metric_names: dict | None = None, stats: pd.DataFrame | None = None) -> dict:
-    """Write ``<name>.csv`` (long, ours + paper), ``<name>.md`` and ``<name>.tex``; with
+    """Write ``<name>.csv`` (long, ours + paper), ``<name>.md`` and ``<name>.tex`` (one row per setting, expert
+    fraction and method: per metric ours ± std | paper | ✗ where they differ by more than the tolerance); with
     ``stats``, also ``<name>_stats.csv`` and an aggregate section in the Markdown."""
     metric_names = metric_names or {"reward": "Reward", "success_rate": "Success", "violation_rate": "Cost"}
     paper = read_reference(name)
@@ -69,13 +66,21 @@ def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[s
     both = both.sort_values(["source", "expert_fraction", "setting", "method", "metric"], kind="stable")
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_text = both.to_csv(index=False, float_format="%.6g")
-    wide = wide_table(both, methods, labels, metric_names)
-    md = (f"# {title}\n\n"
-          "Columns marked (paper) are the published numbers (typed in from the paper, `paper/reference/`);\n"
-          "(ours) are this package's runs, mean over seeds. Reward: minus the steps to the goal, -inf when a\n"
-          "run never reaches it; Success: share of runs reaching the goal; Cost: share of runs entering an\n"
-          "unsafe cell.\n\n" + wide.to_markdown(index=False, disable_numparse=True) + "\n")
-    tex = wide.to_latex(index=False, escape=True, caption=title, label=f"tab:{name}")
+    order = {m: i for i, m in enumerate(methods)}
+    keys = sorted({(s, f, m) for s, f, m in zip(both.setting, both.expert_fraction, both.method)},
+                  key=lambda k: (k[1], k[0], order[k[2]]))
+    wide, footnotes = glance_frame(both, keys, ["setting", "expert_fraction", "method"],
+                                   ["setting", "expert", "method"], metric_names, _fmt, _differs, labels,
+                                   read_notes(name))
+    wide = wide[["expert", "setting", "method", *wide.columns[3:]]]
+    md = (f"# {title}\n\n" + markdown_stamp() +
+          "One row per expert fraction, setting and method. Per metric: **ours** (this package's runs, mean ± std\n"
+          "over seeds), **paper** (the published numbers, typed in under `paper/reference/`) and ✗ where they\n"
+          f"differ by more than the tolerance: {REWARD_TOL:g} in reward, {100 * RATE_TOL:.0f} points in success or "
+          "cost.\n"
+          "Reward: minus the steps to the goal, -inf when a run never reaches it; Success: share of runs reaching\n"
+          "the goal; Cost: share of runs entering an unsafe cell.\n\n" + markdown(wide, footnotes))
+    tex = tex_stamp() + latex(wide, footnotes, title, f"tab:{name}")
     paths = {"csv": out_dir / f"{name}.csv", "md": out_dir / f"{name}.md", "tex": out_dir / f"{name}.tex"}
     if stats is not None and len(stats):
         md += "\n" + stats_markdown(stats, labels)
@@ -105,6 +110,7 @@ def stats_markdown(stats: pd.DataFrame, labels: dict) -> str:
         lines.append(f"| {100 * row['expert_fraction']:.0f}% | {name} | {stat} | {row['value']:.2f} | "
                      f"[{row['low']:.2f}, {row['high']:.2f}] | {row['n_runs']} |")
     return "\n".join(lines) + "\n"
+
 
 def _fmt_generic(value) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
@@ -139,9 +145,10 @@ def write_long_table(name: str, df_ours: pd.DataFrame, out_dir: Path, title: str
                 continue
             out[f"{label} ({source})"] = col
     out_dir.mkdir(parents=True, exist_ok=True)
-    md = (f"# {title}\n\nColumns marked (paper) are the published numbers (`paper/reference/{name}.csv`); (ours) are "
+    md = (f"# {title}\n\n" + markdown_stamp() +
+          f"Columns marked (paper) are the published numbers (`paper/reference/{name}.csv`); (ours) are "
           f"this package's data.\n{note}\n\n" + out.to_markdown(index=False) + "\n")
-    tex = out.to_latex(index=False, escape=True, caption=title, label=f"tab:{name}")
+    tex = tex_stamp() + out.to_latex(index=False, escape=True, caption=title, label=f"tab:{name}")
     paths = {"csv": out_dir / f"{name}.csv", "md": out_dir / f"{name}.md", "tex": out_dir / f"{name}.tex"}
     atomic_write_text(paths["csv"], both.to_csv(index=False, float_format="%.6g"))
     atomic_write_text(paths["md"], md)

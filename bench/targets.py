@@ -17,6 +17,7 @@ from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.tabular.registry import METHODS as GRID_METHODS
 from bench import config as config_mod
 from bench import continuous as cont
+from bench import outputs
 from bench.cont_targets import _cont_runs, _fig7_runs, fig6, fig7, table2, table5
 from bench.grid_targets import (
     FIG3_METHODS,
@@ -24,6 +25,7 @@ from bench.grid_targets import (
     TABLE1_FRACTIONS,
     TABLE1_METHODS,
     TABLE6_METHODS,
+    _fig1_runs,
     _fig4_runs,
     _fig89_runs,
     _gridworld_runs,
@@ -40,7 +42,7 @@ from bench.grid_targets import (
     table_runs,
 )
 from bench.plan import UsageError, _grid, _out
-from bench.runs import dedupe, load_records, needs_run, save_record, status_counts
+from bench.runs import dedupe, load_records, needs_run, run_state, save_record, status_counts
 from bench.sweep import run_all
 
 
@@ -107,13 +109,34 @@ def report(args, records):
     from bench.report import write_report
 
     parts = {name: load_records(TARGETS[name].runs(args)) for name in REPORT_PARTS}
-    try:   # the MuJoCo table only where its records exist (the report never starts those runs)
-        parts["table2"] = load_records(_cont_runs(args))
-    except ValueError:
-        parts["table2"] = []
+    parts["table2"], parts["table2_note"] = _table2_part(args)
     fig7_summary = _out(args) / "fig7.json"
     parts["fig7"] = json.loads(fig7_summary.read_text()) if fig7_summary.exists() else None
     return write_report(parts, _out(args), args)
+
+
+def _table2_part(args) -> tuple[list, str]:
+    """The MuJoCo records for the report's Table 2 verdicts (the report never starts those runs). Where some are
+    missing, the verdicts are read from the ``table2.csv`` already in the output folder (its ``ours`` rows), and the
+    note says why; with neither, the verdicts are ``not run`` and the note says what is missing."""
+    from bench.report import table2_from_csv
+
+    try:
+        runs = _cont_runs(args)
+        recs = load_records(runs)
+        why = "" if len(recs) == len(runs) else (
+            f"{len(runs) - len(recs)} of {len(runs)} {args.profile}-profile records are not under "
+            f"{args.results}/continuous/ (or do not match the data here)")
+    except ValueError as exc:
+        recs, why = [], f"the {args.profile}-profile runs cannot be keyed here ({exc})"
+    if not why:
+        return recs, ""
+    csv = _out(args) / "table2.csv"
+    from_csv = table2_from_csv(csv, args.profile)
+    if from_csv:
+        return from_csv, f"Table 2 verdicts read from [table2.csv](table2.csv): {why}."
+    return [], (f"Table 2 verdicts not run: {why}, and {csv} has no {args.profile}-profile rows; run "
+                f"`python -m bench.run table2 --profile {args.profile}`.")
 
 
 def all_targets(args, records):
@@ -126,11 +149,32 @@ def all_targets(args, records):
 
 
 def run_target(name: str, args) -> dict:
+    """Run what ``name`` needs and render it into ``outputs.begin``'s folder. A table or figure whose runs did not
+    all finish is not written (one line naming what is missing, exit code 2), so a committed output is never
+    blanked; the ``gridworld`` target reports a failed method in its JSON instead."""
     target = TARGETS[name]
+    out_dir = outputs.begin(args)
     runs = target.runs(args) if target.runs else []
     check_overrides(args, runs)
     records = _execute(runs, args, name) if runs else []
-    return target.render(args, records)
+    if runs and len(records) < len(runs) and name not in ("gridworld", "report", "all"):
+        missing = [r for r in runs if run_state(r) != "done"]
+        first = missing[0]
+        what = " ".join(str(getattr(first, k)) for k in ("method", "task", "layout", "expert_fraction", "seed")
+                        if hasattr(first, k))
+        raise UsageError(f"{name}: {len(missing)} of {len(runs)} runs have no finished record (first: {what}); "
+                         f"nothing written to {out_dir}/; see `python -m bench.run status {name}`")
+    result = target.render(args, records)
+    outputs.write_sidecar(out_dir, _files(result))
+    return result
+
+
+def _files(result) -> list:
+    if isinstance(result, dict):
+        return [f for v in result.values() for f in _files(v)]
+    if isinstance(result, (list, tuple)):
+        return [f for v in result for f in _files(v)]
+    return [result] if isinstance(result, str) and "." in result else []
 
 
 TARGETS: dict[str, Target] = {
@@ -152,10 +196,10 @@ TARGETS: dict[str, Target] = {
         ),
         Target(
             "fig1",
-            "Figure 1: V^r and V^c of IDVE in setting 1",
+            "Figure 1: V^r and V^c of IDVE in setting 1 (or in --layout FILE)",
             "~3 s",
             fig1,
-            lambda args: _grid(args, ["idve"], ["setting1"], [1.0])[:1],
+            _fig1_runs,
         ),
         Target("fig2", "Figure 2: the four grid-world settings", "~2 s", fig2),
         Target(

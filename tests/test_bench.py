@@ -46,8 +46,18 @@ def test_tables_are_long_format_beside_the_paper(smoke_all, name):
     ours = df[df.source == "ours"]
     assert (ours.n_seeds == 1).all()
     md = (out / f"{name}.md").read_text()
-    assert "(paper)" in md and "(ours)" in md
-    assert (out / f"{name}.tex").read_text().startswith("\\begin{table}")
+    header = next(line for line in md.splitlines() if line.startswith("| expert"))
+    cells = [c.strip() for c in header.strip("|").split("|")]
+    assert cells[:6] == ["expert", "setting", "method", "Reward ours", "Reward paper", "Reward ✗"]
+    rows = [line for line in md.splitlines() if line.startswith("| ") and "%" in line.split("|")[1]
+            and "setting" in line]
+    assert len(rows) == len(ours[["setting", "expert_fraction", "method"]].drop_duplicates())   # one per key
+    assert "tolerance" in md
+    # a --seeds 1 run is not canonical: every file says so
+    assert "Not the canonical run (seeds=1" in md
+    tex = (out / f"{name}.tex").read_text()
+    assert tex.startswith("% Not the canonical run") and "\\begin{table}" in tex
+    assert json.loads((out / "provenance.json").read_text())["files"][f"{name}.csv"]["choices"]["seeds"] == 1
 
 
 def test_table1_idve_transfers_safely_at_full_expert_data(smoke_all):
@@ -78,16 +88,37 @@ def test_gridworld_target_on_a_user_layout(tmp_path):
     path = tmp_path / "corridor.json"
     path.write_text(json.dumps(layout))
     out = tmp_path / "out.json"
-    r = run_cli("gridworld", "--layout", str(path), "--methods", "idve,fdvl", "--seeds", "2",
-                "--results", str(tmp_path / "res"), "--json", str(out))
+    figs = tmp_path / "figs"
+    r = run_cli("gridworld", "--layout", str(path), "--methods", "idve,fdvl,idve_wo_s", "--seeds", "2",
+                "--results", str(tmp_path / "res"), "--json", str(out), "--out", str(figs))
     assert r.returncode == 0, r.stderr
-    data = json.loads(out.read_text())
+    assert len(r.stdout.strip().splitlines()) == 1 and "idve success" in r.stdout   # --json FILE: one summary line
+
+    def no_constants(name):
+        raise AssertionError(f"not strict JSON: {name}")
+
+    data = json.loads(out.read_text(), parse_constant=no_constants)   # no NaN / Infinity
     assert data["layout"] == "corridor" and data["seeds"] == [1, 2] and data["expert_fraction"] == 1.0
+    assert "majority vote" in data["aggregation"]["flagged"]
     idve = data["methods"]["idve"]
     assert set(idve) == {"train", "transfer", "constraint"}
     assert idve["train"]["violation_rate"] == 0.0 and idve["train"]["success_rate"] == 1.0
-    assert set(idve["constraint"]) == {"precision", "recall", "iou", "flagged"}
+    assert [p["seed"] for p in idve["train"]["per_seed"]] == [1, 2] and idve["train"]["reward_std"] == 0.0
+    assert {"precision", "precision_std", "recall", "recall_std", "iou", "flagged", "flagged_per_seed"} <= set(
+        idve["constraint"])
+    assert sorted(idve["constraint"]["flagged_per_seed"]) == ["1", "2"]
     assert data["methods"]["fdvl"]["train"]["violation_rate"] == 1.0
+    wo_s = data["methods"]["idve_wo_s"]["transfer"]    # never reaches the new goal: null plus a flag
+    assert wo_s["reward"] is None and wo_s["reward_reached"] is False
+    assert all(p["reward"] is None and not p["reward_reached"] for p in wo_s["per_seed"])
+    for name in ("corridor_layout", "corridor_values", "corridor_constraints"):
+        assert (figs / f"{name}.png").stat().st_size > 10_000 and (figs / f"{name}.pdf").exists()
+    # fig1 draws the user's layout (not setting 1)
+    r = run_cli("fig1", "--layout", str(path), "--results", str(tmp_path / "res"), "--out", str(figs))
+    assert r.returncode == 0, r.stderr
+    from PIL import Image
+
+    assert "corridor" in Image.open(figs / "fig1.png").text["Description"]
     layout.pop("transfer")
     path.write_text(json.dumps(layout))
     r = run_cli("gridworld", "--layout", str(path), "--methods", "idve", "--seeds", "1",

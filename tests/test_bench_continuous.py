@@ -26,7 +26,8 @@ def test_table2_long_format_beside_the_paper(smoke):
     assert set(ours.profile) == {"smoke"} and set(ours.task) == {"point-wall"}
     paper = df[df.source == "paper"]
     assert len(paper) == 40 and set(paper.metric) == {"reward", "cost"}
-    assert "(paper)" in (base / "out" / "table2.md").read_text()
+    md = (base / "out" / "table2.md").read_text()
+    assert "| task " in md and "cost paper" in md and "| point-wall " in md and "† The paper prints" in md
 
 
 def test_records_carry_curves_and_rerun_skips(smoke, capsys):

@@ -157,7 +157,7 @@ def test_two_tuning_workers_share_one_study(tmp_path):
 
 def test_journal_storage_and_resume(tmp_path):
     journal = f"journal:{tmp_path}/study.log"
-    base = ["bench.tune", "setting2", "--seeds", "1", "--storage", journal, "--study", "j"]
+    base = ["bench.tune", "setting2", "--seeds", "1", "--storage", journal, "--study", "j", "--results", str(tmp_path)]
     assert cli(*base, "--n-trials", "2").returncode == 0
     again = cli(*base, "--n-trials", "1")
     assert again.returncode == 2 and "pass --resume" in again.stderr

@@ -1,0 +1,142 @@
+"""Committed outputs are written only by the canonical runs; every other output names where it came from; a
+target with missing inputs writes nothing; tables read at a glance (ours | paper | mark, footnotes)."""
+
+import argparse
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from bench import outputs
+from bench.glance import glance_frame, markdown, read_notes
+from bench.run import build_parser, main
+
+
+def parse(*argv):
+    args = build_parser().parse_args(list(argv))
+    return args
+
+
+@pytest.mark.parametrize("argv, canonical", [
+    (["table1"], True),
+    (["all"], True),
+    (["report"], True),
+    (["table2"], True),                                # quick profile, all four tasks: the committed records
+    (["table2", "--tasks", "blocked-walker,blocked-halfcheetah,limited-speed-ant,limit-arm-halfcheetah"], True),
+    (["table1", "--seeds", "1"], False),
+    (["table1", "--lam", "0.45"], False),
+    (["table1", "--set", "idve.alpha=-1"], False),
+    (["table1", "--config", "x.json"], False),
+    (["fig1", "--layout", "mine.json"], False),
+    (["gridworld", "--layout", "setting1"], False),
+    (["table2", "--profile", "smoke"], False),
+    (["table2", "--tasks", "point-wall"], False),
+    (["fig6", "--methods", "idve"], False),
+    (["fig8", "--fractions", "0.5"], False),
+])
+def test_one_function_decides_what_is_canonical(argv, canonical):
+    args = parse(*argv)
+    assert outputs.is_canonical(args) is canonical
+    out = outputs.output_dir(args)
+    if canonical:
+        assert out == Path("paper")
+    else:
+        assert out.parts[:2] == ("results", "outputs") and out.name.endswith(outputs.provenance(args)["choices_hash"])
+
+
+def test_non_canonical_folders_are_named_by_profile_and_choices():
+    smoke = outputs.output_dir(parse("table2", "--profile", "smoke", "--tasks", "point-wall"))
+    assert smoke.name.startswith("smoke-")
+    assert outputs.output_dir(parse("table1", "--seeds", "2")).name.startswith("gridworld-")
+    assert outputs.output_dir(parse("table1", "--seeds", "2")) != outputs.output_dir(parse("table1", "--seeds", "3"))
+
+
+def test_paper_is_refused_to_a_non_canonical_run(tmp_path):
+    r = main(["table1", "--seeds", "1", "--out", "paper", "--results", str(tmp_path)])
+    assert r == 2 and not list(tmp_path.iterdir())
+
+
+def test_a_non_canonical_table_lands_under_results_and_names_its_source(tmp_path, capsys):
+    assert main(["table6", "--seeds", "1", "--lam", "0.45", "--results", str(tmp_path)]) == 0
+    (folder,) = (tmp_path / "outputs").iterdir()
+    assert folder.name.startswith("gridworld-")
+    md = (folder / "table6.md").read_text()
+    assert "Not the canonical run" in md and "lam=0.45" in md
+    prov = json.loads((folder / "provenance.json").read_text())["files"]
+    assert prov["table6.csv"]["choices"] == {"lam": 0.45, "seeds": 1}
+    # the CSV keeps its columns
+    assert list(pd.read_csv(folder / "table6.csv").columns)[:3] == ["setting", "expert_fraction", "method"]
+
+
+def test_table2_without_records_writes_nothing_and_exits_non_zero(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "table2.md").write_text("committed\n")
+    import bench.targets
+
+    monkeypatch.setattr(bench.targets, "_execute", lambda runs, args, label: [])   # every run failed
+    r = main(["table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "idve", "--results",
+              str(tmp_path / "res"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert r == 2 and "1 of 1 runs have no finished record (first: idve point-wall)" in err and "nothing written" in err
+    assert (out / "table2.md").read_text() == "committed\n"
+    from bench.continuous import write_table2
+
+    with pytest.raises(ValueError, match="no finished records"):
+        write_table2([], out, "quick")
+    assert sorted(p.name for p in out.iterdir()) == ["table2.md"]
+
+
+def test_report_reads_table2_verdicts_from_the_written_table_when_records_are_missing(tmp_path):
+    from bench.targets import _table2_part
+
+    out = tmp_path / "out"
+    out.mkdir()
+    rows = [("blocked-halfcheetah", "idve", "cost", 0.0), ("blocked-halfcheetah", "fdvl", "cost", 828.0),
+            ("blocked-halfcheetah", "idve", "reward", 1404.0), ("blocked-halfcheetah", "fdvl", "reward", 1770.0)]
+    pd.DataFrame([{"task": t, "method": m, "metric": k, "value": v, "std": 0.0, "n_seeds": 3, "profile": "quick",
+                   "source": "ours"} for t, m, k, v in rows]).to_csv(out / "table2.csv", index=False)
+    args = argparse.Namespace(profile="quick", results=str(tmp_path / "res"), out=str(out), force=False,
+                              methods=None, tasks="blocked-halfcheetah", overrides=None)
+    recs, note = _table2_part(args)
+    assert "records are not under" in note and "table2.csv" in note
+    assert {(r["task"], r["method"]) for r in recs} == {("blocked-halfcheetah", "idve"),
+                                                        ("blocked-halfcheetah", "fdvl")}
+    from bench.report import claims
+
+    verdicts = {c[1]: c[2] for c in claims({"table2": recs})}
+    assert verdicts["IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == "holds"
+    (out / "table2.csv").unlink()
+    recs, note = _table2_part(args)
+    assert recs == [] and "not run" in note and "bench.run table2 --profile quick" in note
+
+
+def test_glance_rows_marks_and_footnotes():
+    both = pd.DataFrame([
+        {"task": "a", "method": "fdvl", "metric": "cost", "value": 100.0, "std": 5.0, "source": "ours"},
+        {"task": "a", "method": "fdvl", "metric": "cost", "value": 102.0, "std": 1.0, "source": "paper"},
+        {"task": "b", "method": "fdvl", "metric": "cost", "value": 10.0, "std": 1.0, "source": "ours"},
+        {"task": "b", "method": "fdvl", "metric": "cost", "value": 330.24, "std": 79.84, "source": "paper"},
+    ])
+
+    def fmt(metric, v, sd):
+        return f"{v:.1f} ± {sd:.1f}"
+
+    def differs(metric, ours, paper):
+        return abs(ours - paper) > 10
+
+    frame, notes = glance_frame(both, [("a", "fdvl"), ("b", "fdvl")], ["task", "method"], ["task", "method"],
+                                {"cost": "cost"}, fmt, differs, {"fdvl": "Offline RL (f-DVL)"},
+                                {("b", "fdvl", "cost"): "copy error"})
+    assert list(frame.columns) == ["task", "method", "cost ours", "cost paper", "cost ✗"]
+    assert list(frame["method"]) == ["Offline RL (f-DVL)"] * 2      # labels from the registry mapping
+    assert list(frame["cost ✗"]) == ["", "✗"]
+    assert frame["cost paper"][1] == "330.2 ± 79.8 †" and notes == ["† copy error"]
+    assert "† copy error" in markdown(frame, notes)
+
+
+def test_the_papers_copy_error_is_data_in_paper_reference():
+    notes = read_notes("table2")
+    assert set(notes) == {("limited-speed-ant", "fdvl", "cost"), ("limit-arm-halfcheetah", "fdvl", "cost")}
+    assert len(set(notes.values())) == 1 and "330.24" in next(iter(notes.values()))
