@@ -42,6 +42,7 @@ from bench.grid_targets import (
     table_runs,
 )
 from bench.plan import UsageError, _grid, _out
+from bench.records_table import results_table
 from bench.runs import dedupe, load_records, needs_run, run_state, save_record, status_counts
 from bench.sweep import run_all
 
@@ -55,6 +56,7 @@ class Target:
     expected: str
     render: Callable
     runs: Callable | None = None
+    writes_outputs: bool = True      # False: writes no table or figure (no output folder, no provenance)
 
 
 def execute_run(run):
@@ -153,6 +155,8 @@ def run_target(name: str, args) -> dict:
     all finish is not written (one line naming what is missing, exit code 2), so a committed output is never
     blanked; the ``gridworld`` target reports a failed method in its JSON instead."""
     target = TARGETS[name]
+    if not target.writes_outputs:
+        return target.render(args, [])
     out_dir = outputs.begin(args)
     runs = target.runs(args) if target.runs else []
     check_overrides(args, runs)
@@ -264,6 +268,14 @@ TARGETS: dict[str, Target] = {
             _gridworld_runs,
         ),
         Target(
+            "results",
+            "every run record under --results as one tidy table: --csv FILE and / or --parquet FILE (one row per "
+            "record, metric and seed, config fields as config.*)",
+            "~2 s",
+            results_table,
+            writes_outputs=False,
+        ),
+        Target(
             "all",
             "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
             "targets take hours and run on their own)",
@@ -280,9 +292,9 @@ def status(args) -> dict:
     """Counts of the runs a target needs: total, done, missing, failed, corrupt, stale."""
     if not args.what:
         raise UsageError("status: name a target, e.g. `python -m bench.run status table1`")
-    if args.what not in TARGETS or args.what == "all":
+    if args.what not in TARGETS or args.what in ("all", "results"):
         raise UsageError(f"status: unknown target {args.what!r}: use one of "
-                         f"{', '.join(t for t in TARGETS if t != 'all')}")
+                         f"{', '.join(t for t in TARGETS if t not in ('all', 'results'))}")
     target = TARGETS[args.what]
     runs = target.runs(args) if target.runs else []
     return status_counts(runs)
