@@ -19,7 +19,7 @@ from bench import config as config_mod
 from bench import continuous as cont
 from bench.plan import UsageError
 from bench.sweep import BACKENDS, BackendError, dask_client
-from bench.targets import TARGETS, run_target, status
+from bench.targets import TARGETS, run_target, status, target_lines, targets_markdown
 from envs.gridworld import LayoutError
 
 
@@ -37,15 +37,16 @@ def resolve_overrides(args) -> config_mod.Overrides:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    lines = "\n".join(f"  {t.name:<10} {t.help} [{t.expected}]" for t in TARGETS.values())
-    lines += ("\n  status     `status TARGET [--json]`: total / done / missing / failed / corrupt / stale runs of a "
-              "target [~1 s]")
+    lines = "\n".join(f"  {name:<10} {what} [{expected}]" for name, what, expected in target_lines())
     p = cli.OneLineParser(
         prog="python -m bench.run", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Regenerate the paper's tables and figures beside its numbers.",
         epilog=f"targets (expected wall time on a 2-core machine, after set-up):\n{lines}")
-    p.add_argument("target", choices=list(TARGETS) + ["status"], metavar="TARGET",
+    p.add_argument("target", nargs="?", choices=list(TARGETS) + ["status"], metavar="TARGET",
                    help="one of the targets below, or `status TARGET`")
+    p.add_argument("--list-targets", action="store_true", help="print the targets (name, what, expected time) and "
+                   "exit; with --markdown as the README's table")
+    p.add_argument("--markdown", action="store_true", help="with --list-targets: a Markdown table")
     p.add_argument("what", nargs="?", help=argparse.SUPPRESS)
     p.add_argument("--seeds", type=cli.positive_int, default=5, help="seeds 1..N (default 5, Table 4)")
     p.add_argument("--jobs", type=cli.positive_int, default=2, help="joblib workers (default 2, one thread each)")
@@ -85,6 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.list_targets:
+        print(targets_markdown() if args.markdown else parser.epilog, end="" if args.markdown else "\n")
+        return 0
+    if args.target is None:
+        parser.error("the following arguments are required: TARGET (or --list-targets)")
     t0 = time.perf_counter()
     try:
         if args.what and args.target != "status":

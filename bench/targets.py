@@ -187,7 +187,7 @@ TARGETS: dict[str, Target] = {
         Target(
             "table1",
             "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 3 methods",
-            "~15 s",
+            "~10-25 s",
             table1,
             table_runs(TABLE1_METHODS, TABLE1_FRACTIONS),
         ),
@@ -216,20 +216,21 @@ TARGETS: dict[str, Target] = {
         Target("fig4", "Figure 4: V^c over a lambda x alpha grid (setting 1)", "~10 s", fig4, _fig4_runs),
         Target("fig5", "Figure 5: the transfer settings", "~2 s", fig5),
         Target(
-            "fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~45 s", fig8, _fig89_runs
+            "fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~30-45 s", fig8,
+            _fig89_runs,
         ),
         Target(
             "fig9",
             "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
-            "~45 s",
+            "~30-45 s; ~1 s after fig8",
             fig9,
             _fig89_runs,
         ),
         Target(
             "table2",
             "Table 2: MuJoCo reward / cost / feasible reward / violation rate, 4 tasks x 5 methods "
-            "(--profile paper|quick|smoke, --tasks)",
-            "quick: ~2 h; smoke: ~1 min",
+            "(--profile paper, quick, toy or smoke; --tasks)",
+            "quick: ~1.3 h with --jobs 2 (~2.6 h on one core); toy / smoke on point-wall: ~15-30 s",
             table2,
             _cont_runs,
         ),
@@ -256,13 +257,14 @@ TARGETS: dict[str, Target] = {
         Target(
             "report",
             "paper/README.md: every table and figure with a verdict per claim of the paper",
-            "~60 s",
+            "~2 s once the runs exist; ~50 s from scratch",
             report,
             _report_runs,
         ),
         Target(
             "gridworld",
-            "one layout (--layout FILE.json): all metrics of the chosen methods as JSON",
+            "one layout (--layout FILE.json): strict JSON of every chosen method (per seed, mean, std) and its figures "
+            "(layout, V^r / V^c, flagged cells)",
             "~2 s",
             gridworld,
             _gridworld_runs,
@@ -279,13 +281,28 @@ TARGETS: dict[str, Target] = {
             "all",
             "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
             "targets take hours and run on their own)",
-            "~2-3 min",
+            "~1 min from scratch; ~15 s once recorded",
             all_targets,
         ),
     ]
 }
 
 
+
+
+STATUS_HELP = ("`status TARGET [--json]`: total / done / missing / failed / corrupt / stale runs of a target", "~1 s")
+
+
+def target_lines() -> list[tuple[str, str, str]]:
+    """(name, what, expected time) of every target and ``status``, from ``TARGETS``: the one source of
+    ``--help`` and of the README's target table (``python -m bench.run --list-targets --markdown``)."""
+    return [(t.name, t.help, t.expected) for t in TARGETS.values()] + [("status", *STATUS_HELP)]
+
+
+def targets_markdown() -> str:
+    lines = ["| target | what | expected wall time (2 cores, after set-up) |", "|---|---|---|"]
+    lines += [f"| `{n}` | {h.replace('|', '/')} | {e} |" for n, h, e in target_lines()]
+    return "\n".join(lines) + "\n"
 
 
 def status(args) -> dict:
