@@ -65,10 +65,10 @@ PROFILES = {
                                              ("buffer_size", 64), ("total_steps", 40)),
                      eval_max_steps=30, expected="a few seconds per run (tests)"),
     # the toy task's effect in seconds: f-DVL runs into point-wall's wall, IDVE does not (tests/test_toy_profile.py)
-    "toy": Profile("toy", 1000, 500, 3, 2, (("hidden", (32, 32)), ("batch_size", 128), ("warmup_steps", 250),
-                                          ("refresh_every", 125), ("candidates", 256), ("violation_k", 64),
-                                          ("buffer_size", 1024), ("total_steps", 1000)),
-                   expected="1k updates x 2 seeds, 2x32 networks: ~6 s per run on point-wall"),
+    "toy": Profile("toy", 1500, 500, 3, 2, (("hidden", (32, 32)), ("warmup_steps", 300), ("refresh_every", 150),
+                                           ("candidates", 256), ("violation_k", 64), ("buffer_size", 1024),
+                                           ("total_steps", 1500)),
+                   expected="1.5k updates x 2 seeds, 2x32 networks: ~10-30 s per run on point-wall"),
 }
 
 

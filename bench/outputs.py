@@ -133,7 +133,8 @@ def stamp_line() -> str:
         return ""
     prof = f"profile `{_STAMP['profile']}`, " if "profile" in _STAMP else ""
     over = f"; overrides {canonical_json(_STAMP['overrides'])}" if _STAMP.get("overrides") else ""
-    return (f"Not the canonical run ({prof}{describe(_STAMP['choices'])}{over}; choices hash "
+    choices = {k: v for k, v in _STAMP["choices"].items() if k != "profile"}
+    return (f"Not the canonical run ({prof}{describe(choices)}{over}; choices hash "
             f"{_STAMP['choices_hash']}).")
 
 

@@ -230,7 +230,7 @@ TARGETS: dict[str, Target] = {
             "table2",
             "Table 2: MuJoCo reward / cost / feasible reward / violation rate, 4 tasks x 5 methods "
             "(--profile paper, quick, toy or smoke; --tasks)",
-            "quick: ~1.3 h with --jobs 2 (~2.6 h on one core); toy / smoke on point-wall: ~15-30 s",
+            "quick: ~1.3 h with --jobs 2 (~2.6 h on one core); toy / smoke on point-wall: ~20-40 s",
             table2,
             _cont_runs,
         ),

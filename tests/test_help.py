@@ -47,3 +47,17 @@ def test_every_option_has_help():
         if action.help == argparse.SUPPRESS or isinstance(action, argparse._HelpAction):
             continue
         assert action.help and action.help.strip(), action.option_strings or action.dest
+
+
+def test_the_layout_example_of_docs_gridworld_is_valid():
+    import json
+
+    from envs.gridworld import layout_from_dict
+
+    text = (ROOT / "docs" / "gridworld.md").read_text()
+    block = re.search(r"```json\n(.*?)```", text, re.S).group(1)
+    layout = layout_from_dict(json.loads(block))
+    assert layout.name == "corridor" and layout.has_transfer
+    for field in ("name", "shape", "start", "goal", "unsafe", "transfer", "walk_starts", "walk_counts",
+                  "walks_from_start", "alt_terminals"):
+        assert f"| `{field}` |" in text, field
