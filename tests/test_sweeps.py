@@ -69,7 +69,9 @@ def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path, monkeyp
 
     monkeypatch.setitem(registry.METHODS, "idve", replace(registry.METHODS["idve"], train=broken))
     res = tmp_path / "res"
-    assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "o")]) == 0
+    # the sweep goes on; the table is not written with holes (exit 2, the missing runs named)
+    assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o" / "table6.md").exists()
     failed = [json.loads(p.read_text()) for p in records(res)]
     bad = [r for r in failed if r["status"] == "failed"]
     assert len(bad) == 4 and all(r["method"] == "idve" and "NaN" in r["error"] for r in bad)
