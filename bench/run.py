@@ -15,12 +15,12 @@ from pathlib import Path
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.tabular.registry import METHODS as GRID_METHODS
-from bench import cli
+from bench import cli, outputs
 from bench import config as config_mod
 from bench import continuous as cont
 from bench.plan import UsageError
 from bench.sweep import BACKENDS, BackendError, dask_client
-from bench.targets import TARGETS, run_target, status
+from bench.targets import TARGETS, run_target, status, target_lines, targets_markdown
 from envs.gridworld import LayoutError
 
 
@@ -38,21 +38,23 @@ def resolve_overrides(args) -> config_mod.Overrides:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    lines = "\n".join(f"  {t.name:<10} {t.help} [{t.expected}]" for t in TARGETS.values())
-    lines += ("\n  status     `status TARGET [--json]`: total / done / missing / failed / corrupt / stale runs of a "
-              "target [~1 s]")
+    lines = "\n".join(f"  {name:<10} {what} [{expected}]" for name, what, expected in target_lines())
     p = cli.OneLineParser(
         prog="python -m bench.run", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Regenerate the paper's tables and figures beside its numbers.",
         epilog=f"targets (expected wall time on a 2-core machine, after set-up):\n{lines}")
-    p.add_argument("target", choices=list(TARGETS) + ["status"], metavar="TARGET",
+    p.add_argument("target", nargs="?", choices=list(TARGETS) + ["status"], metavar="TARGET",
                    help="one of the targets below, or `status TARGET`")
+    p.add_argument("--list-targets", action="store_true", help="print the targets (name, what, expected time) and "
+                   "exit; with --markdown as the README's table")
+    p.add_argument("--markdown", action="store_true", help="with --list-targets: a Markdown table")
     p.add_argument("what", nargs="?", help=argparse.SUPPRESS)
     p.add_argument("--seeds", type=cli.positive_int, default=5, help="seeds 1..N (default 5, Table 4)")
     p.add_argument("--jobs", type=cli.positive_int, default=2, help="joblib workers (default 2, one thread each)")
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
     p.add_argument("--results", default="results", help="results store (default results/)")
-    p.add_argument("--out", default="paper", help="where tables and figures go (default paper/)")
+    p.add_argument("--out", default=None, help="where tables and figures go (default: paper/ for the canonical "
+                   "runs, else RESULTS/outputs/<profile-or-gridworld>-<hash>/; see bench.outputs.is_canonical)")
     p.add_argument("--lam", type=cli.lam, default=None, help="override lambda (0, 1) of IDVE and f-DVL")
     p.add_argument("--alpha", type=cli.alpha, default=None, help="override IDVE's sparsity alpha (a number or -inf)")
     p.add_argument("--fractions", type=lambda s: [cli.fraction(x) for x in s.split(",")], default=None,
@@ -76,12 +78,20 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept, (0, 1]")
     g.add_argument("--json", nargs="?", const="-", help="gridworld: also write the JSON to this file; "
                    "status: print the counts as JSON")
+    r = p.add_argument_group("results target")
+    r.add_argument("--csv", help="results: write every record as one tidy CSV table to this file")
+    r.add_argument("--parquet", help="results: the same table as Parquet (needs pyarrow)")
     return p
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.list_targets:
+        print(targets_markdown() if args.markdown else parser.epilog, end="" if args.markdown else "\n")
+        return 0
+    if args.target is None:
+        parser.error("the following arguments are required: TARGET (or --list-targets)")
     t0 = time.perf_counter()
     try:
         if args.what and args.target != "status":
@@ -101,19 +111,22 @@ def main(argv=None) -> int:
             return 0
         if args.target == "gridworld" and args.json == "-":
             raise UsageError("gridworld: --json needs a file name")
-        cli.check_output_dir(args.out, create=False)    # unwritable: one line, before any run; creates nothing
+        if args.out is not None:
+            cli.check_output_dir(args.out, create=False)    # unwritable: one line, before any run; creates nothing
         if args.target == "gridworld" and args.json:
             cli.check_output_dir(Path(args.json).parent, create=False)
-        outputs = run_target(args.target, args)
+        result = run_target(args.target, args)
     except (UsageError, LayoutError, BackendError, config_mod.ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"error: cannot write {exc.filename or args.out}: {cli.os_reason(exc)}", file=sys.stderr)
         return 2
+    finally:
+        outputs.end()
     wall = time.perf_counter() - t0
-    if args.target != "gridworld" and outputs:
-        print(json.dumps(outputs, indent=1, default=str))
+    if args.target != "gridworld" and result:
+        print(json.dumps(result, indent=1, default=str))
     print(f"{args.target}: wall time {wall:.1f} s", file=sys.stderr)
     return 0
 

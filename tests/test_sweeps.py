@@ -69,7 +69,9 @@ def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path, monkeyp
 
     monkeypatch.setitem(registry.METHODS, "idve", replace(registry.METHODS["idve"], train=broken))
     res = tmp_path / "res"
-    assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "o")]) == 0
+    # the sweep goes on; the table is not written with holes (exit 2, the missing runs named)
+    assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o" / "table6.md").exists()
     failed = [json.loads(p.read_text()) for p in records(res)]
     bad = [r for r in failed if r["status"] == "failed"]
     assert len(bad) == 4 and all(r["method"] == "idve" and "NaN" in r["error"] for r in bad)
@@ -157,7 +159,7 @@ def test_two_tuning_workers_share_one_study(tmp_path):
 
 def test_journal_storage_and_resume(tmp_path):
     journal = f"journal:{tmp_path}/study.log"
-    base = ["bench.tune", "setting2", "--seeds", "1", "--storage", journal, "--study", "j"]
+    base = ["bench.tune", "setting2", "--seeds", "1", "--storage", journal, "--study", "j", "--results", str(tmp_path)]
     assert cli(*base, "--n-trials", "2").returncode == 0
     again = cli(*base, "--n-trials", "1")
     assert again.returncode == 2 and "pass --resume" in again.stderr
