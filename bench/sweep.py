@@ -90,8 +90,10 @@ class Progress:
         if now - self._last >= self.every_s or self.done == self.total:
             self._last = now
             elapsed = now - self.start
-            eta = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
-            print(f"[{self.label}] runs {self.done}/{self.total}  elapsed {elapsed:5.1f}s  ETA {eta:5.1f}s",
+            # an ETA only once it means something: two runs done and five seconds gone
+            eta = (f"ETA {elapsed / self.done * (self.total - self.done):5.1f}s"
+                   if self.done >= 2 and elapsed >= 5.0 else "ETA --")
+            print(f"[{self.label}] runs {self.done}/{self.total}  elapsed {elapsed:5.1f}s  {eta}",
                   file=self.stream, flush=True)
 
 

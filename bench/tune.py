@@ -123,7 +123,7 @@ def fail_dead_trials(study) -> list[int]:
 def build_parser():
     p = cli.OneLineParser(prog="python -m bench.tune", description=__doc__.split("\n\n")[0],
                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("target", help="setting1..setting4, a layout JSON file (MuJoCo tasks: not available yet)")
+    p.add_argument("target", help="setting1..setting4, a layout JSON file, or a continuous task (blocked-halfcheetah, ..., point-wall)")
     p.add_argument("--n-trials", type=cli.positive_int, required=True, help="trials run by this process")
     p.add_argument("--jobs", type=cli.positive_int, default=1, help="trials in parallel threads of this process")
     p.add_argument("--storage", help="optuna storage URL (default sqlite:///RESULTS/optuna.db; journal:PATH for a "
@@ -135,7 +135,7 @@ def build_parser():
     p.add_argument("--sampler-seed", type=int, default=None, help="seed of the TPE sampler (default: random)")
     p.add_argument("--results", default="results", help="results store (default results/)")
     p.add_argument("--out", help="best-parameter config file (default RESULTS/tune/STUDY.best.json)")
-    p.add_argument("--profile", default="quick", help="continuous tasks: training budget (paper, quick, smoke)")
+    p.add_argument("--profile", default="quick", help="continuous tasks: training budget (paper, quick, toy, smoke)")
     p.add_argument("--max-violation", type=float, default=0.1,
                    help="continuous tasks: feasibility constraint on the violation rate (default 0.1)")
     return p
