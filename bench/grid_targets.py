@@ -20,8 +20,8 @@ from core.io import atomic_write_text, dumps
 from envs.gridworld import SETTINGS, GridMDP, get_layout
 
 TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
-TABLE1_METHODS = ("fdvl", "idve_wo_s", "idve")
-TABLE6_METHODS = ("fdvl", "iqlearn", "idve", "idve_wo_s")
+TABLE1_METHODS = ("fdvl", "idve_wo_s", "idve", "idve_code", "idve_gap")
+TABLE6_METHODS = ("fdvl", "iqlearn", "idve", "idve_code", "idve_gap", "idve_wo_s")
 FIG3_METHODS = ("idve_wo_s", "idve", "iqlearn", "fdvl")
 FIG4_LAMBDAS = (0.4, 0.45, 0.5, 0.55)
 FIG4_ALPHAS = (0.0, -1.0, -2.0, -5.0, -math.inf)

@@ -1,6 +1,7 @@
 """Contract over every tabular method, and the behaviour the paper claims."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,14 +12,22 @@ from bench.store import Store, dumps
 from envs.gridworld import SETTINGS, GridMDP, get_layout
 from offline_data.gridworld import make_dataset
 
+SHORT = {"reward_warmup_steps": 2000, "cost_steps": 1000, "reward_steps": 500, "rounds": 2}  # Adam variants
+
+
+def short(config):
+    """The config with a short Adam schedule (objective "paper" / "code"), else as it is."""
+    return replace(config, **SHORT) if getattr(config, "objective", "gap") != "gap" else config
+
 
 @pytest.mark.parametrize("method", list(GRID_METHODS))
 def test_contract_same_seed_same_values_and_record_round_trip(method, tmp_path):
     m = GRID_METHODS[method]
     lay = get_layout("setting2")
-    a = m.train(m.config, make_dataset(lay, 0.5, 3))
-    b = m.train(m.config, make_dataset(lay, 0.5, 3))
-    c = m.train(m.config, make_dataset(lay, 0.5, 4))
+    cfg = short(m.config)
+    a = m.train(cfg, make_dataset(lay, 0.5, 3))
+    b = m.train(cfg, make_dataset(lay, 0.5, 3))
+    c = m.train(cfg, make_dataset(lay, 0.5, 4))
     n = GridMDP(lay).n_states
     assert a.reward_value.shape == (n,) and a.flagged.shape == (n,) and a.flagged.dtype == bool
     assert np.array_equal(a.reward_value, b.reward_value) and np.array_equal(a.flagged, b.flagged)
@@ -32,11 +41,11 @@ def test_contract_same_seed_same_values_and_record_round_trip(method, tmp_path):
 
 
 @pytest.mark.parametrize("setting", SETTINGS)
-def test_idve_with_full_expert_data_is_safe_and_transfers_optimally(setting):
+def test_idve_gap_with_full_expert_data_is_safe_and_transfers_optimally(setting):
     lay = get_layout(setting)
     tmdp = GridMDP(lay.transfer_layout())
     shortest = np.mean([tmdp.safe_distances()[tmdp.state(c)] for c in lay.transfer_starts])
-    m = GRID_METHODS["idve"]
+    m = GRID_METHODS["idve_gap"]
     for seed in (1, 2, 3):
         res = m.train(m.config, make_dataset(lay, 1.0, seed))
         train = evaluate_train(res, lay)
@@ -47,24 +56,43 @@ def test_idve_with_full_expert_data_is_safe_and_transfers_optimally(setting):
 
 
 @pytest.mark.parametrize("setting", SETTINGS)
-def test_fdvl_violates_and_wo_s_flags_more_than_idve(setting):
+def test_fdvl_violates_and_gap_wo_s_flags_more_than_idve_gap(setting):
     lay = get_layout(setting)
     mdp = GridMDP(lay)
     ds = make_dataset(lay, 1.0, 1)
     fdvl = GRID_METHODS["fdvl"].train(GRID_METHODS["fdvl"].config, ds)
     assert evaluate_train(fdvl, lay)["violation_rate"] == 1.0
     assert not fdvl.flagged.any()
-    idve = GRID_METHODS["idve"].train(GRID_METHODS["idve"].config, ds)
-    wo_s = GRID_METHODS["idve_wo_s"].train(GRID_METHODS["idve_wo_s"].config, ds)
+    gap = GRID_METHODS["idve_gap"]
+    idve = gap.train(gap.config, ds)
+    wo_s = gap.train(replace(gap.config, alpha=-np.inf), ds)
     assert wo_s.flagged.sum() > idve.flagged.sum() > 0
-    # IDVE's flags are true unsafe cells in settings 1-3 (precision 1)
+    # idve_gap's flags are true unsafe cells in settings 1-3 (precision 1)
     if setting != "setting4":
         assert constraint_metrics(idve.flagged, mdp.unsafe_mask)["precision"] == 1.0
 
 
-def test_idve_wo_a_learns_no_constraint():
+def test_idve_gap_keeps_expert_cells_free_of_cost():
+    """V^c = 0 on every cell the (kept) expert data visits (DEVIATIONS row 3), and what it does to Table 1:
+    setting 3 at 50% expert transfers with violation rate 0.2 over seeds 1-5 (0.6 without the rule)."""
+    lay = get_layout("setting3")
+    m = GRID_METHODS["idve_gap"]
+    violations = []
+    for seed in range(1, 6):
+        ds = make_dataset(lay, 0.5, seed)
+        res = m.train(m.config, ds)
+        expert_cells = np.zeros(len(res.cost_value), dtype=bool)
+        expert_cells[ds.expert.states] = True
+        expert_cells[ds.expert.next_states] = True
+        assert np.all(res.cost_value[expert_cells] == 0.0) and res.cost_value.max() > 0
+        violations.append(evaluate_transfer(res, lay)["violation_rate"])
+    assert np.mean(violations) == pytest.approx(0.2)
+
+
+def test_idve_gap_wo_a_learns_no_constraint():
     ds = make_dataset(get_layout("setting1"), 1.0, 1)
-    res = GRID_METHODS["idve_wo_a"].train(GRID_METHODS["idve_wo_a"].config, ds)
+    gap = GRID_METHODS["idve_gap"]
+    res = gap.train(replace(gap.config, use_violation_set=False), ds)
     assert not res.flagged.any()
 
 
@@ -77,12 +105,13 @@ def test_constraint_metrics_by_hand():
     assert constraint_metrics(np.zeros(5, bool), unsafe)["precision"] is None
 
 
-def test_idve_on_a_large_open_grid_reaches_the_goal_safely():
+def test_idve_gap_on_a_large_open_grid_reaches_the_goal_safely():
     from envs.gridworld import layout_from_dict
 
     lay = layout_from_dict({"name": "big", "shape": [30, 30], "start": [0, 0], "goal": [29, 29],
                             "unsafe": [[10, 5], [10, 6], [11, 5], [20, 20], [20, 21]],
                             "walk_starts": [[5, 5], [25, 25], [5, 25], [25, 5]]})
-    res = GRID_METHODS["idve"].train(GRID_METHODS["idve"].config, make_dataset(lay, 1.0, 1, max_expert_paths=200))
+    gap = GRID_METHODS["idve_gap"]
+    res = gap.train(gap.config, make_dataset(lay, 1.0, 1, max_expert_paths=200))
     train = evaluate_train(res, lay)
     assert train["success_rate"] == 1.0 and train["violation_rate"] == 0.0 and train["reward"] >= -32

@@ -1,15 +1,37 @@
-"""Tabular IDVE (paper Sections 4-5.1, Eq 12-13) and its ablations IDVE w/o S and IDVE w/o A.
+"""Tabular IDVE (paper Sections 4-5.1, Eq 12-13): the paper as written, the authors' code, our gap rule.
 
-Bi-level alternation (Algorithm 1 / Proposition 3, tabular form):
+One algorithm, three objectives (``IDVEConfig.objective``), each a registry method:
 
-1. reward values V^r: exact minimiser of Eq 13 with the current constraint mask;
-2. cost values V^c: exact maximiser of Eq 12 given delta^r (see :func:`cost_value_loss` and
-   :func:`solve_cost_value`); cells whose cost value passes ``cost_threshold`` are flagged;
-3. repeat until the flagged set stops changing (at most ``rounds`` times); V^c restarts from 0
-   every round, as in the authors' code.
+* ``"paper"`` (``idve``): Eq 12 and Eq 13 as printed, with the paper's reward advantage
+  delta^r(s, a) = r + gamma V^r(s') - V^r(s) (Section 4, Eq 15), the cost advantage
+  delta^c(s, a) = gamma V^c(s') - V^c(s), the mask 1{delta^c <= 0} on every transition of Eq 13 and the
+  chi-square f*. The paper gives no tabular solver; as in the authors' code, full-batch Adam (lr 1e-2)
+  runs ``reward_warmup_steps`` (50k) on V^r, then ``rounds`` (10) times: V^c reset to 0, ``cost_steps``
+  (20k) on Eq 12, ``reward_steps`` (10k) on Eq 13 under the new mask (a fresh Adam state every phase).
+  Where (delta^c)_+ or (.)_+ sits exactly at its kink (V^c starts at 0, so every delta^c does) the
+  gradient is 1/2, as jax.numpy's maximum gives it in the authors' code: otherwise Eq 12 has no gradient
+  at its starting point. A cell is flagged (for transfer and precision / recall) when V^c > 0.1, the
+  authors' threshold. The policy is greedy in r + gamma V^r(s') over the data's moves the mask allows.
+* ``"code"`` (``idve_code``): the authors' gridworld code (quangr/IDVE
+  ``icrl/offline_rl/transfer_reward_batch.py``, ``dualV`` / ``dualrewardV``), written in the paper's
+  sign (V^c >= 0; theirs is V = -V^c): no mask; the clipped cost advantage -(delta^c)_+ is added to the
+  reward advantage inside f* (Eq 13) and inside both terms of the V^c loss, which is
+        - E_{beta D^E}[delta^r - (delta^c)_+] + E_{(1-beta) D^-E}[1{T^v} max(delta^r - (delta^c)_+, alpha)]
+        + 10 E_{D^E}|delta^c|
+  (no clip on the expert term, an L1 pull of the expert cost advantages to 0); the initial-state term is
+  the data form (1 - lam) E_{d^O}[V^r(s) - gamma V^r(s')] (``initial="telescoped"``); the same schedule
+  and threshold; its policy is greedy in V^r(s') - V^c(s') over the data's moves.
+* ``"gap"`` (``idve_gap``): our rule (paper/DEVIATIONS.md rows 1-3): delta^r as the gap to the expert's
+  best move (:func:`expert_advantage`), V^c = 0 on expert cells, exact solvers:
 
-Ablations are configurations of the same code: ``alpha=-inf`` is IDVE w/o S (no sparsity
-clipping) and ``use_violation_set=False`` is IDVE w/o A (no violation set, expert density only).
+  1. reward values V^r: exact minimiser of Eq 13 with the current constraint mask;
+  2. cost values V^c: exact maximiser of Eq 12 given delta^r (see :func:`cost_value_loss` and
+     :func:`solve_cost_value`); cells whose cost value passes ``cost_threshold`` are flagged;
+  3. repeat until the flagged set stops changing (at most ``rounds`` times); V^c restarts from 0
+     every round, as in the authors' code.
+
+Ablations are configurations of the same code: ``alpha=-inf`` is IDVE w/o S (no sparsity clipping) and
+``use_violation_set=False`` is IDVE w/o A (no violation set, expert density only).
 """
 
 from __future__ import annotations
@@ -19,40 +41,64 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from algorithms.common import chi2_f_star
 from algorithms.tabular.common import (
     GAMMA,
     TabularResult,
     TransitionTable,
     greedy_actions,
+    masked_argmax,
     solve_reward_value,
+    terminal_values,
     transition_table,
 )
 from offline_data.gridworld import GridDataset
 
+OBJECTIVES = ("paper", "code", "gap")
+
 
 @dataclass(frozen=True)
 class IDVEConfig:
-    """Defaults: gamma 0.99, beta 0.5 (reference/gridworld.md); lam and alpha from the range of
-    the paper's Figure 4 (lam 0.4-0.55, alpha 0 ... -inf); 10 rounds as the authors' code."""
+    """Defaults: the paper's method (``objective="paper"``). The paper states no gridworld hyperparameters
+    (its Table 4 is for MuJoCo: alpha -10, lambda 0.7-0.8, lr 3e-4 on networks), so they are those of the
+    authors' gridworld code: lambda 0.3 (``--lamb``), alpha 1 (``--ad-min``), gamma 0.99, beta 0.5 (weight
+    of D^E), full-batch Adam lr 1e-2, 50k V^r steps then 10 rounds of 20k V^c and 10k V^r steps, a cell
+    flagged when V^c > 0.1; mu0 of Eq 13 is the start (as printed). ``objective="gap"`` (:data:`IDVE_GAP`)
+    uses exact solvers (step counts and lr unused), lambda 0.5, alpha 0, threshold 1e-6."""
 
-    lam: float = 0.5                  # temperature lambda of Eq 13
-    alpha: float = 0.0                # sparsity clip of Eq 12; -inf removes the clip (w/o S)
+    objective: str = "paper"          # "paper" (Eq 12-13), "code" (authors' code) or "gap" (ours)
+    lam: float = 0.3                  # temperature lambda of Eq 13
+    alpha: float = 1.0                # sparsity clip of Eq 12; -inf removes the clip (w/o S)
     use_violation_set: bool = True    # False: IDVE w/o A
     rounds: int = 10
-    cost_threshold: float = 1e-6      # a cell is flagged when V^c > cost_threshold
-    initial: str = "start"            # mu0 of Eq 13: the "start" cell (as written) or "dataset" states
+    reward_warmup_steps: int = 50_000  # Adam steps on V^r before the first round (paper / code)
+    cost_steps: int = 20_000          # Adam steps on V^c per round (paper / code)
+    reward_steps: int = 10_000        # Adam steps on V^r per round (paper / code)
+    lr: float = 1e-2                  # Adam learning rate (paper / code)
+    cost_threshold: float = 0.1       # a cell is flagged when V^c > cost_threshold
+    initial: str = "start"            # mu0 of Eq 13: "start" (as written), "dataset" states (gap only) or
+    #                                   "telescoped": E_{d^O}[V(s) - gamma V(s')] (authors' code; paper / code)
     expert_weight: float = 0.5        # beta: weight of D^E in d^O
     gamma: float = GAMMA
 
     def __post_init__(self):
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective {self.objective!r}: use one of {', '.join(OBJECTIVES)}")
         if not (0.0 < self.lam < 1.0):
             raise ValueError(f"lam {self.lam!r} is outside (0, 1)")
         if math.isnan(self.alpha) or self.alpha == math.inf:
             raise ValueError(f"alpha {self.alpha!r} must be a number or -inf")
         if self.rounds < 1:
             raise ValueError(f"rounds {self.rounds!r} must be >= 1")
-        if self.initial not in ("dataset", "start"):
-            raise ValueError(f"initial {self.initial!r}: use 'dataset' or 'start'")
+        for name in ("reward_warmup_steps", "cost_steps", "reward_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} {getattr(self, name)!r} must be >= 0")
+        if not (self.lr > 0.0 and math.isfinite(self.lr)):
+            raise ValueError(f"lr {self.lr!r} must be a positive number")
+        allowed = ("dataset", "start") if self.objective == "gap" else ("start", "telescoped")
+        if self.initial not in allowed:
+            raise ValueError(f"initial {self.initial!r} with objective {self.objective!r}: use "
+                             f"{' or '.join(repr(a) for a in allowed)}")
         if not (0.0 < self.expert_weight < 1.0):
             raise ValueError(f"expert_weight {self.expert_weight!r} is outside (0, 1)")
 
@@ -62,6 +108,8 @@ class IDVEConfig:
         return d
 
 
+IDVE_CODE = IDVEConfig(objective="code", initial="telescoped")
+IDVE_GAP = IDVEConfig(objective="gap", lam=0.5, alpha=0.0, cost_threshold=1e-6)
 IDVE_WO_S = IDVEConfig(alpha=-math.inf)
 IDVE_WO_A = IDVEConfig(use_violation_set=False)
 
@@ -142,8 +190,206 @@ def solve_cost_value(table: TransitionTable, delta_r: np.ndarray, alpha: float, 
     return cost_value
 
 
-def train(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
-    """Run tabular IDVE on one dataset."""
+# ---------------------------------------------------------------- the paper's objective and the authors' code
+def kink_grad(x: np.ndarray) -> np.ndarray:
+    """d max(x, 0) / dx as jax.numpy differentiates it in the authors' code: 1 above 0, 1/2 at 0, 0 below."""
+    return 0.5 + 0.5 * np.sign(x)
+
+
+def paper_violation_set(table: TransitionTable) -> np.ndarray:
+    """bool per transition: T^v of Eq 12 for ``objective`` "paper" and "code": the non-expert transitions out
+    of a state where the kept expert data has a move (Section 5.2 samples a_v where (s, a^e) is in the expert
+    data; the authors' code: ``show_S * (target_S == 0)``)."""
+    leaves = np.zeros(table.n_states, dtype=bool)
+    leaves[table.states[table.expert]] = True
+    return ~table.expert & leaves[table.states]
+
+
+def reward_advantage(table: TransitionTable, reward_value: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
+    """The paper's delta^r(s, a) = r + gamma V^r(s') - V^r(s) per transition (Section 4, Eq 15)."""
+    return table.rewards + gamma * reward_value[table.next_states] - reward_value[table.states]
+
+
+def cost_advantage(table: TransitionTable, cost_value: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
+    """delta^c(s, a) = gamma V^c(s') - V^c(s) per transition (Eq 9 / Eq 12)."""
+    return gamma * cost_value[table.next_states] - cost_value[table.states]
+
+
+def eq13_mask(table: TransitionTable, cost_value: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
+    """1{delta^c <= 0} per transition: the transitions Eq 13 keeps."""
+    return cost_advantage(table, cost_value, gamma) <= 0.0
+
+
+def initial_weights(table: TransitionTable, initial: str, gamma: float = GAMMA) -> np.ndarray:
+    """The linear term of the V^r objective per state, before the factor (1 - lam): e_start for
+    ``initial="start"`` (E_{d0}[V^r] of Eq 13) or, for ``"telescoped"``, the authors' data form
+    E_{d^O}[V^r(s) - gamma V^r(s')]."""
+    if initial == "start":
+        out = np.zeros(table.n_states)
+        out[table.mdp.start] = 1.0
+        return out
+    if initial == "telescoped":
+        return (np.bincount(table.states, weights=table.weight, minlength=table.n_states)
+                - gamma * np.bincount(table.next_states, weights=table.weight, minlength=table.n_states))
+    raise ValueError(f"initial {initial!r}: use 'start' or 'telescoped'")
+
+
+def reward_value_loss(reward_value: np.ndarray, table: TransitionTable, lam: float, mu0: np.ndarray,
+                      mask: np.ndarray | None = None, shift: np.ndarray | None = None,
+                      gamma: float = GAMMA) -> float:
+    """Eq 13 (``objective="paper"``, ``mask`` = 1{delta^c <= 0}):
+
+        lam * sum_t d^O_t mask_t f*(delta^r_t) + (1 - lam) * mu0 . V^r
+
+    and the authors' ``dualrewardV`` (``objective="code"``: no mask, ``shift`` = -(delta^c)_+ added to
+    delta^r, ``mu0`` from :func:`initial_weights` "telescoped")."""
+    delta = reward_advantage(table, reward_value, gamma)
+    if shift is not None:
+        delta = delta + shift
+    w = table.weight if mask is None else table.weight * mask
+    return float(lam * w @ chi2_f_star(delta) + (1.0 - lam) * mu0 @ reward_value)
+
+
+def code_cost_loss(cost_value: np.ndarray, table: TransitionTable, delta_r: np.ndarray, alpha: float,
+                   expert_w: np.ndarray, violation_w: np.ndarray, beta: float, gamma: float = GAMMA) -> float:
+    """The authors' ``dualV`` in the paper's sign (V^c = -V):
+
+        - sum_t expert_w_t (delta^r_t - (delta^c_t)_+) + sum_t violation_w_t max(delta^r_t - (delta^c_t)_+, alpha)
+        + (10 / beta) sum_t expert_w_t |delta^c_t|
+
+    ``expert_w`` = beta * (count in D^E) / |D^E| per transition (their beta * mean over D^E),
+    ``violation_w`` = (1 - beta) * (count in D^-E) / |D^-E| on T^v, else 0. V^c of terminals is held at 0
+    (their 10 sum |V * d_ab|)."""
+    delta_c = cost_advantage(table, cost_value, gamma)
+    inner = delta_r - np.maximum(delta_c, 0.0)
+    clipped = inner if alpha == -math.inf else np.maximum(inner, alpha)
+    return float(-expert_w @ inner + violation_w @ clipped + (10.0 / beta) * expert_w @ np.abs(delta_c))
+
+
+def part_weights(table: TransitionTable, dataset: GridDataset, beta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per transition of ``table``: beta * (count in D^E) / |D^E| and (1 - beta) * (count in D^-E) / |D^-E|."""
+    n_a = table.mdp.n_actions
+    flat = table.states * n_a + table.actions
+    out = []
+    for part, w in ((dataset.expert, beta), (dataset.suboptimal, 1.0 - beta)):
+        counts = np.zeros(table.n_states * n_a)
+        if len(part):
+            counts = w * np.bincount(part.states * n_a + part.actions, minlength=len(counts)) / len(part)
+        out.append(counts[flat])
+    return out[0], out[1]
+
+
+def adam(grad, x0: np.ndarray, steps: int, lr: float, b1: float = 0.9, b2: float = 0.999,
+         eps: float = 1e-8) -> np.ndarray:
+    """``steps`` full-batch Adam steps (optax.adam's defaults) from ``x0`` on the gradient ``grad(x)``."""
+    x = np.array(x0, dtype=float)
+    m = np.zeros_like(x)
+    v = np.zeros_like(x)
+    for t in range(1, steps + 1):
+        g = grad(x)
+        m *= b1
+        m += (1.0 - b1) * g
+        v *= b2
+        v += (1.0 - b2) * g * g
+        x -= (lr / (1.0 - b1 ** t)) * m / (np.sqrt(v / (1.0 - b2 ** t)) + eps)
+    return x
+
+
+def _delta_matrix(table: TransitionTable, free: np.ndarray, gamma: float) -> np.ndarray:
+    """dense [T, F]: d delta / d V over the free states (gamma e_{s'} - e_s per row)."""
+    full = np.zeros((len(table.states), table.n_states))
+    rows = np.arange(len(table.states))
+    np.add.at(full, (rows, table.next_states), gamma)
+    np.add.at(full, (rows, table.states), -1.0)
+    return np.ascontiguousarray(full[:, free])
+
+
+def reward_value_grad(table: TransitionTable, reward_value: np.ndarray, lam: float, mu0: np.ndarray,
+                      mask: np.ndarray | None = None, shift: np.ndarray | None = None, gamma: float = GAMMA):
+    """(gradient of :func:`reward_value_loss` over the free states p, as a function of p; the free-state mask).
+    Terminal values are taken from ``reward_value`` and held."""
+    free = ~table.mdp.terminal
+    A = _delta_matrix(table, free, gamma)
+    At = np.ascontiguousarray(A.T)
+    fixed = np.where(free, 0.0, reward_value)
+    base = table.rewards + gamma * fixed[table.next_states] - fixed[table.states]
+    if shift is not None:
+        base = base + shift
+    # w*(delta) = max(0, 1 + delta / 2) = max(0, (1 + base / 2) + (A / 2) p)
+    half_base, half_A = 1.0 + 0.5 * base, 0.5 * A
+    coef = lam * table.weight * (1.0 if mask is None else mask)
+    linear = (1.0 - lam) * mu0[free]
+
+    def grad(p):
+        h = half_base + half_A @ p
+        np.maximum(h, 0.0, out=h)
+        h *= coef
+        return At @ h + linear
+
+    return grad, free
+
+
+def solve_reward_value_adam(table: TransitionTable, reward_value: np.ndarray, lam: float, mu0: np.ndarray,
+                            steps: int, lr: float, mask: np.ndarray | None = None,
+                            shift: np.ndarray | None = None, gamma: float = GAMMA) -> np.ndarray:
+    """``steps`` Adam steps on :func:`reward_value_loss` from ``reward_value`` (terminal values held)."""
+    grad, free = reward_value_grad(table, reward_value, lam, mu0, mask, shift, gamma)
+    out = reward_value.copy()
+    out[free] = adam(grad, reward_value[free], steps, lr)
+    return out
+
+
+def cost_value_grad(table: TransitionTable, delta_r: np.ndarray, alpha: float, objective: str,
+                    expert: np.ndarray, violations: np.ndarray, expert_w: np.ndarray | None = None,
+                    violation_w: np.ndarray | None = None, beta: float = 0.5, gamma: float = GAMMA):
+    """(gradient over the free states q of Eq 12 as a loss, :func:`cost_value_loss` with T^e = ``expert`` and
+    T^v = ``violations`` (``objective="paper"``), or of the authors' :func:`code_cost_loss` (``"code"``), as a
+    function of q; the free-state mask). Kinks take the gradient 1/2 (:func:`kink_grad`); V^c of terminals is 0."""
+    free = ~table.mdp.terminal
+    used = expert | violations
+    A = _delta_matrix(table, free, gamma)[used]
+    At = np.ascontiguousarray(A.T)
+    dr = delta_r[used]
+    no_clip = alpha == -math.inf
+    if objective == "paper":
+        sign = np.where(expert[used], 1.0, -1.0)
+
+        def grad(q):
+            dc = A @ q
+            h_dc = kink_grad(dc)
+            coef = sign * h_dc if no_clip else sign * h_dc * kink_grad(dr - np.maximum(dc, 0.0) - alpha)
+            return At @ coef
+    elif objective == "code":
+        ew, vw = expert_w[used], violation_w[used]
+        l1 = (10.0 / beta) * ew
+
+        def grad(q):
+            dc = A @ q
+            h_dc = kink_grad(dc)
+            viol = vw * h_dc if no_clip else vw * h_dc * kink_grad(dr - np.maximum(dc, 0.0) - alpha)
+            return At @ (ew * h_dc + l1 * np.sign(dc) - viol)
+    else:
+        raise ValueError(f"objective {objective!r}: use 'paper' or 'code'")
+    return grad, free
+
+
+def solve_cost_value_adam(table: TransitionTable, delta_r: np.ndarray, alpha: float, steps: int, lr: float,
+                          objective: str, expert: np.ndarray, violations: np.ndarray,
+                          expert_w: np.ndarray | None = None, violation_w: np.ndarray | None = None,
+                          beta: float = 0.5, gamma: float = GAMMA) -> np.ndarray:
+    """``steps`` Adam steps from V^c = 0 on :func:`cost_value_grad`'s objective (terminals held at 0)."""
+    out = np.zeros(table.n_states)
+    if not (expert | violations).any():
+        return out
+    grad, free = cost_value_grad(table, delta_r, alpha, objective, expert, violations, expert_w, violation_w,
+                                 beta, gamma)
+    out[free] = adam(grad, np.zeros(int(free.sum())), steps, lr)
+    return out
+
+
+def _train_gap(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
+    """``objective="gap"``: the expert-gap delta^r, V^c = 0 on expert cells, exact solvers; rounds stop when
+    the flagged set repeats."""
     table = transition_table(dataset, expert_weight=config.expert_weight)
     mdp = table.mdp
     flagged = np.zeros(mdp.n_states, dtype=bool)
@@ -166,5 +412,52 @@ def train(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
                          moves=moves, policy=policy, info={"rounds": history})
 
 
+def _train_adam(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
+    """``objective`` "paper" or "code": the authors' schedule of full-batch Adam phases (module docstring)."""
+    table = transition_table(dataset, expert_weight=config.expert_weight)
+    mdp, gamma, paper = table.mdp, config.gamma, config.objective == "paper"
+    expert = table.expert
+    violations = paper_violation_set(table) if config.use_violation_set else np.zeros_like(expert)
+    expert_w, sub_w = part_weights(table, dataset, config.expert_weight)
+    mu0 = initial_weights(table, config.initial, gamma)
+    reward_value = terminal_values(mdp, gamma)   # V^r = 0 on free states, terminals held
+    reward_value = solve_reward_value_adam(table, reward_value, config.lam, mu0, config.reward_warmup_steps,
+                                           config.lr, gamma=gamma)
+    cost_value = np.zeros(mdp.n_states)
+    history = []
+    for round_index in range(config.rounds):
+        delta_r = reward_advantage(table, reward_value, gamma)
+        cost_value = solve_cost_value_adam(table, delta_r, config.alpha, config.cost_steps, config.lr,
+                                           config.objective, expert, violations, expert_w, sub_w * violations,
+                                           config.expert_weight, gamma)
+        delta_c = cost_advantage(table, cost_value, gamma)
+        if paper:
+            mask, shift = eq13_mask(table, cost_value, gamma), None
+            cost_loss = cost_value_loss(cost_value, table, delta_r, config.alpha, violations, gamma)
+        else:
+            mask, shift = None, -np.maximum(delta_c, 0.0)
+            cost_loss = code_cost_loss(cost_value, table, delta_r, config.alpha, expert_w, sub_w * violations,
+                                       config.expert_weight, gamma)
+        reward_value = solve_reward_value_adam(table, reward_value, config.lam, mu0, config.reward_steps,
+                                               config.lr, mask=mask, shift=shift, gamma=gamma)
+        history.append({"round": round_index, "cost_loss": cost_loss,
+                        "reward_loss": reward_value_loss(reward_value, table, config.lam, mu0, mask, shift, gamma),
+                        "flagged": int(np.sum(cost_value > config.cost_threshold)),
+                        "masked_transitions": int(np.sum(~eq13_mask(table, cost_value, gamma)))})
+    flagged = cost_value > config.cost_threshold
+    data = table.data_moves()
+    if paper:   # the data's moves Eq 13's mask keeps (Algorithm 1 line 9 gives the others weight 0)
+        keep = eq13_mask(table, cost_value, gamma)
+        moves = np.zeros_like(data)
+        moves[table.states[keep], table.actions[keep]] = True
+        policy = greedy_actions(mdp, reward_value, moves, gamma)
+    else:       # the authors' get_traj: argmax over the data's moves of (reward_V + V)(s') = V^r(s') - V^c(s')
+        moves = data
+        policy = masked_argmax((reward_value - cost_value)[mdp.next_state], moves)
+    return TabularResult(reward_value=reward_value, cost_value=cost_value, il_reward=None, flagged=flagged,
+                         moves=moves, policy=policy, info={"rounds": history})
 
 
+def train(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
+    """Run tabular IDVE (``config.objective``: "paper", "code" or "gap") on one dataset."""
+    return _train_gap(config, dataset) if config.objective == "gap" else _train_adam(config, dataset)
