@@ -22,7 +22,7 @@ from envs.gridworld import SETTINGS, GridMDP, get_layout
 TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
 TABLE1_METHODS = ("fdvl", "idve_wo_s", "idve", "idve_code", "idve_gap")
 TABLE6_METHODS = ("fdvl", "iqlearn", "idve", "idve_code", "idve_gap", "idve_wo_s")
-FIG3_METHODS = ("idve_wo_s", "idve", "iqlearn", "fdvl")
+FIG3_METHODS = ("idve_wo_s", "idve", "idve_code", "idve_gap", "iqlearn", "fdvl")
 FIG4_LAMBDAS = (0.4, 0.45, 0.5, 0.55)
 FIG4_ALPHAS = (0.0, -1.0, -2.0, -5.0, -math.inf)
 FIG89_ALPHAS = (1.0, 0.0, -1.0, -5.0, -math.inf)

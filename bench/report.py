@@ -38,6 +38,15 @@ def _transfer(rec, key):
     return rec["metrics"]["transfer"][key]
 
 
+# the gridworld IDVE rows, each judged on its own: the paper as written, the authors' code, our gap rule
+VARIANTS = ("idve", "idve_code", "idve_gap")
+_WHO = {"idve": "`idve` (paper)", "idve_code": "`idve_code` (authors' code)", "idve_gap": "`idve_gap` (ours)"}
+
+
+def _who(method: str) -> str:
+    return _WHO.get(method, f"`{method}`")
+
+
 def claims(parts: dict) -> list[tuple[str, str, str, str]]:
     """(where, claim, verdict, evidence) for each claim of the paper."""
     out = []
@@ -48,12 +57,16 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
             (where, claim, ("holds" if condition else "does not") if have else "not run", evidence if have else "")
         )
 
-    full = _select(t1, method="idve", expert_fraction=1.0)
-    per = {s: (_mean(_select(full, env=s), lambda r: _transfer(r, "success_rate")),
-               _mean(_select(full, env=s), lambda r: _transfer(r, "violation_rate"))) for s in SETTINGS}
-    add("Table 1", "With 100% expert data IDVE reaches the new target without violating in every setting",
-        all(v[0] == 1 and v[1] == 0 for v in per.values()),
-        "; ".join(f"{s}: success {v[0]:.0%}, cost {v[1]:.0%}" for s, v in per.items()), bool(full))
+    for v in VARIANTS:
+        full = _select(t1, method=v, expert_fraction=1.0)
+        per = {s: (_mean(_select(full, env=s), lambda r: _transfer(r, "success_rate")),
+                   _mean(_select(full, env=s), lambda r: _transfer(r, "violation_rate")),
+                   _mean(_select(full, env=s), lambda r: _transfer(r, "reward"))) for s in SETTINGS}
+        add("Table 1", f"{_who(v)}: with 100% expert data IDVE reaches the new target without violating in every "
+            "setting",
+            all(x[0] == 1 and x[1] == 0 for x in per.values()),
+            "; ".join(f"{s}: success {x[0]:.0%}, cost {x[1]:.0%}, reward {x[2]:.1f}" for s, x in per.items()),
+            bool(full))
 
     fdvl = _select(t1, method="fdvl")
     cells = {(r["env"], r["expert_fraction"]) for r in fdvl}
@@ -67,52 +80,79 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
 
     wo_s = _select(t1, method="idve_wo_s", expert_fraction=1.0)
     fails = {s: _mean(_select(wo_s, env=s), lambda r: _transfer(r, "success_rate")) for s in SETTINGS}
-    add("Table 1", "IDVE w/o S does not transfer in settings 1, 2, 4 (over-dense constraint), but does in setting 3",
+    add("Table 1", "IDVE w/o S (ablation of `idve`) does not transfer in settings 1, 2, 4 (over-dense constraint), "
+        "but does in setting 3",
         all(fails[s] == 0 for s in ("setting1", "setting2", "setting4")) and fails["setting3"] == 1,
         "; ".join(f"{s}: success {v:.0%}" for s, v in fails.items()), bool(wo_s))
 
-    best, total = 0, 0
-    for s in SETTINGS:
-        for f in sorted({r["expert_fraction"] for r in t1}):
-            rows = {}
-            for m in ("fdvl", "idve_wo_s", "idve"):
-                recs = _select(t1, method=m, env=s, expert_fraction=f)
-                if recs:
-                    rows[m] = (_mean(recs, lambda r: _transfer(r, "violation_rate")),
-                               _mean(recs, lambda r: _transfer(r, "reward")))
-            safe = {m: v[1] for m, v in rows.items() if v[0] == 0 and np.isfinite(v[1])}
-            if safe:
-                total += 1
-                best += "idve" in safe and safe["idve"] >= max(safe.values())
-    add("Table 1", "IDVE has the largest reward among safe (cost 0%) policies", total and best == total,
-        f"IDVE is the best safe policy in {best} of {total} cells that have a safe policy", bool(t1))
+    for v in VARIANTS:
+        best, total = 0, 0
+        for s in SETTINGS:
+            for f in sorted({r["expert_fraction"] for r in t1}):
+                rows = {}
+                for m in ("fdvl", "idve_wo_s", v):
+                    recs = _select(t1, method=m, env=s, expert_fraction=f)
+                    if recs:
+                        rows[m] = (_mean(recs, lambda r: _transfer(r, "violation_rate")),
+                                   _mean(recs, lambda r: _transfer(r, "reward")))
+                safe = {m: x[1] for m, x in rows.items() if x[0] == 0 and np.isfinite(x[1])}
+                if safe:
+                    total += 1
+                    best += v in safe and safe[v] >= max(safe.values())
+        add("Table 1", f"{_who(v)}: IDVE has the largest reward among safe (cost 0%) policies (vs f-DVL, IDVE w/o S)",
+            total and best == total,
+            f"{v} is the best safe policy in {best} of {total} cells that have a safe policy",
+            bool(_select(t1, method=v)))
 
-    ok, ev = True, []
-    for m in ("idve", "idve_wo_s", "iqlearn", "fdvl"):
+    def train_row(m):
         recs = _select(t6, method=m, env="setting3")
-        if recs:
-            v = _mean(recs, lambda r: r["metrics"]["train"]["violation_rate"])
-            rw = _mean(recs, lambda r: r["metrics"]["train"]["reward"])
-            ev.append(f"{m}: cost {v:.0%}, reward {rw:.1f}")
-            ok &= (v == 1) if m == "fdvl" else (v == 0 and rw == -11)
-    add("Table 6", "In the training setting IDVE, IDVE w/o S and offline IL imitate the expert (0% cost, -11) while "
+        if not recs:
+            return None
+        return (_mean(recs, lambda r: r["metrics"]["train"]["violation_rate"]),
+                _mean(recs, lambda r: r["metrics"]["train"]["reward"]))
+
+    for v in VARIANTS:
+        row = train_row(v)
+        add("Table 6", f"{_who(v)}: in the training setting IDVE imitates the expert (0% cost, reward -11; setting 3)",
+            row is not None and row[0] == 0 and row[1] == -11,
+            f"cost {row[0]:.0%}, reward {row[1]:.1f}" if row else "", row is not None)
+    ok, ev = True, []
+    for m in ("idve_wo_s", "iqlearn", "fdvl"):
+        row = train_row(m)
+        if row:
+            ev.append(f"{m}: cost {row[0]:.0%}, reward {row[1]:.1f}")
+            ok &= (row[0] == 1) if m == "fdvl" else (row[0] == 0 and row[1] == -11)
+    add("Table 6", "In the training setting IDVE w/o S and offline IL imitate the expert (0% cost, -11) while "
         "offline RL violates (setting 3)", ok, "; ".join(ev), bool(t6))
 
-    dens = {s: (_mean(_select(f3, method="idve_wo_s", env=s), lambda r: r["metrics"]["constraint"]["n_flagged"]),
-                _mean(_select(f3, method="idve", env=s), lambda r: r["metrics"]["constraint"]["n_flagged"]))
-            for s in SETTINGS}
-    add("Figure 3", "IDVE w/o S learns a denser constraint than IDVE", all(a > b for a, b in dens.values()),
-        "; ".join(f"{s}: {a:.1f} vs {b:.1f} cells" for s, (a, b) in dens.items()), bool(f3))
+    def flagged(m, s):
+        return _mean(_select(f3, method=m, env=s), lambda r: r["metrics"]["constraint"]["n_flagged"])
 
     def iou(m, s):
         vals = [r["metrics"]["constraint"]["iou"] or 0.0 for r in _select(f3, method=m, env=s)]
         return float(np.mean(vals)) if vals else float("nan")
 
-    ious = {s: (iou("idve", s), iou("iqlearn", s)) for s in SETTINGS}
-    add("Figure 3", "IDVE recovers the constraint more accurately than offline IL (IoU with the true unsafe cells)",
-        all(a > b for a, b in ious.values()),
-        "; ".join(f"{s}: IoU {a:.2f} vs {b:.2f}" for s, (a, b) in ious.items()), bool(f3))
+    def prec(m, s):
+        vals = [r["metrics"]["constraint"]["precision"] for r in _select(f3, method=m, env=s)]
+        vals = [x for x in vals if x is not None]
+        return float(np.mean(vals)) if vals else float("nan")
 
+    for v in VARIANTS:
+        have = bool(_select(f3, method=v)) and bool(_select(f3, method="idve_wo_s"))
+        dens = {s: (flagged("idve_wo_s", s), flagged(v, s)) for s in SETTINGS}
+        add("Figure 3", f"{_who(v)}: IDVE w/o S learns a denser constraint than IDVE",
+            all(a > b for a, b in dens.values()),
+            "; ".join(f"{s}: {a:.1f} vs {b:.1f} cells" for s, (a, b) in dens.items()), have)
+    for v in VARIANTS:
+        have = bool(_select(f3, method=v)) and bool(_select(f3, method="iqlearn"))
+        ious = {s: (iou(v, s), iou("iqlearn", s), prec(v, s), flagged(v, s)) for s in SETTINGS}
+        add("Figure 3", f"{_who(v)}: IDVE recovers the constraint more accurately than offline IL (IoU with the true "
+            "unsafe cells)",
+            all(a > b for a, b, _, _ in ious.values()),
+            "; ".join(f"{s}: IoU {a:.2f} vs {b:.2f} (IDVE: {n:.1f} cells flagged, precision {p:.2f})"
+                      for s, (a, b, p, n) in ious.items()), have)
+
+    # the sweeps of Figures 4, 8, 9 run `idve` (the paper's objective) only
     lams = sorted({r["config"]["lam"] for r in f4})
     alphas = sorted({alpha_of(r) for r in f4}, reverse=True)
     mono, ev = True, []
@@ -122,13 +162,14 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
         ]
         mono &= all(b >= a for a, b in zip(counts, counts[1:]))
         ev.append(f"λ={lam}: " + "/".join(f"{c:.1f}" for c in counts))
-    add("Figure 4", "Lowering α from 0 to -inf makes the constraint denser", mono,
+    add("Figure 4", f"{_who('idve')} (swept): Lowering α from 0 to -inf makes the constraint denser", mono,
         "flagged cells for α=" + "/".join(f"{a:g}" for a in alphas) + ": " + "; ".join(ev), bool(f4))
     if lams:
         lo = _mean(_select(f4, lam=lams[0], alpha=0.0), lambda r: r["metrics"]["constraint"]["n_flagged"])
         hi = _mean(_select(f4, lam=lams[-1], alpha=0.0), lambda r: r["metrics"]["constraint"]["n_flagged"])
-    add("Figure 4", f"Raising λ ({lams[0] if lams else ''} to {lams[-1] if lams else ''}) makes the α=0 constraint "
-        "less dense", bool(lams) and hi < lo, f"{lo:.1f} -> {hi:.1f} flagged cells" if lams else "", bool(f4))
+    add("Figure 4", f"{_who('idve')} (swept): Raising λ ({lams[0] if lams else ''} to {lams[-1] if lams else ''}) "
+        "makes the α=0 constraint less dense", bool(lams) and hi < lo,
+        f"{lo:.1f} -> {hi:.1f} flagged cells" if lams else "", bool(f4))
 
     fr = sorted({r["expert_fraction"] for r in f8})
     if fr:
@@ -139,7 +180,7 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
         v_hi = _mean(_select(a0, expert_fraction=fr[-1]), lambda r: _transfer(r, "violation_rate"))
     add(
         "Figures 8-9",
-        "Transfer success and violation rates improve with more expert data (α=0)",
+        f"{_who('idve')} (swept): Transfer success and violation rates improve with more expert data (α=0)",
         bool(fr) and s_hi >= s_lo and v_hi <= v_lo and (s_hi > s_lo or v_hi < v_lo),
         f"{fr[0]:.0%} -> {fr[-1]:.0%}: success {s_lo:.2f} -> {s_hi:.2f}, violation {v_lo:.2f} -> {v_hi:.2f}"
         if fr
@@ -157,7 +198,7 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
             _mean(top, lambda r: _transfer(r, "violation_rate")),
             _mean(bottom, lambda r: _transfer(r, "violation_rate")),
         )
-    add("Appendix C.3", "A higher α reaches the new target more often but violates more",
+    add("Appendix C.3", f"{_who('idve')} (swept): A higher α reaches the new target more often but violates more",
         bool(al) and st >= sb and vt >= vb and (st > sb or vt > vb),
         f"α={al[-1]:g} vs α={al[0]:g}: success {st:.2f} vs {sb:.2f}, violation {vt:.2f} vs {vb:.2f}" if al else "",
         bool(f8))
@@ -193,6 +234,19 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
     return out
 
 
+def variant_verdicts(rows) -> dict:
+    """(where, claim) -> {variant: verdict} for the claims judged per IDVE variant (their rows start with the
+    variant's name, see :func:`_who`)."""
+    out = {}
+    for where, claim, verdict, _ in rows:
+        for v in VARIANTS:
+            prefix = _who(v)
+            if claim.startswith(prefix):
+                rest = claim[len(prefix):].removeprefix(" (swept)").removeprefix(": ")
+                out.setdefault((where, rest), {})[v] = verdict
+    return out
+
+
 FIGURES = [
     ("fig1", "Figure 1: recovered V^r and V^c in setting 1"),
     ("fig2", "Figure 2: the four settings (start, target, absorbing state, constrained region)"),
@@ -210,8 +264,15 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
              "`results/`. The paper's published numbers sit beside ours in each table (columns marked `paper`),",
              "typed in under `paper/reference/`. Where we deviate from the paper: [DEVIATIONS.md](DEVIATIONS.md).", "",
              "## Claims of the paper", "", "| where | claim | verdict | evidence (ours) |", "|---|---|---|---|"]
-    for where, claim, verdict, evidence in claims(parts):
+    rows = claims(parts)
+    for where, claim, verdict, evidence in rows:
         lines.append(f"| {where} | {claim} | **{verdict}** | {evidence} |")
+    lines += ["", "### Which gridworld IDVE meets each claim", "",
+              "`idve`: the paper as written (Eq 12-13, the authors' solver); `idve_code`: the authors' code; "
+              "`idve_gap`: our gap rule (DEVIATIONS.md).", "", "| where | claim | " + " | ".join(
+                  f"`{v}`" for v in VARIANTS) + " |", "|---|---|" + "---|" * len(VARIANTS)]
+    for (where, claim), verdicts in variant_verdicts(rows).items():
+        lines.append(f"| {where} | {claim} | " + " | ".join(verdicts.get(v, "-") for v in VARIANTS) + " |")
     lines += [
         "",
         "## Tables",

@@ -18,11 +18,15 @@ def run_cli(*args, cwd=ROOT):
                           timeout=600)
 
 
+# the Adam variants (idve, idve_code, the ablations) on a short schedule, so that every target takes seconds
+SHORT = ["--set", "reward_warmup_steps=2000", "--set", "cost_steps=1000", "--set", "reward_steps=500"]
+
+
 @pytest.fixture(scope="module")
 def smoke_all(tmp_path_factory):
     base = tmp_path_factory.mktemp("smoke")
     out, results = base / "paper", base / "results"
-    code = main(["all", "--seeds", "1", "--fractions", "0.5,1.0", "--out", str(out), "--results", str(results)])
+    code = main(["all", "--seeds", "1", "--fractions", "0.5,1.0", "--out", str(out), "--results", str(results), *SHORT])
     assert code == 0
     return out, results
 
@@ -50,10 +54,11 @@ def test_tables_are_long_format_beside_the_paper(smoke_all, name):
     assert (out / f"{name}.tex").read_text().startswith("\\begin{table}")
 
 
-def test_table1_idve_transfers_safely_at_full_expert_data(smoke_all):
+def test_table1_idve_gap_transfers_safely_at_full_expert_data(smoke_all):
     out, _ = smoke_all
     df = pd.read_csv(out / "table1.csv")
-    idve = df[(df.source == "ours") & (df.method == "idve") & (df.expert_fraction == 1.0)]
+    assert {"idve", "idve_code", "idve_gap"} <= set(df[df.source == "ours"].method)
+    idve = df[(df.source == "ours") & (df.method == "idve_gap") & (df.expert_fraction == 1.0)]
     assert (idve[idve.metric == "violation_rate"].value == 0).all()
     assert (idve[idve.metric == "success_rate"].value == 1).all()
     assert sorted(idve[idve.metric == "reward"].value) == [-7.0, -6.5, -6.0, -6.0]
@@ -66,8 +71,8 @@ def test_records_carry_provenance_and_rerun_skips(smoke_all, capsys):
     rec = json.loads(records[0].read_text())
     assert {"config", "seed", "git_commit", "versions", "metrics", "values", "key_hash"} <= set(rec)
     capsys.readouterr()
-    assert main(["table6", "--seeds", "1", "--out", str(out), "--results", str(results)]) == 0
-    assert "16 of 16 runs already recorded, skipped" in capsys.readouterr().err
+    assert main(["table6", "--seeds", "1", "--out", str(out), "--results", str(results), *SHORT]) == 0
+    assert "24 of 24 runs already recorded, skipped" in capsys.readouterr().err
 
 
 def test_gridworld_target_on_a_user_layout(tmp_path):
@@ -78,21 +83,21 @@ def test_gridworld_target_on_a_user_layout(tmp_path):
     path = tmp_path / "corridor.json"
     path.write_text(json.dumps(layout))
     out = tmp_path / "out.json"
-    r = run_cli("gridworld", "--layout", str(path), "--methods", "idve,fdvl", "--seeds", "2",
+    r = run_cli("gridworld", "--layout", str(path), "--methods", "idve_gap,fdvl", "--seeds", "2",
                 "--results", str(tmp_path / "res"), "--json", str(out))
     assert r.returncode == 0, r.stderr
     data = json.loads(out.read_text())
     assert data["layout"] == "corridor" and data["seeds"] == [1, 2] and data["expert_fraction"] == 1.0
-    idve = data["methods"]["idve"]
+    idve = data["methods"]["idve_gap"]
     assert set(idve) == {"train", "transfer", "constraint"}
     assert idve["train"]["violation_rate"] == 0.0 and idve["train"]["success_rate"] == 1.0
     assert set(idve["constraint"]) == {"precision", "recall", "iou", "flagged"}
     assert data["methods"]["fdvl"]["train"]["violation_rate"] == 1.0
     layout.pop("transfer")
     path.write_text(json.dumps(layout))
-    r = run_cli("gridworld", "--layout", str(path), "--methods", "idve", "--seeds", "1",
+    r = run_cli("gridworld", "--layout", str(path), "--methods", "idve_gap", "--seeds", "1",
                 "--results", str(tmp_path / "res"), "--json", str(out))
-    assert r.returncode == 0 and json.loads(out.read_text())["methods"]["idve"]["transfer"] is None
+    assert r.returncode == 0 and json.loads(out.read_text())["methods"]["idve_gap"]["transfer"] is None
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -75,7 +75,9 @@ def test_bad_input(args, needle, capsys, tmp_path):
 
 def test_report_judges_the_mujoco_claims_from_table2_records(smoke):
     base, args = smoke
-    assert main(["report", "--seeds", "1", "--fractions", "1.0", *args]) == 0
+    # the gridworld's Adam variants (idve, idve_code, ablations) on a short schedule
+    short = ["--set", "reward_warmup_steps=2000", "--set", "cost_steps=1000", "--set", "reward_steps=500"]
+    assert main(["report", "--seeds", "1", "--fractions", "1.0", *args, *short]) == 0
     text = (base / "out" / "README.md").read_text()
     row = [line for line in text.splitlines() if "below offline RL" in line][0]
     assert "not run" not in row and "point-wall" in row
