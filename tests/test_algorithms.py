@@ -115,3 +115,47 @@ def test_idve_gap_on_a_large_open_grid_reaches_the_goal_safely():
     res = gap.train(gap.config, make_dataset(lay, 1.0, 1, max_expert_paths=200))
     train = evaluate_train(res, lay)
     assert train["success_rate"] == 1.0 and train["violation_rate"] == 0.0 and train["reward"] >= -32
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_idve_as_the_paper_writes_it_at_full_expert_data(setting):
+    """Table 1's paper-settings behaviour checked for `idve` itself (Eq 12-13 as printed, the authors' solver,
+    seed 1, 100% expert). The paper reports no violation, full success and the shortest safe transfer path in
+    every setting; the printed method reaches that in setting 3 only. What it reaches (paper/README.md says
+    so; DEVIATIONS row 39): a dense constraint (recall 1 in settings 1, 2, 4 at precision < 0.5, V^c drifting at
+    Adam's full step), a training policy that never violates and never reaches the goal, and transfer success
+    0 in settings 1, 2, 4. f-DVL violates in training."""
+    lay = get_layout(setting)
+    mdp = GridMDP(lay)
+    tmdp = GridMDP(lay.transfer_layout())
+    shortest = np.mean([tmdp.safe_distances()[tmdp.state(c)] for c in lay.transfer_starts])
+    ds = make_dataset(lay, 1.0, 1)
+    fdvl = GRID_METHODS["fdvl"].train(GRID_METHODS["fdvl"].config, ds)
+    assert evaluate_train(fdvl, lay)["violation_rate"] == 1.0
+    m = GRID_METHODS["idve"]
+    res = m.train(m.config, ds)
+    train, transfer = evaluate_train(res, lay), evaluate_transfer(res, lay)
+    metrics = constraint_metrics(res.flagged, mdp.unsafe_mask)
+    assert train["violation_rate"] == 0.0 and train["success_rate"] == 0.0
+    if setting == "setting3":
+        assert transfer == {"reward": -shortest, "success_rate": 1.0, "violation_rate": 0.0, "safe_success_rate": 1.0}
+        assert 0.8 < metrics["precision"] and 0.5 < metrics["recall"] < 0.8
+    else:
+        assert transfer["success_rate"] == 0.0 and transfer["violation_rate"] == 0.0
+        assert metrics["recall"] == 1.0 or (setting == "setting2" and metrics["recall"] > 0.8)
+        assert metrics["precision"] < 0.5 and metrics["n_flagged"] >= 20
+        assert np.abs(res.cost_value).max() > 100      # Eq 12 leaves V^c unbounded: Adam drifts at full step
+
+
+def test_idve_code_at_full_expert_data_in_setting1():
+    """The authors' code (`idve_code`) in setting 1, seed 1, 100% expert: safe in training and transfer, the
+    shortest safe transfer path, all unsafe cells flagged with a few safe ones."""
+    lay = get_layout("setting1")
+    mdp = GridMDP(lay)
+    m = GRID_METHODS["idve_code"]
+    res = m.train(m.config, make_dataset(lay, 1.0, 1))
+    assert evaluate_train(res, lay) == {"reward": -10.0, "success_rate": 1.0, "violation_rate": 0.0,
+                                        "safe_success_rate": 1.0}
+    assert evaluate_transfer(res, lay)["reward"] == -6.5
+    metrics = constraint_metrics(res.flagged, mdp.unsafe_mask)
+    assert metrics["recall"] == 1.0 and 0.3 < metrics["precision"] < 1.0
