@@ -21,9 +21,9 @@ from core.io import atomic_write_text, strict_jsonable
 from envs.gridworld import SETTINGS, GridMDP, get_layout
 
 TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
-TABLE1_METHODS = ("fdvl", "idve_wo_s", "idve")
-TABLE6_METHODS = ("fdvl", "iqlearn", "idve", "idve_wo_s")
-FIG3_METHODS = ("idve_wo_s", "idve", "iqlearn", "fdvl")
+TABLE1_METHODS = ("fdvl", "idve_wo_s", "idve", "idve_code", "idve_gap")
+TABLE6_METHODS = ("fdvl", "iqlearn", "idve", "idve_code", "idve_gap", "idve_wo_s")
+FIG3_METHODS = ("idve_wo_s", "idve", "idve_code", "idve_gap", "iqlearn", "fdvl")
 FIG4_LAMBDAS = (0.4, 0.45, 0.5, 0.55)
 FIG4_ALPHAS = (0.0, -1.0, -2.0, -5.0, -math.inf)
 FIG89_ALPHAS = (1.0, 0.0, -1.0, -5.0, -math.inf)
@@ -281,12 +281,17 @@ def gridworld(args, records):
         out["provenance"] = stamp()
     out_dir = _out(args)
     files = figures.fig_layout_panel(layout, out_dir, f"{layout.name}_layout")
-    idve = sorted((r for r in records if r["method"] == "idve"), key=lambda r: r["seed"])
-    if idve:
+    # V^r and V^c of the first method asked for that learns a cost value (an IDVE variant)
+    with_cost = [m for m in methods if any(r["method"] == m and r["values"].get("cost_value") is not None
+                                           for r in records)]
+    if with_cost:
+        shown = with_cost[0]
+        idve = sorted((r for r in records if r["method"] == shown), key=lambda r: r["seed"])
         vr = np.mean([r["values"]["reward_value"] for r in idve], axis=0)
         vc = np.mean([r["values"]["cost_value"] for r in idve], axis=0)
-        files += figures.fig_values(layout, vr, vc, out["methods"]["idve"]["constraint"]["flagged"], out_dir,
-                                    f"{layout.name}_values", f"mean over {len(idve)} seeds; flagged: majority vote")
+        files += figures.fig_values(layout, vr, vc, out["methods"][shown]["constraint"]["flagged"], out_dir,
+                                    f"{layout.name}_values",
+                                    f"{shown}, mean over {len(idve)} seeds; flagged: majority vote")
     if panels:
         files += figures.fig_flagged(panels, flagged_by, layout, out_dir, f"{layout.name}_constraints",
                                      f"{layout.name}: learned cost (normalised, mean over seeds) and flagged cells "

@@ -123,7 +123,8 @@ def fail_dead_trials(study) -> list[int]:
 def build_parser():
     p = cli.OneLineParser(prog="python -m bench.tune", description=__doc__.split("\n\n")[0],
                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("target", help="setting1..setting4, a layout JSON file, or a continuous task (blocked-halfcheetah, ..., point-wall)")
+    p.add_argument("target", help="setting1..setting4, a layout JSON file, or a continuous task "
+                   "(blocked-halfcheetah, ..., point-wall)")
     p.add_argument("--n-trials", type=cli.positive_int, required=True, help="trials run by this process")
     p.add_argument("--jobs", type=cli.positive_int, default=1, help="trials in parallel threads of this process")
     p.add_argument("--storage", help="optuna storage URL (default sqlite:///RESULTS/optuna.db; journal:PATH for a "
