@@ -234,7 +234,6 @@ def tune(args) -> int:
         overrides = {
             "lam": trial.suggest_float("lam", *LAM_RANGE),
             "alpha": trial.suggest_float("alpha", *ALPHA_RANGE),
-            "initial": trial.suggest_categorical("initial", ["dataset", "start"]),
         }
         scores = []
         for step, seed in enumerate(seeds):

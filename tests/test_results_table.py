@@ -32,7 +32,11 @@ def test_every_record_as_one_tidy_table(tmp_path, capsys):
     assert "config.lam" in df.columns and "config.alpha" in df.columns
     grid = df[df.kind == "gridworld"]
     assert set(grid.setting) == {"setting1"} and set(grid.seed) == {1} and set(grid.method) == {"idve"}
-    assert grid.set_index("metric").loc["transfer.success_rate", "value"] == 1.0
+    import json
+
+    (rec_path,) = [q for q in res.glob("runs/idve/setting1/seed1/*/record.json")]
+    rec = json.loads(rec_path.read_text())
+    assert grid.set_index("metric").loc["transfer.success_rate", "value"] == rec["metrics"]["transfer"]["success_rate"]
     cont_rows = df[df.kind == "continuous"]
     assert sorted(set(cont_rows.seed)) == [1, 2, 3] and set(cont_rows.profile) == {"quick"}
     assert len(cont_rows) == 3 * 4 and set(cont_rows.metric) == {"reward", "cost", "feasible_reward", "violation_rate"}

@@ -12,12 +12,27 @@ from pathlib import Path
 import pytest
 
 from algorithms.tabular import registry
-from bench.run import main
+from bench.run import main as run_main
 
 ROOT = Path(__file__).resolve().parent.parent
+# These tests are about orchestration, not about the methods: the gridworld IDVE variants run a short Adam
+# schedule (the full one takes ~7 s a run), passed like any user override.
+SHORT = ["--set", "reward_warmup_steps=2000", "--set", "cost_steps=1000", "--set", "reward_steps=500"]
+GRID_TARGETS = {"table1", "table6", "fig1", "fig3", "fig4", "fig8", "fig9", "report", "gridworld"}
+
+
+def short(args):
+    args = list(args)
+    target = args[1] if args[:1] == ["status"] and len(args) > 1 else (args[0] if args else None)
+    return [*args, *SHORT] if target in GRID_TARGETS else args
+
+
+def main(argv):
+    return run_main(short(argv))
 
 
 def cli(module, *args, timeout=600):
+    args = short(args) if module == "bench.run" else list(args)
     return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
 
@@ -35,23 +50,23 @@ def records(results):
 def test_status_counts_done_missing_failed_corrupt(tmp_path):
     res = tmp_path / "res"
     assert status(res, "table6", "--seeds", "1") == {
-        "total": 16,
+        "total": 24,
         "done": 0,
-        "missing": 16,
+        "missing": 24,
         "failed": 0,
         "corrupt": 0,
         "stale": 0,
     }
     assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "out")]) == 0
     recs = records(res)
-    assert len(recs) == 16
+    assert len(recs) == 24
     recs[0].write_text(recs[0].read_text()[:100])                     # truncated
     rec = json.loads(recs[1].read_text())
     rec["status"] = "failed"
     recs[1].write_text(json.dumps(rec))
     assert status(res, "table6", "--seeds", "1") == {
-        "total": 16,
-        "done": 14,
+        "total": 24,
+        "done": 22,
         "missing": 0,
         "failed": 1,
         "corrupt": 1,
@@ -59,8 +74,8 @@ def test_status_counts_done_missing_failed_corrupt(tmp_path):
     }
     # a rerun redoes exactly the two bad ones
     r = cli("bench.run", "table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "out"))
-    assert "14 of 16 runs already recorded, skipped" in r.stderr
-    assert status(res, "table6", "--seeds", "1")["done"] == 16
+    assert "22 of 24 runs already recorded, skipped" in r.stderr
+    assert status(res, "table6", "--seeds", "1")["done"] == 24
 
 
 def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path, monkeypatch):
@@ -75,7 +90,7 @@ def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path, monkeyp
     failed = [json.loads(p.read_text()) for p in records(res)]
     bad = [r for r in failed if r["status"] == "failed"]
     assert len(bad) == 4 and all(r["method"] == "idve" and "NaN" in r["error"] for r in bad)
-    assert sum(r["status"] == "ok" for r in failed) == 12
+    assert sum(r["status"] == "ok" for r in failed) == 20
 
 
 def test_force_reruns_recorded_runs(tmp_path):
@@ -92,7 +107,7 @@ def test_sigkill_halfway_then_resume_records_every_run_exactly_once(tmp_path):
     res = tmp_path / "res"
     args = ["fig8", "--seeds", "2", "--fractions", "0.3,0.6,1.0", "--results", str(res), "--out", str(tmp_path / "o")]
     total = status(res, "fig8", *args[1:5])["total"]
-    proc = subprocess.Popen([sys.executable, "-m", "bench.run", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen([sys.executable, "-m", "bench.run", *short(args)], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 120
     while len(records(res)) < total // 3 and time.time() < deadline and proc.poll() is None:
@@ -128,7 +143,7 @@ def test_dask_backend_on_a_local_cluster(tmp_path):
         code = main(["table6", "--seeds", "1", "--backend", "dask", "--scheduler", cluster.scheduler_address,
                      "--results", str(res), "--out", str(tmp_path / "o")])
         assert code == 0
-    assert status(res, "table6", "--seeds", "1")["done"] == 16
+    assert status(res, "table6", "--seeds", "1")["done"] == 24
     local = tmp_path / "local"
     assert main(["table6", "--seeds", "1", "--results", str(local), "--out", str(tmp_path / "o2")]) == 0
     assert (tmp_path / "o" / "table6.csv").read_text() == (tmp_path / "o2" / "table6.csv").read_text()
@@ -148,7 +163,7 @@ def test_two_tuning_workers_share_one_study(tmp_path):
     assert len(states) == 6
     assert all(s in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED) for s in states)
     best = json.loads((tmp_path / "tune" / "shared.best.json").read_text())
-    assert set(best["overrides"]) == {"lam", "alpha", "initial"}
+    assert set(best["overrides"]) == {"lam", "alpha"}
     # the best-parameter file is a config bench.run accepts
     r = cli("bench.run", "fig1", "--seeds", "1", "--config", str(tmp_path / "tune" / "shared.best.json"),
             "--results", str(tmp_path / "res"), "--out", str(tmp_path / "o"))
