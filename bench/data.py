@@ -128,6 +128,20 @@ def cmd_info(args) -> int:
     return 1 if any(r["present"] and not r["checksum_ok"] for r in rows) else 0
 
 
+def make_command(meta: dict) -> str:
+    """The ``bench.data make`` command that makes a file again: every generator setting that differs from
+    ``DataConfig``'s defaults as a ``--set``."""
+    from dataclasses import asdict
+
+    from bench.datagen import DataConfig
+
+    defaults = asdict(DataConfig())
+    made = meta.get("generator", {}).get("data", {})
+    extra = "".join(f" --set {k}={json.dumps(v, separators=(',', ':'))}" for k, v in sorted(made.items())
+                    if k in defaults and v != defaults[k] and not (k == "task_kwargs" and not v))
+    return f"python -m bench.data make --task {meta['task']} --kind {meta['kind']}{extra}"
+
+
 def manifest_entry(path: Path, ds) -> dict:
     """What the manifest records of one shipped file: checksums, size, how it was made, Table 5's statistics."""
     from core.io import file_sha256
@@ -137,9 +151,7 @@ def manifest_entry(path: Path, ds) -> dict:
     return {"checksum": meta["checksum"], "file_sha256": file_sha256(path), "bytes": path.stat().st_size,
             "path": f"{meta['task']}/{meta['kind']}.npz",
             "generator": meta.get("generator", {}), "git_commit": meta.get("git_commit"),
-            "command": f"python -m bench.data make --task {meta['task']} --kind {meta['kind']}"
-                       + (f" --set suboptimal_seed={meta['generator'].get('seed')}"
-                          if meta["kind"] == "suboptimal" and meta.get("generator", {}).get("seed", 1) != 1 else ""),
+            "command": make_command(meta),
             "stats": dataset_stats(ds)}
 
 

@@ -101,10 +101,13 @@ def _execute(runs: list, args, label: str) -> list[dict]:
 
 # ---------------------------------------------------------------- report
 REPORT_PARTS = ("table1", "table6", "fig3", "fig4", "fig8")
+# the report starts the runs of these; fig8's sweep (1,000 runs of the paper's idve, ~1 h on 2 cores) is started
+# by `bench.run fig8` only, and the report reads whatever of it is recorded ("not run" otherwise)
+REPORT_RUNS = ("table1", "table6", "fig3", "fig4")
 
 
 def _report_runs(args):
-    return dedupe(run for name in REPORT_PARTS for run in TARGETS[name].runs(args))
+    return dedupe(run for name in REPORT_RUNS for run in TARGETS[name].runs(args))
 
 
 def report(args, records):
@@ -257,7 +260,7 @@ TARGETS: dict[str, Target] = {
         Target(
             "report",
             "paper/README.md: every table and figure with a verdict per claim of the paper",
-            "~2 s once the runs exist; ~50 s from scratch",
+            "~2 s once the runs exist; ~10 min from scratch (not fig8's sweep)",
             report,
             _report_runs,
         ),
