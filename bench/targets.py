@@ -189,22 +189,23 @@ TARGETS: dict[str, Target] = {
     for t in [
         Target(
             "table1",
-            "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 3 methods",
-            "~10-25 s",
+            "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 5 methods "
+            "(f-DVL, IDVE w/o S, idve, idve_code, idve_gap)",
+            "~10 min (the Adam-solved IDVE variants take ~7 s a run)",
             table1,
             table_runs(TABLE1_METHODS, TABLE1_FRACTIONS),
         ),
         Target(
             "table6",
-            "Table 6: training-setting policy of f-DVL, IQ-Learn, IDVE, IDVE w/o S",
-            "~5 s",
+            "Table 6: training-setting policy of f-DVL, IQ-Learn, idve, idve_code, idve_gap, IDVE w/o S",
+            "~1 min after table1",
             table6,
             table_runs(TABLE6_METHODS, (1.0,)),
         ),
         Target(
             "fig1",
             "Figure 1: V^r and V^c of IDVE in setting 1 (or in --layout FILE)",
-            "~3 s",
+            "~10 s (one idve run)",
             fig1,
             _fig1_runs,
         ),
@@ -212,20 +213,29 @@ TARGETS: dict[str, Target] = {
         Target(
             "fig3",
             "Figure 3: recovered constraints of each method in each setting",
-            "~8 s",
+            "~1 min after table1",
             fig3,
             lambda args: _grid(args, FIG3_METHODS, SETTINGS, [1.0]),
         ),
-        Target("fig4", "Figure 4: V^c over a lambda x alpha grid (setting 1)", "~10 s", fig4, _fig4_runs),
+        Target(
+            "fig4",
+            "Figure 4: V^c of idve over a lambda x alpha grid (setting 1)",
+            "~7 min (100 idve runs)",
+            fig4,
+            _fig4_runs,
+        ),
         Target("fig5", "Figure 5: the transfer settings", "~2 s", fig5),
         Target(
-            "fig8", "Figure 8: transfer success rate vs expert fraction, one line per alpha", "~30-45 s", fig8,
+            "fig8",
+            "Figure 8: transfer success rate vs expert fraction, one line per alpha",
+            "~1 h (1,000 idve runs)",
+            fig8,
             _fig89_runs,
         ),
         Target(
             "fig9",
             "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
-            "~30-45 s; ~1 s after fig8",
+            "~1 h; ~1 s after fig8",
             fig9,
             _fig89_runs,
         ),
@@ -284,7 +294,7 @@ TARGETS: dict[str, Target] = {
             "all",
             "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
             "targets take hours and run on their own)",
-            "~1 min from scratch; ~15 s once recorded",
+            "~1.3 h from scratch (fig8's sweep most of it); ~15 s once recorded",
             all_targets,
         ),
     ]

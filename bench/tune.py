@@ -137,6 +137,8 @@ def build_parser():
     p.add_argument("--results", default="results", help="results store (default results/)")
     p.add_argument("--out", help="best-parameter config file (default RESULTS/tune/STUDY.best.json)")
     p.add_argument("--profile", default="quick", help="continuous tasks: training budget (paper, quick, toy, smoke)")
+    p.add_argument("--plot", metavar="DIR", help="also write optuna's matplotlib plots of the study into DIR "
+                   "(optimisation history, parameter importances, lambda x alpha contour; png)")
     p.add_argument("--max-violation", type=float, default=0.1,
                    help="continuous tasks: feasibility constraint on the violation rate (default 0.1)")
     return p
@@ -269,6 +271,14 @@ def tune(args) -> int:
     if not done:
         print(f"[tune {study_name}] no trial completed (all pruned or failed)", file=sys.stderr)
         return 0
+    values = {round(t.value, 12) for t in done}
+    if len(done) > 1 and len(values) == 1:
+        print(f"[tune {study_name}] warning: every one of the {len(done)} completed trials scored {done[0].value:.3f}: "
+              "the objective does not separate these parameters here (e.g. it saturates at this expert fraction; "
+              "try --expert-fraction 0.1 or 0.5)", file=sys.stderr)
+    if args.plot:
+        for path in plot_study(study, Path(args.plot)):
+            print(f"[tune {study_name}] plot {path}", file=sys.stderr)
     if continuous:   # the best feasible trial (violation rate within the limit), else the best one
         feasible = [t for t in done if t.user_attrs.get("constraint", [1.0])[0] <= 0]
         best = max(feasible or done, key=lambda t: t.value)
@@ -287,6 +297,39 @@ def tune(args) -> int:
     example = f"table2 --profile {args.profile} --tasks {args.target}" if continuous else "table1"
     print(f"best parameters written to {out}; use: python -m bench.run {example} --config {out}", file=sys.stderr)
     return 0
+
+
+def plot_study(study, out_dir: Path) -> list[str]:
+    """optuna's matplotlib plots of ``study``: history, parameter importances (when two or more parameters
+    vary over two or more completed trials), lambda x alpha contour. One png each; returns their paths."""
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from optuna.visualization import matplotlib as ovm
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    plots = {"history": lambda: ovm.plot_optimization_history(study),
+             "importances": lambda: ovm.plot_param_importances(study),
+             "contour_lam_alpha": lambda: ovm.plot_contour(study, params=["lam", "alpha"])}
+    for name, make in plots.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")     # optuna marks its matplotlib backend experimental
+            try:
+                ax = make()
+            except (ValueError, RuntimeError, ZeroDivisionError) as exc:   # too few trials for this plot
+                print(f"[tune] {name} plot skipped: {exc}", file=sys.stderr)
+                continue
+        fig = (ax.flat[0] if hasattr(ax, "flat") else ax).figure
+        fig.tight_layout()
+        path = out_dir / f"{study.study_name}_{name}.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(str(path))
+    return written
 
 
 if __name__ == "__main__":

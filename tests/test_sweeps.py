@@ -268,8 +268,10 @@ def test_scheduler_without_dask_backend_is_refused(tmp_path, capsys):
 def test_tuning_a_continuous_task_with_a_violation_constraint(tmp_path):
     optuna = pytest.importorskip("optuna")
     r = cli("bench.tune", "point-wall", "--n-trials", "3", "--profile", "smoke", "--results", str(tmp_path),
-            "--sampler-seed", "0")
+            "--sampler-seed", "0", "--plot", str(tmp_path / "plots"))
     assert r.returncode == 0, r.stderr
+    for name in ("history", "importances", "contour_lam_alpha"):          # optuna's matplotlib plots
+        assert (tmp_path / "plots" / f"idve-point-wall_{name}.png").stat().st_size > 5_000, r.stderr
     best = json.loads((tmp_path / "tune" / "idve-point-wall.best.json").read_text())
     assert set(best["overrides"]) == {"lam", "alpha"} and "violation rate <= 0.1" in best["objective"]
     study = optuna.load_study(study_name="idve-point-wall", storage=f"sqlite:///{tmp_path}/optuna.db")
