@@ -307,6 +307,9 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
         "",
     ]
     for name, caption in FIGURES:
+        if not (Path(out_dir) / f"{name}.png").exists():
+            lines += [f"### {caption}", "", f"Not made yet: `python -m bench.run {name}`.", ""]
+            continue
         lines += [f"### {caption}", "", f"![{name}]({name}.png)", "", f"([pdf]({name}.pdf))", ""]
     path = Path(out_dir) / "README.md"
     atomic_write_text(path, "\n".join(lines) + "\n")

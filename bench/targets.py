@@ -113,7 +113,11 @@ def _report_runs(args):
 def report(args, records):
     from bench.report import write_report
 
-    parts = {name: load_records(TARGETS[name].runs(args)) for name in REPORT_PARTS}
+    parts = {}
+    for name in REPORT_PARTS:       # a part is judged only once all its runs are recorded (else "not run")
+        runs = TARGETS[name].runs(args)
+        recs = load_records(runs)
+        parts[name] = recs if len(recs) == len(runs) else []
     parts["table2"], parts["table2_note"] = _table2_part(args)
     fig7_summary = _out(args) / "fig7.json"
     parts["fig7"] = json.loads(fig7_summary.read_text()) if fig7_summary.exists() else None
