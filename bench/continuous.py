@@ -279,12 +279,19 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
     wide, footnotes = glance_frame(both, keys, ["task", "method"], ["task", "method"], names, fmt,
                                    differs_by(TABLE2_ABS_TOL, TABLE2_REL_TOL), labels, read_notes("table2"),
                                    paper_metrics=("reward", "cost"))
+    degenerate = {(r["task"], labels[r["method"]]): r["degenerate_seeds"] for r in records if r.get("degenerate")}
+    for task, label in degenerate:      # shown, marked, and listed: never a silent result
+        hit = (wide["task"] == task) & (wide["method"] == label)
+        wide.loc[hit, "method"] = f"{label} ⚠"
+    degenerate_note = "".join(
+        f"⚠ degenerate ({task}, {label}): " + "; ".join(f"seed {d['seed']}: {d['why']}" for d in seeds) + "\n"
+        for (task, label), seeds in degenerate.items())
     md = (f"# Table 2: MuJoCo testing performance (profile `{profile}`)\n\n" + markdown_stamp() +
           "Mean ± std over seeds of the last evaluation (deterministic actor). reward / cost: cumulative per episode;\n"
           "feasible reward: reward until the first violation; violation rate: share of episodes that violate.\n"
           "paper: the published numbers (`paper/reference/table2.csv`, 1M steps); ours: this profile's budget.\n"
           f"✗: ours and the paper's differ by more than max({TABLE2_ABS_TOL:g}, {100 * TABLE2_REL_TOL:.0f}% of "
-          "|paper|).\n\n" + markdown(wide, footnotes))
+          "|paper|).\n" + degenerate_note + "\n" + markdown(wide, footnotes))
     atomic_write_text(paths["md"], md)
     atomic_write_text(paths["tex"], tex_stamp() + latex(wide, footnotes, "Table 2 (MuJoCo)", "tab:table2"))
     return {k: str(v) for k, v in paths.items()}

@@ -139,7 +139,11 @@ def _table2_part(args) -> tuple[list, str]:
     except ValueError as exc:
         recs, why = [], f"the {args.profile}-profile runs cannot be keyed here ({exc})"
     if not why:
-        return recs, ""
+        degenerate = [f"{r['task']}/{r['method']}" for r in recs if r.get("degenerate")]
+        kept = [r for r in recs if not r.get("degenerate")]    # a degenerate run is no support for a claim
+        note = (f"Left out of the verdicts as degenerate (an actor that stopped learning or a constraint the "
+                f"expert breaks): {', '.join(degenerate)}." if degenerate else "")
+        return kept, note
     csv = _out(args) / "table2.csv"
     from_csv = table2_from_csv(csv, args.profile)
     if from_csv:

@@ -82,3 +82,19 @@ def test_report_judges_the_mujoco_claims_from_table2_records(smoke):
     text = (base / "out" / "README.md").read_text()
     row = [line for line in text.splitlines() if "below offline RL" in line][0]
     assert "not run" not in row and "point-wall" in row
+
+
+def test_table2_marks_a_degenerate_run_and_lists_why(tmp_path):
+    from bench.continuous import write_table2
+
+    def record(method, degenerate):
+        per_seed = [{"reward": 10.0 + i, "cost": 1.0, "feasible_reward": 5.0, "violation_rate": 0.5} for i in range(2)]
+        rec = {"task": "point-wall", "method": method, "profile": "smoke", "final": {"per_seed": per_seed}}
+        if degenerate:
+            rec.update(degenerate=True, degenerate_seeds=[{"seed": 2, "why": "actor-weight mass 0 < 0.001"}])
+        return rec
+
+    write_table2([record("idve", True), record("fdvl", False)], tmp_path, "smoke")
+    md = (tmp_path / "table2.md").read_text()
+    assert "IDVE ⚠" in md and "Offline RL (f-DVL) ⚠" not in md
+    assert "⚠ degenerate (point-wall, IDVE): seed 2: actor-weight mass 0 < 0.001" in md
