@@ -97,19 +97,68 @@ class JSONFileError(ValueError):
     """A JSON file that cannot be used (one line naming the file and why)."""
 
 
-def read_json(path: Path, what: str = "file"):
-    """Parse a JSON file; any problem (unreadable, not UTF-8, invalid, nested too deeply) is one
-    ``JSONFileError`` line naming the file."""
-    path = Path(path)
+MAX_JSON_BYTES = 64 * 2**20
+MAX_JSON_DEPTH = 64
+
+_OS_REASONS = {
+    "EROFS": "read-only file system", "EACCES": "permission denied", "EPERM": "operation not permitted",
+    "ENOSPC": "no space left on device", "EDQUOT": "disk quota exceeded", "ENOTDIR": "a parent is not a directory",
+    "EISDIR": "it is a directory", "ENAMETOOLONG": "name too long", "ENOENT": "no such file or directory",
+    "EEXIST": "a file of that name exists", "EIO": "input/output error", "EFBIG": "file too large",
+}
+
+
+def os_reason(exc: OSError) -> str:
+    """A short reason for an ``OSError`` (errno name spelt out), no path, no traceback."""
+    import errno as _errno
+
+    name = _errno.errorcode.get(exc.errno or -1, "")
+    if _OS_REASONS.get(name) or exc.strerror:
+        return _OS_REASONS.get(name) or exc.strerror
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def json_depth(obj) -> int:
+    """Nesting depth of a parsed JSON value (a scalar is 0, ``[]`` is 1), without recursion."""
+    depth, stack = 0, [(obj, 0)]
+    while stack:
+        value, d = stack.pop()
+        if isinstance(value, (list, dict)):
+            d += 1
+            depth = max(depth, d)
+            stack.extend((v, d) for v in (value.values() if isinstance(value, dict) else value))
+    return depth
+
+
+def parse_json_bytes(raw: bytes, where: str, max_depth: int = MAX_JSON_DEPTH):
+    """``raw`` as JSON, or a one-line :class:`JSONFileError` naming ``where``: not UTF-8, not JSON, too deep."""
     try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise JSONFileError(f"{what} {str(path)!r} cannot be read: {exc.strerror or exc}") from None
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise JSONFileError(f"{what} {str(path)!r} is not UTF-8 text (byte {exc.start})") from None
+        raise JSONFileError(f"{where} is not UTF-8 text (bad byte at offset {exc.start})") from None
     try:
-        return json.loads(text)
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise JSONFileError(f"{what} {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+        raise JSONFileError(f"{where} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
     except RecursionError:
-        raise JSONFileError(f"{what} {str(path)!r} is nested too deeply") from None
+        raise JSONFileError(f"{where} is nested too deeply (at most {max_depth} levels are allowed)") from None
+    if json_depth(data) > max_depth:
+        raise JSONFileError(f"{where} is nested too deeply (at most {max_depth} levels are allowed)")
+    return data
+
+
+def read_json(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES, max_depth: int = MAX_JSON_DEPTH):
+    """Read a JSON file safely: a one-line :class:`JSONFileError` ``WHAT 'PATH' ...`` when it cannot be read,
+    is larger than ``max_bytes``, is not UTF-8, is not valid JSON or is nested deeper than ``max_depth``.
+    (-Infinity / NaN, which the results store writes, are read back.)"""
+    where = f"{what} {str(path)!r}"
+    if "\0" in str(path):
+        raise JSONFileError(f"{where}: a NUL byte is not allowed in a path")
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise JSONFileError(f"{where} cannot be read: {os_reason(exc)}") from None
+    if len(raw) > max_bytes:
+        raise JSONFileError(f"{where} is larger than {max_bytes} bytes")
+    return parse_json_bytes(raw, where, max_depth)

@@ -12,7 +12,6 @@ is the same MDP as a gymnasium environment with the cost in ``info["cost"]``.
 
 from __future__ import annotations
 
-import json
 import re
 from collections import deque
 from dataclasses import dataclass, field
@@ -282,24 +281,12 @@ def layout_from_dict(data: dict, source: str = "layout") -> GridLayout:
 
 def load_layout(path: str | Path) -> GridLayout:
     """Read and validate a layout JSON file; raises :class:`LayoutError` with a one-line message."""
-    path = Path(path)
+    from core.io import JSONFileError, read_json
+
     try:
-        with open(path, "rb") as f:
-            raw = f.read(MAX_LAYOUT_BYTES + 1)
-    except OSError as exc:
-        raise LayoutError(f"layout file {str(path)!r} cannot be read: {exc.strerror}") from None
-    if len(raw) > MAX_LAYOUT_BYTES:
-        raise LayoutError(f"layout file {str(path)!r} is larger than {MAX_LAYOUT_BYTES} bytes")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise LayoutError(f"layout file {str(path)!r} is not UTF-8 text (bad byte at offset {exc.start})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise LayoutError(f"layout file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
-    except RecursionError:
-        raise LayoutError(f"layout file {str(path)!r} is nested too deeply to be a layout") from None
+        data = read_json(path, "layout file", max_bytes=MAX_LAYOUT_BYTES)
+    except JSONFileError as exc:
+        raise LayoutError(str(exc)) from None
     return layout_from_dict(data, source=str(path))
 
 
