@@ -81,7 +81,13 @@ def test_report_judges_the_mujoco_claims_from_table2_records(smoke):
     assert main(["report", "--seeds", "1", "--fractions", "1.0", *args, *short]) == 0
     text = (base / "out" / "README.md").read_text()
     row = [line for line in text.splitlines() if "below offline RL" in line][0]
-    assert "not run" not in row and "point-wall" in row
+    # judged from the records, unless a run is degenerate (40 smoke updates leave the cost side untrained): then
+    # it is left out of the verdicts and the report says which
+    degenerate = [line for line in text.splitlines() if line.startswith("Left out of the verdicts as degenerate")]
+    if degenerate:
+        assert "point-wall/" in degenerate[0]
+    else:
+        assert "not run" not in row and "point-wall" in row
 
 
 def test_table2_marks_a_degenerate_run_and_lists_why(tmp_path):
