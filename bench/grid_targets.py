@@ -175,28 +175,22 @@ def _fig89_frame(records) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def fig8(args, records):
+def _fig89(args, records, metric: str, name: str, what: str):
+    """Figures 8 and 9: one transfer rate of IDVE against the expert fraction, one line per alpha."""
     return figures.fig_rate_lines(
-        _fig89_frame(records),
-        "success_rate",
-        _out(args),
-        "fig8",
-        "IDVE transfer: probability of reaching the new target vs expert data "
+        _fig89_frame(records), metric, _out(args), name,
+        f"IDVE transfer: probability of {what} vs expert data "
         f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
-        "success rate",
+        metric.replace("_", " "),
     )
+
+
+def fig8(args, records):
+    return _fig89(args, records, "success_rate", "fig8", "reaching the new target")
 
 
 def fig9(args, records):
-    return figures.fig_rate_lines(
-        _fig89_frame(records),
-        "violation_rate",
-        _out(args),
-        "fig9",
-        "IDVE transfer: probability of violating the constraint vs expert data "
-        f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
-        "violation rate",
-    )
+    return _fig89(args, records, "violation_rate", "fig9", "violating the constraint")
 
 
 # ---------------------------------------------------------------- one layout
