@@ -128,7 +128,8 @@ class ContinuousRun(RunBase):
         prof = get_profile(self.profile)
         base = get_method(self.method).default_config()
         fields = set(base.__dataclass_fields__)
-        over = {**ENV_OVERRIDES.get(self.task, {}), **dict(prof.overrides)}
+        over = {**ENV_OVERRIDES.get(self.task, {}), **get_method(self.method).overrides_for(self.task),
+                **dict(prof.overrides)}
         cfg = config_mod.apply(self.method, base, {k: v for k, v in over.items() if k in fields})
         return config_mod.apply(self.method, cfg, dict(self.extra))
 

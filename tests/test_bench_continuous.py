@@ -5,6 +5,7 @@ import json
 import pandas as pd
 import pytest
 
+from algorithms.deep.registry import METHODS as DEEP_METHODS
 from bench.run import main
 
 
@@ -21,7 +22,9 @@ def test_table2_long_format_beside_the_paper(smoke):
     df = pd.read_csv(base / "out" / "table2.csv")
     assert list(df.columns) == ["task", "method", "metric", "value", "std", "n_seeds", "profile", "source"]
     ours = df[df.source == "ours"]
-    assert set(ours.method) == {"idve", "idve_wo_s", "idve_wo_a", "fdvl", "iqlearn"}
+    # every registered method (the paper's five, the authors' code, our variant, the f-DVL control)
+    assert set(ours.method) == set(DEEP_METHODS) >= {"idve", "idve_code", "idve_floor", "idve_wo_s", "idve_wo_a",
+                                                     "fdvl", "fdvl_chi2", "iqlearn"}
     assert set(ours.metric) == {"reward", "cost", "feasible_reward", "violation_rate"}
     assert set(ours.profile) == {"smoke"} and set(ours.task) == {"point-wall"}
     paper = df[df.source == "paper"]
@@ -33,13 +36,14 @@ def test_table2_long_format_beside_the_paper(smoke):
 def test_records_carry_curves_and_rerun_skips(smoke, capsys):
     base, args = smoke
     recs = list((base / "res").glob("continuous/*/point-wall/seeds1-1/*/record.json"))
-    assert len(recs) == 5
+    assert len(recs) == len(DEEP_METHODS)
     rec = json.loads(recs[0].read_text())
     assert rec["status"] == "ok" and [h["step"] for h in rec["history"]] == [20, 40]
     assert {"config", "seeds", "git_commit", "versions", "key_hash"} <= set(rec)
     capsys.readouterr()
     assert main(["fig6", *args]) == 0
-    assert "5 of 5 runs already recorded, skipped" in capsys.readouterr().err
+    n = len(DEEP_METHODS)
+    assert f"{n} of {n} runs already recorded, skipped" in capsys.readouterr().err
     assert (base / "out" / "fig6.png").stat().st_size > 10_000
 
 
@@ -50,12 +54,18 @@ def test_fig7_and_status(smoke, capsys):
     summary = json.loads((base / "out" / "fig7.json").read_text())
     assert summary["wall_x"] == -0.5 and summary["task"] == "point-wall"
     assert sum(b["transitions"] for b in summary["bins"]) > summary["transitions_behind_wall"] > 0
-    assert summary["idve_cost_behind_wall"] >= 0 and summary["idve_cost_in_front"] >= 0   # (Q^c - V^c)_+
+    # the bins and the wall split are two views of one set of costs: their transition-weighted means agree
+    bins = [b for b in summary["bins"] if b["transitions"]]
+    total = sum(b["transitions"] for b in bins)
+    n_behind = summary["transitions_behind_wall"]
+    by_bins = sum(b["idve_cost"] * b["transitions"] for b in bins) / total
+    by_wall = (summary["idve_cost_behind_wall"] * n_behind + summary["idve_cost_in_front"] * (total - n_behind)) / total
+    assert by_bins == pytest.approx(by_wall, rel=1e-4, abs=1e-9)
     capsys.readouterr()
     assert main(["status", "table2", *args, "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == {
-        "total": 5,
-        "done": 5,
+        "total": len(DEEP_METHODS),
+        "done": len(DEEP_METHODS),
         "missing": 0,
         "failed": 0,
         "corrupt": 0,

@@ -8,9 +8,11 @@ import torch
 
 from algorithms.common import chi2_f_star, chi2_w_star
 from algorithms.deep.common import OfflineData, chi2_f_star_t, chi2_w_star_t, load_checkpoint, save_checkpoint
-from algorithms.deep.fdvl import FDVL, FDVLConfig, dual_value_loss, q_td_loss, weighted_log_likelihood_loss
+from algorithms.deep.fdvl import FDVL, FDVL_CHI2, FDVLConfig, dual_value_loss, q_td_loss, weighted_log_likelihood_loss
 from algorithms.deep.idve import (
     IDVE,
+    IDVE_CODE,
+    IDVE_FLOOR,
     IDVE_WO_A,
     IDVE_WO_S,
     IDVEConfig,
@@ -18,6 +20,7 @@ from algorithms.deep.idve import (
     absorb_flagged_moves,
     behavioural_gap_loss,
     cost_value_loss,
+    hinge_cost_value_loss,
     reward_floor,
 )
 from algorithms.deep.iqlearn import IQLearn, IQLearnConfig, iq_loss
@@ -45,6 +48,12 @@ def test_dual_value_loss_by_hand():
     assert dual_value_loss(T([[1, -3]]), T([[0, 1]]), 0.5).item() == pytest.approx((0.625 + 0.5 * -1 + 0.5) / 2)
     # the initial-state term: V = 2 everywhere, Q = 2: f*(0) = 0, (1 - lam) V = 1
     assert dual_value_loss(T([[2.0]]), T([[2.0]]), 0.5).item() == pytest.approx(1.0)
+    # Eq 13 as printed: the mask on f* alone, (1 - lam) V of the flagged move stays
+    assert dual_value_loss(T([[1, -3]]), T([[0, 1]]), 0.5, mask=T([[1, 0]]),
+                           mask_value_term=False).item() == pytest.approx((0.625 + 0.5) / 2)
+    # the authors' (y)_+ with y = Q - V - penalty: y = [1 - 0.5, -3 - 1] -> [0.5, 0]
+    assert dual_value_loss(T([[1, -3]]), T([[0, 1]]), 0.5, conjugate="relu",
+                           penalty=T([[0.5, 0.0]])).item() == pytest.approx((0.25 + 0.5) / 2)
 
 
 def test_weighted_log_likelihood_by_hand():
@@ -53,15 +62,37 @@ def test_weighted_log_likelihood_by_hand():
 
 def test_behavioural_gap_loss_eq14_by_hand():
     dr_e, dc_e, dr_v = T([[1.0]]), T([[0.5]]), T([[3.0]])
+    # as printed: max(dc, 0) in both terms; a violation with dc = -1 counts as dc = 0 and gets no gradient
     dc_v = T([[-1.0]]).requires_grad_()
     loss = behavioural_gap_loss(dr_e, dc_e, dr_v, dc_v, alpha=0.0)
+    assert loss.item() == pytest.approx(-0.5 + 3.0)
+    loss.backward()
+    assert dc_v.grad.item() == 0.0
+    # row 24 (idve_floor, idve_code): dc as it is in the violation term
+    dc_v = T([[-1.0]]).requires_grad_()
+    loss = behavioural_gap_loss(dr_e, dc_e, dr_v, dc_v, alpha=0.0, violation_cost_clip=False)
     assert loss.item() == pytest.approx(-0.5 + 4.0)
     loss.backward()
     assert dc_v.grad.item() == pytest.approx(-1.0)        # raising the violation's cost lowers the loss
-    assert behavioural_gap_loss(dr_e, dc_e, dr_v, T([[-1.0]]), -1.0, sparsity=False).item() == pytest.approx(-1.5 + 5.0)
+    assert behavioural_gap_loss(dr_e, dc_e, dr_v, T([[-1.0]]), -1.0, sparsity=False,
+                                violation_cost_clip=False).item() == pytest.approx(-1.5 + 5.0)
     assert behavioural_gap_loss(dr_e, dc_e, dr_v, T([[-1.0]]), 0.0, use_violation=False).item() == pytest.approx(-0.5)
     # clipped: a violation already costly enough contributes nothing
     assert behavioural_gap_loss(dr_e, dc_e, dr_v, T([[5.0]]), 0.0).item() == pytest.approx(-0.5)
+    # the authors' form: no clip on the expert term (dr - dc_+ - alpha = 1 - 0.5 - 2 < 0 still counts), the
+    # violation term clipped at its own level 0
+    assert behavioural_gap_loss(dr_e, dc_e, dr_v, T([[5.0]]), 2.0, expert_clip=False,
+                                violation_alpha=0.0).item() == pytest.approx(1.5)
+    assert behavioural_gap_loss(dr_e, dc_e, dr_v, T([[5.0]]), 2.0, violation_alpha=0.0).item() == pytest.approx(0.0)
+
+
+def test_hinge_cost_value_loss_by_hand():
+    # our sign: hinge (Q_+ - gamma (1 - d) V(s'))_+ with Q = [2, -1], V(s') = [1, 3], gamma 0.5, d = [0, 1]:
+    # [2 - 0.5, 0 - 0]_+ = [1.5, 0]; pull-down 0.1 * mean(V(s')_+) = 0.1 * 2; anchor mean(V_e^2) = 4
+    loss = hinge_cost_value_loss(T([[1, 3]]), T([[2, -1]]), T([[0, 1]]), T([[2.0]]), 0.5, 0.1, 1.0)
+    assert loss.item() == pytest.approx(0.75 + 0.2 + 4.0)
+    # a V(s') already above the discounted-back cost: no hinge
+    assert hinge_cost_value_loss(T([[10.0]]), T([[2.0]]), T([[0.0]]), T([[0.0]]), 0.5, 0.0).item() == 0.0
 
 
 def test_flagged_moves_end_in_the_reward_floor_by_hand():
@@ -73,7 +104,7 @@ def test_flagged_moves_end_in_the_reward_floor_by_hand():
     # Q [1, 2], gamma 0.5, V(s') [2, 5]: targets -4 (flagged, absorbing) and 1 (terminal); errors 5 and 1
     loss = q_td_loss(T([[1, 2]]), out["rewards"], out["terminals"], T([[2, 5]]), 0.5)
     assert loss.item() == pytest.approx((25 + 1) / 2)
-    with pytest.raises(ValueError, match="flagged_moves='ignore': use 'absorbing' or 'dropped'"):
+    with pytest.raises(ValueError, match="flagged_moves='ignore': use one of 'masked', 'dropped'"):
         IDVEConfig(flagged_moves="ignore")
 
 
@@ -125,6 +156,9 @@ METHODS = {
     "idve": (IDVE, IDVEConfig(**IDVE_SMALL)),
     "idve_wo_s": (IDVE, replace(IDVE_WO_S, **IDVE_SMALL)),
     "idve_wo_a": (IDVE, replace(IDVE_WO_A, **IDVE_SMALL)),
+    "idve_code": (IDVE, replace(IDVE_CODE, **IDVE_SMALL)),
+    "idve_floor": (IDVE, replace(IDVE_FLOOR, **IDVE_SMALL)),
+    "fdvl_chi2": (FDVL, replace(FDVL_CHI2, **SMALL)),
     "iqlearn": (IQLearn, IQLearnConfig(**SMALL)),
 }
 
@@ -173,3 +207,98 @@ def test_idve_fills_violation_buffer_only_after_warmup():
     for _ in range(5):
         wo_a.update(data)
     assert len(wo_a.buffer) == 0
+
+
+def _one_seed_idve(cfg, **over):
+    return IDVE(replace(cfg, **{**IDVE_SMALL, **over}), 4, 2, [1], torch.device("cpu"))
+
+
+def test_cost_advantage_sign_and_forms_by_hand():
+    # zero-initialised last layers (line 1): Q^c and V^c are their biases, so delta^c is known exactly
+    agent = _one_seed_idve(IDVEConfig())
+    assert agent.cfg.zero_init_cost
+    batch = synthetic_data().sample("suboptimal", 6, [torch.Generator().manual_seed(0)])
+    assert torch.equal(agent.reward_side_cost(batch), torch.zeros(1, 6))       # line 1: every delta^c is 0
+    with torch.no_grad():
+        agent.qc.net.out.bias.fill_(1.0)
+        agent.vc.net.out.bias.fill_(0.25)
+    assert torch.allclose(agent.reward_side_cost(batch), torch.full((1, 6), 0.75))   # Q^c - V^c, not V^c - Q^c
+    code = _one_seed_idve(IDVE_CODE, zero_init_cost=True)
+    with torch.no_grad():
+        code.vc.net.out.bias.fill_(0.25)
+    batch["terminals"] = T([[0, 1, 0, 0, 1, 0]])
+    # the authors' --use-q False: (1 - done) V^c(s') - V^c(s)
+    assert torch.allclose(code.reward_side_cost(batch), T([[0, -0.25, 0, 0, -0.25, 0]]))
+
+
+def _spy(agent, monkeypatch):
+    seen = {}
+    orig_reward, orig_actor = agent.update_reward, agent.update_actor
+
+    def update_reward(batch, mask=None, mask_value_term=True, penalty=None):
+        seen.update(rewards=batch["rewards"].clone(), terminals=batch["terminals"].clone(), mask=mask,
+                    mask_value_term=mask_value_term, penalty=penalty)
+        return orig_reward(batch, mask, mask_value_term, penalty)
+
+    def update_actor(batch, weight):
+        seen["weight"] = weight.clone()
+        seen["adv"] = agent.reward_advantage(batch)
+        return orig_actor(batch, weight)
+
+    monkeypatch.setattr(agent, "update_reward", update_reward)
+    monkeypatch.setattr(agent, "update_actor", update_actor)
+    return seen
+
+
+@pytest.mark.parametrize("mode", ["masked", "dropped", "absorbing", "penalised"])
+def test_learned_cost_reaches_reward_side_and_actor_as_configured(mode, monkeypatch):
+    """After the warm-up, moves with delta^c > 0 (here: every other one of the batch) are masked in Eq 13 and
+    get no actor weight; a mask forced to all ones or all zeros, or read with the wrong sign, fails here."""
+    data = synthetic_data()
+    agent = _one_seed_idve(IDVEConfig(), flagged_moves=mode, warmup_steps=0, use_violation_buffer=False)
+    dc = torch.tensor([[-1.0, 2.0] * 16])                 # batch 32: even moves allowed, odd ones flagged
+    monkeypatch.setattr(agent, "reward_side_cost", lambda batch: dc)
+    seen = _spy(agent, monkeypatch)
+    out = agent.update(data)
+    allowed = (dc <= 0).float()
+    assert out["unmasked_fraction"] == pytest.approx(0.5)
+    if mode in ("masked", "dropped"):
+        assert torch.equal(seen["mask"], allowed) and seen["mask_value_term"] is (mode == "dropped")
+    if mode == "absorbing":
+        floor = reward_floor(data.min_reward, agent.cfg.gamma)
+        assert seen["mask"] is None
+        assert torch.all(seen["rewards"][dc > 0] == floor) and torch.all(seen["terminals"][dc > 0] == 1)
+    if mode == "penalised":
+        assert seen["mask"] is None and torch.equal(seen["penalty"], torch.clamp(dc, min=0.0))
+        assert torch.allclose(seen["weight"], agent.weight_of(seen["adv"] - torch.clamp(dc, min=0.0)))
+    else:
+        assert torch.all(seen["weight"][dc > 0] == 0)                 # flagged: no weight in line 9
+        assert torch.allclose(seen["weight"][dc <= 0], agent.weight_of(seen["adv"])[dc <= 0])
+        assert seen["weight"][dc <= 0].sum() > 0
+
+
+def test_least_likely_buffer_rule_and_queue():
+    data = synthetic_data(n_expert=40)
+    agent = _one_seed_idve(IDVE_CODE, violation_k=5, buffer_size=8)
+    agent.refresh_buffer(data)
+    obs, act = data.expert["observations"][None], data.expert["actions"][None]
+    log_p = agent.actor.log_prob(obs, act)[0]
+    want = set(torch.topk(-log_p, 5).indices.tolist())
+    got = {int(torch.nonzero((obs[0] == o).all(-1))[0]) for o in agent.buffer.obs[0]}
+    assert got == want                                        # the expert states least likely under the actor
+    assert torch.allclose(agent.buffer.act, agent.actor.mode(agent.buffer.obs))   # paired with its mean action
+    agent.refresh_buffer(data)
+    assert len(agent.buffer) == 8                             # a queue: past capacity the oldest leave
+
+
+def test_reward_scale_is_fdvl_recipe_by_hand():
+    # two episodes in the sub-optimal part (returns 3 and -1) and one expert episode (return 5): range 4 and 0
+    part = lambda r, t: {"observations": np.zeros((len(r), 4)), "actions": np.zeros((len(r), 2)),  # noqa: E731
+                         "rewards": np.array(r, float), "costs": np.zeros(len(r)),
+                         "next_observations": np.zeros((len(r), 4)), "terminals": np.array(t, float)}
+    data = OfflineData(part([2, 3], [0, 0]), part([1, 2, -1], [0, 1, 0]), torch.device("cpu"))
+    assert data.return_range == pytest.approx(4.0)
+    fdvl = FDVL(FDVLConfig(**SMALL), 4, 2, [1], torch.device("cpu"))
+    assert fdvl.reward_scale(data) == pytest.approx(250.0)
+    assert FDVL(replace(FDVL_CHI2, **SMALL), 4, 2, [1], torch.device("cpu")).reward_scale(data) == 1.0
+    assert IDVE(IDVEConfig(**IDVE_SMALL), 4, 2, [1], torch.device("cpu")).reward_scale(data) == 1.0

@@ -97,9 +97,12 @@ class StackedMLP(nn.Module):
 class StackedValue(nn.Module):
     """V(s) or Q(s, a) as K stacked MLPs with a scalar output: returns [K, B]."""
 
-    def __init__(self, k, n_in, generators, hidden=(256, 256), layer_norm=False):
+    def __init__(self, k, n_in, generators, hidden=(256, 256), layer_norm=False, zero_init: bool = False):
         super().__init__()
         self.net = StackedMLP(k, n_in, 1, generators, hidden, layer_norm)
+        if zero_init:       # Algorithm 1 line 1: the function starts at exactly 0 (its last layer does)
+            with torch.no_grad():
+                self.net.out.weight.zero_()
 
     def forward(self, *xs: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat(xs, dim=-1)).squeeze(-1)
@@ -108,14 +111,15 @@ class StackedValue(nn.Module):
 class StackedGaussianActor(nn.Module):
     """tanh-squashed Gaussian policy, K copies: ``log_prob(s, a)`` [K, B], ``sample``, ``mode``."""
 
-    def __init__(self, k, obs_dim, act_dim, generators, hidden=(256, 256)):
+    def __init__(self, k, obs_dim, act_dim, generators, hidden=(256, 256), log_std_range=(LOG_STD_MIN, LOG_STD_MAX)):
         super().__init__()
         self.net = StackedMLP(k, obs_dim, 2 * act_dim, generators, hidden)
         self.act_dim = act_dim
+        self.log_std_range = tuple(log_std_range)
 
     def _dist(self, obs):
         mu, log_std = self.net(obs).chunk(2, dim=-1)
-        log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+        log_std = log_std.clamp(*self.log_std_range)
         return mu, log_std
 
     def log_prob(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
@@ -178,6 +182,27 @@ def linear_decay(optimizer: torch.optim.Optimizer, total_steps: int) -> torch.op
     return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: max(0.0, 1.0 - step / max(1, total_steps)))
 
 
+def episode_returns(part: dict) -> np.ndarray:
+    """Summed rewards per episode; an episode ends at a terminal or a timeout (the last transition of a part
+    closes its last episode)."""
+    rewards = np.asarray(part["rewards"], dtype=np.float64)
+    if rewards.size == 0:
+        return rewards
+    ends = np.asarray(part["terminals"], dtype=bool)
+    if "timeouts" in part:
+        ends = ends | np.asarray(part["timeouts"], dtype=bool)
+    ends = ends.copy()
+    ends[-1] = True
+    stops = np.flatnonzero(ends) + 1
+    return np.add.reduceat(rewards, np.concatenate([[0], stops[:-1]]))
+
+
+def episode_return_range(part: dict) -> float:
+    """max - min episode return of ``part`` (0 for fewer than two episodes)."""
+    r = episode_returns(part)
+    return float(r.max() - r.min()) if r.size > 1 else 0.0
+
+
 class OfflineData:
     """Expert and sub-optimal transitions as tensors, and seed-stacked half/half batches."""
 
@@ -192,6 +217,8 @@ class OfflineData:
         self.min_reward = float(min(self.expert["rewards"].min(), self.suboptimal["rewards"].min()))
         self.act_dim = self.expert["actions"].shape[1]
         self.device = device
+        # the spread of episode returns over both parts (f-DVL's reward scaling)
+        self.return_range = max(episode_return_range(expert), episode_return_range(suboptimal))
 
     def sample(self, part: str, n: int, generators: list[torch.Generator]) -> dict:
         """[K, n] transitions of ``part`` ("expert" or "suboptimal"), row k from seed k's generator."""

@@ -21,6 +21,11 @@ class DeepMethod:
     agent: str           # the StackedAgent subclass in ``module``
     config: str          # a config instance in ``module``, or a config class (its defaults)
     private: tuple = ()  # fields that shared overrides leave alone (``bench.config``)
+    # per-task defaults of this method alone, ((task, ((field, value), ...)), ...), applied after ENV_OVERRIDES
+    task_overrides: tuple = ()
+
+    def overrides_for(self, task: str) -> dict:
+        return dict(next((dict(v) for t, v in self.task_overrides if t == task), {}))
 
     def agent_class(self):
         return getattr(importlib.import_module(self.module), self.agent)
@@ -31,10 +36,19 @@ class DeepMethod:
 
 
 METHODS: dict[str, DeepMethod] = {m.name: m for m in [
-    DeepMethod("idve", "IDVE", 1, "algorithms.deep.idve", "IDVE", "IDVEConfig"),
-    DeepMethod("idve_wo_s", "IDVE w/o S", 1, "algorithms.deep.idve", "IDVE", "IDVE_WO_S"),
-    DeepMethod("idve_wo_a", "IDVE w/o A", 1, "algorithms.deep.idve", "IDVE", "IDVE_WO_A"),
-    DeepMethod("fdvl", "Offline RL (f-DVL)", 1, "algorithms.deep.fdvl", "FDVL", "FDVLConfig"),
+    # the paper as written (issue 11; version 1 was today's idve_floor)
+    DeepMethod("idve", "IDVE", 2, "algorithms.deep.idve", "IDVE", "IDVEConfig"),
+    # the authors' code, lambda 0.75 for Ant as in its experiment script
+    DeepMethod("idve_code", "IDVE (authors' code)", 1, "algorithms.deep.idve", "IDVE", "IDVE_CODE",
+               task_overrides=(("limited-speed-ant", (("lam", 0.75),)),)),
+    # ours: the absorbing floor (DEVIATIONS rows 23, 24, 28, 29)
+    DeepMethod("idve_floor", "IDVE + floor (ours)", 1, "algorithms.deep.idve", "IDVE", "IDVE_FLOOR"),
+    DeepMethod("idve_wo_s", "IDVE w/o S", 2, "algorithms.deep.idve", "IDVE", "IDVE_WO_S"),
+    DeepMethod("idve_wo_a", "IDVE w/o A", 2, "algorithms.deep.idve", "IDVE", "IDVE_WO_A"),
+    # version 2: the reward scaling of f-DVL's recipe
+    DeepMethod("fdvl", "Offline RL (f-DVL)", 2, "algorithms.deep.fdvl", "FDVL", "FDVLConfig"),
+    # control: IDVE's reward side and actor with no cost learnt
+    DeepMethod("fdvl_chi2", "f-DVL + IDVE actor", 1, "algorithms.deep.fdvl", "FDVL", "FDVL_CHI2"),
     DeepMethod("iqlearn", "Offline IL (IQ-Learn)", 1, "algorithms.deep.iqlearn", "IQLearn", "IQLearnConfig",
                private=("alpha",)),  # its alpha is the regulariser, not IDVE's clip
 ]}
