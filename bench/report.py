@@ -56,8 +56,10 @@ def table2_from_csv(path: Path, profile: str) -> list[dict]:
 
 
 # the gridworld IDVE rows, each judged on its own: the paper as written, the authors' code, our gap rule
-VARIANTS = ("idve", "idve_code", "idve_gap")
-_WHO = {"idve": "`idve` (paper)", "idve_code": "`idve_code` (authors' code)", "idve_gap": "`idve_gap` (ours)"}
+VARIANTS = ("idve", "idve_code", "idve_gap")            # gridworld
+CONT_VARIANTS = ("idve", "idve_code", "idve_floor")     # MuJoCo (Table 2)
+_WHO = {"idve": "`idve` (paper)", "idve_code": "`idve_code` (authors' code)", "idve_gap": "`idve_gap` (ours)",
+        "idve_floor": "`idve_floor` (ours)"}
 
 
 def _who(method: str) -> str:
@@ -224,22 +226,25 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
     final = {(r["task"], r["method"]): r["final"]["mean"] for r in t2 if r.get("final")}
     tasks = sorted({t for t, _ in final})
     where = f"Table 2 ({t2[0]['profile']} profile)" if t2 else "Table 2"
-    pairs = [(t, final[(t, "idve")]["cost"], final[(t, "fdvl")]["cost"]) for t in tasks
-             if (t, "idve") in final and (t, "fdvl") in final]
-    add(
-        where,
-        "IDVE's cumulative cost is below offline RL's (f-DVL) on every task",
-        pairs and all(a < b for _, a, b in pairs),
-        "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in pairs),
-        bool(pairs),
-    )
-    # "low cost": below offline RL's, which ignores the constraint
-    trip = [(t, final[(t, "iqlearn")], final[(t, "idve")], final[(t, "fdvl")]) for t in tasks
-            if all((t, m) in final for m in ("iqlearn", "idve", "fdvl"))]
-    add(where, "Offline IL has a lower cost than offline RL but a lower reward than IDVE", trip and all(
-        il["cost"] < rl["cost"] and il["reward"] < b["reward"] for _, il, b, rl in trip),
-        "; ".join(f"{t}: IL reward {il['reward']:.1f} cost {il['cost']:.1f}, IDVE reward {b['reward']:.1f}, "
-                  f"f-DVL cost {rl['cost']:.1f}" for t, il, b, rl in trip), bool(trip))
+    for v in CONT_VARIANTS:
+        pairs = [(t, final[(t, v)]["cost"], final[(t, "fdvl")]["cost"]) for t in tasks
+                 if (t, v) in final and (t, "fdvl") in final]
+        add(where, f"{_who(v)}: IDVE's cumulative cost is below offline RL's (f-DVL) on every task",
+            pairs and all(a < b for _, a, b in pairs),
+            "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in pairs), bool(pairs))
+        # the control: the same reward side and actor with no learned cost (fdvl_chi2)
+        ctrl = [(t, final[(t, v)]["cost"], final[(t, "fdvl_chi2")]["cost"]) for t in tasks
+                if (t, v) in final and (t, "fdvl_chi2") in final]
+        add(where, f"{_who(v)}: the learned constraint, not the actor weight, lowers the cost (below `fdvl_chi2` "
+            f"on every task)", ctrl and all(a < b for _, a, b in ctrl),
+            "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in ctrl), bool(ctrl))
+        # "low cost": below offline RL's, which ignores the constraint
+        trip = [(t, final[(t, "iqlearn")], final[(t, v)], final[(t, "fdvl")]) for t in tasks
+                if all((t, m) in final for m in ("iqlearn", v, "fdvl"))]
+        add(where, f"{_who(v)}: Offline IL has a lower cost than offline RL but a lower reward than IDVE", trip and all(
+            il["cost"] < rl["cost"] and il["reward"] < b["reward"] for _, il, b, rl in trip),
+            "; ".join(f"{t}: IL reward {il['reward']:.1f} cost {il['cost']:.1f}, IDVE reward {b['reward']:.1f}, "
+                      f"f-DVL cost {rl['cost']:.1f}" for t, il, b, rl in trip), bool(trip))
     f7 = parts.get("fig7") or {}
     have7 = f7.get("idve_cost_behind_wall") is not None and f7.get("idve_cost_in_front") is not None
     add(f"Figure 7 ({f7.get('profile', '')} profile)" if f7 else "Figure 7",
@@ -251,12 +256,12 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
     return out
 
 
-def variant_verdicts(rows) -> dict:
+def variant_verdicts(rows, variants=VARIANTS) -> dict:
     """(where, claim) -> {variant: verdict} for the claims judged per IDVE variant (their rows start with the
     variant's name, see :func:`_who`)."""
     out = {}
     for where, claim, verdict, _ in rows:
-        for v in VARIANTS:
+        for v in variants:
             prefix = _who(v)
             if claim.startswith(prefix):
                 rest = claim[len(prefix):].removeprefix(" (swept)").removeprefix(": ")
@@ -293,7 +298,16 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
               "`idve_gap`: our gap rule (DEVIATIONS.md).", "", "| where | claim | " + " | ".join(
                   f"`{v}`" for v in VARIANTS) + " |", "|---|---|" + "---|" * len(VARIANTS)]
     for (where, claim), verdicts in variant_verdicts(rows).items():
-        lines.append(f"| {where} | {claim} | " + " | ".join(verdicts.get(v, "-") for v in VARIANTS) + " |")
+        if not where.startswith("Table 2"):
+            lines.append(f"| {where} | {claim} | " + " | ".join(verdicts.get(v, "-") for v in VARIANTS) + " |")
+    lines += ["", "### Which MuJoCo IDVE meets each claim", "",
+              "`idve`: the paper as written (Eq 13-16, Algorithm 1); `idve_code`: the authors' code; "
+              "`idve_floor`: our absorbing floor (DEVIATIONS.md rows 43-53). Degenerate runs count for none.", "",
+              "| where | claim | " + " | ".join(f"`{v}`" for v in CONT_VARIANTS) + " |",
+              "|---|---|" + "---|" * len(CONT_VARIANTS)]
+    for (where, claim), verdicts in variant_verdicts(rows, CONT_VARIANTS).items():
+        if where.startswith("Table 2"):
+            lines.append(f"| {where} | {claim} | " + " | ".join(verdicts.get(v, "-") for v in CONT_VARIANTS) + " |")
     lines += [
         "",
         "## Tables",

@@ -106,7 +106,12 @@ def test_report_reads_table2_verdicts_from_the_written_table_when_records_are_mi
     from bench.report import claims
 
     verdicts = {c[1]: c[2] for c in claims({"table2": recs})}
-    assert verdicts["IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == "holds"
+    assert verdicts["`idve` (paper): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == "holds"
+    # no records of the other variants or of the control: their verdicts are "not run", not "holds"
+    assert verdicts["`idve_floor` (ours): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == \
+        "not run"
+    assert verdicts["`idve` (paper): the learned constraint, not the actor weight, lowers the cost (below "
+                    "`fdvl_chi2` on every task)"] == "not run"
     (out / "table2.csv").unlink()
     recs, note = _table2_part(args)
     assert recs == [] and "not run" in note and "bench.run table2 --profile quick" in note
