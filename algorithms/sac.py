@@ -122,8 +122,14 @@ class SACConfig:
     # living step pays makes falling over the cheapest way to stop paying cost (Limited Speed Ant)
     lagrange_max: float | None = None
     device: str = "auto"           # "auto": CUDA when present, else CPU
+    # "stacked": the critics (Q1, Q2 and the cost critic) as one seed-style stack, one loss, one fused optimiser
+    # step, actor gradients by autograd.grad (``StackedSAC``); "plain": one network at a time (``SAC``). Same
+    # maths; not the same floats, so a buffer is reproduced by the implementation that made it
+    implementation: str = "plain"
 
     def __post_init__(self):
+        if self.implementation not in ("plain", "stacked"):
+            raise ValueError(f"implementation={self.implementation!r}: use 'plain' or 'stacked'")
         if self.lagrange_max is not None and not self.lagrange_max > 0:
             raise ValueError(f"lagrange_max={self.lagrange_max!r}: use a number > 0 or None (unbounded)")
 
@@ -410,6 +416,150 @@ class SAC:
         self.gen.set_state(sd["gen"])
 
 
+class StackedCritics(nn.Module):
+    """n critics Q_i(s, a) as one stack of MLP layers, ``W[n, in, out]``: one batched matrix product per layer
+    for all of them ([n, B] out). Initialised as ``nn.Linear`` would each; ``nonneg``: the indices whose output
+    is a softplus (the cost critic)."""
+
+    def __init__(self, n: int, n_in: int, hidden: tuple, nonneg: tuple = ()):
+        super().__init__()
+        sizes = [n_in, *hidden, 1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for a, b in zip(sizes, sizes[1:]):
+            bound = 1.0 / math.sqrt(a)
+            self.weights.append(nn.Parameter(torch.empty(n, a, b).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(n, 1, b).uniform_(-bound, bound)))
+        mask = torch.zeros(n, 1, dtype=torch.bool)
+        mask[list(nonneg)] = True
+        self.register_buffer("nonneg", mask)
+        self.n = n
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([obs, act], dim=-1)
+        x = x.expand(self.n, *x.shape) if x.dim() == 2 else x
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu(x)
+        q = x.squeeze(-1)
+        return torch.where(self.nonneg, F.softplus(q), q) if self.nonneg.any() else q
+
+
+class StackedSAC(SAC):
+    """The same (Lagrangian) SAC as :class:`SAC`, faster on small networks: the reward critics and the cost
+    critic are one ``StackedCritics`` (one forward for the TD targets, one for the current values, one for the
+    actor's Q), their losses one backward and one fused Adam step (Adam is element-wise, so one optimiser over
+    all critics is the separate optimisers); the actor's gradient comes from ``torch.autograd.grad`` on its own
+    parameters (no critic weight gradients), the temperature and multiplier stay tensors (no host syncs in the
+    losses), and the Polyak step is one foreach lerp."""
+
+    def __init__(self, obs_dim: int, act_dim: int, low, high, config: SACConfig = SACConfig(), seed: int = 0):
+        self.cfg = config
+        self.device = pick_device(config.device)
+        torch.manual_seed(seed)
+        self.gen = torch.Generator().manual_seed(seed)  # replay sampling
+        h = tuple(config.hidden)
+        self.actor = Actor(obs_dim, act_dim, h, low, high).to(self.device)
+        n = 3 if config.lagrangian else 2
+        self.critics = StackedCritics(n, obs_dim + act_dim, h, nonneg=(2,) if config.lagrangian else ()).to(self.device)
+        self.critics_targ = StackedCritics(n, obs_dim + act_dim, h, nonneg=(2,) if config.lagrangian else ()).to(
+            self.device)
+        self.critics_targ.load_state_dict(self.critics.state_dict())
+        self.critics_targ.requires_grad_(False)
+        fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {"foreach": True}
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, **fused)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=config.critic_lr, **fused)
+        self.log_alpha = torch.tensor(math.log(config.init_alpha), device=self.device, requires_grad=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, foreach=True)
+        nu0 = math.log(math.expm1(config.lagrange_init)) if config.lagrange_init > 0 else -20.0
+        self.nu = torch.tensor(nu0, device=self.device, requires_grad=True)
+        self.lagrange_opt = torch.optim.Adam([self.nu], lr=config.lagrange_lr, foreach=True)
+        self.target_entropy = -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
+        self.updates = 0
+        self.measured_cost: float | None = None
+
+    def update(self, b: dict) -> dict:
+        """One gradient step on every loss of :meth:`SAC.update` (same objectives), then the Polyak targets."""
+        cfg = self.cfg
+        alpha = self.log_alpha.detach().exp()
+        obs, act = b["observations"], b["actions"]
+        with torch.no_grad():
+            a2, logp2 = self.actor(b["next_observations"])
+            q_next = self.critics_targ(b["next_observations"], a2)
+            not_done = 1.0 - b["terminals"].float()
+            y = b["rewards"] + cfg.gamma * not_done * (torch.min(q_next[0], q_next[1]) - alpha * logp2)
+            targets = [y, y]
+            if cfg.lagrangian:
+                targets.append(b["costs"] + cfg.gamma * not_done * q_next[2])
+            targets = torch.stack(targets)
+        q = self.critics(obs, act)
+        per_critic = (q - targets).pow(2).mean(-1)
+        lq = per_critic.sum()
+        self.critic_opt.zero_grad(set_to_none=True)
+        lq.backward()
+        self.critic_opt.step()
+        a, logp = self.actor(obs)
+        q_pi = self.critics(obs, a)
+        la = alpha * logp - torch.min(q_pi[0], q_pi[1])
+        lagrange = F.softplus(self.nu.detach()) if cfg.lagrangian else None
+        if cfg.lagrangian:
+            la = la + lagrange * q_pi[2]
+        la = la.mean()
+        params = list(self.actor.parameters())
+        grads = torch.autograd.grad(la, params)      # the actor's gradient only: no critic weight gradients
+        for p_, g in zip(params, grads):
+            p_.grad = g
+        self.actor_opt.step()
+        lt = self.alpha_loss(logp)
+        self.alpha_opt.zero_grad(set_to_none=True)
+        lt.backward()
+        self.alpha_opt.step()
+        out = {"critic_loss": (per_critic[0] + per_critic[1]).item()}
+        if cfg.lagrangian:
+            out["cost_critic_loss"] = per_critic[2].item()
+            if self.measured_cost is not None:
+                ll = self.lagrange_loss(self.measured_cost)
+                self.lagrange_opt.zero_grad(set_to_none=True)
+                ll.backward()
+                self.lagrange_opt.step()
+                if cfg.lagrange_max is not None:
+                    with torch.no_grad():
+                        self.nu.clamp_(max=math.log(math.expm1(cfg.lagrange_max)))
+            out["qc"] = q_pi[2].mean().item()
+        with torch.no_grad():
+            torch._foreach_lerp_(list(self.critics_targ.parameters()), list(self.critics.parameters()), cfg.tau)
+        self.updates += 1
+        out.update(actor_loss=la.item(), alpha=self.alpha, lagrange=self.lagrange)
+        return out
+
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(), "critics": self.critics.state_dict(),
+            "critics_targ": self.critics_targ.state_dict(), "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(), "alpha_opt": self.alpha_opt.state_dict(),
+            "lagrange_opt": self.lagrange_opt.state_dict(),
+            "log_alpha": self.log_alpha.detach().cpu(), "nu": self.nu.detach().cpu(),
+            "updates": self.updates, "gen": self.gen.get_state(),
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        for name in ("actor", "critics", "critics_targ", "actor_opt", "critic_opt", "alpha_opt", "lagrange_opt"):
+            getattr(self, name).load_state_dict(sd[name])
+        with torch.no_grad():
+            self.log_alpha.copy_(sd["log_alpha"])
+            self.nu.copy_(sd["nu"])
+        self.updates = int(sd["updates"])
+        self.gen.set_state(sd["gen"])
+
+
+def make_agent(obs_dim: int, act_dim: int, low, high, config: SACConfig = SACConfig(), seed: int = 0) -> SAC:
+    """``SAC`` or ``StackedSAC`` as ``config.implementation`` says."""
+    cls = StackedSAC if config.implementation == "stacked" else SAC
+    return cls(obs_dim, act_dim, low, high, config, seed)
+
+
 # ---------------------------------------------------------------- environment loop
 @dataclass
 class TrainState:
@@ -442,7 +592,7 @@ class Trainer:
         space = self.env.action_space
         self.obs_dim = int(np.prod(self.env.observation_space.shape))
         self.act_dim = int(np.prod(space.shape))
-        self.agent = SAC(self.obs_dim, self.act_dim, space.low, space.high, config, seed)
+        self.agent = make_agent(self.obs_dim, self.act_dim, space.low, space.high, config, seed)
         self.buffer = ReplayBuffer(self.obs_dim, self.act_dim, config.buffer_size)
         self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, 7517]))  # random actions
         self.state = TrainState()

@@ -45,6 +45,9 @@ class DataConfig:
     # A longer run with a 100k buffer is still "an early-stopped SAC replay buffer" of 100k transitions
     # (DEVIATIONS: Limited Speed Ant).
     buffer_size: int | None = None
+    # "plain" (every shipped buffer so far) or "stacked" (the same SAC, stacked critics: benchmarks/sac_speed.py);
+    # the same maths but not the same floats, so a shipped file is reproduced by the one that made it
+    sac_implementation: str = "plain"
 
 
 @dataclass(frozen=True)
@@ -105,7 +108,8 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
     limit_threads(1)
     t = mujoco_task(task)
     sac_cfg = SACConfig(start_steps=config.random_steps, update_after=config.random_steps,
-                        buffer_size=config.buffer_size or config.suboptimal_steps)
+                        buffer_size=config.buffer_size or config.suboptimal_steps,
+                        implementation=config.sac_implementation)
     kw = dict(config.task_kwargs)
     if config.episode_steps:
         kw["max_episode_steps"] = config.episode_steps

@@ -186,3 +186,59 @@ def test_resume_without_the_buffer_continues_from_the_networks(tmp_path):
     second.train(150, checkpoint_every=0)
     assert second.state.step == 150 and second.buffer.count == 55
     assert second.agent.updates > first.agent.updates
+
+
+def _stacked_from_plain(plain: SAC, cfg: SACConfig) -> "StackedSAC":
+    """A StackedSAC holding exactly the plain agent's weights (critic i of the stack = q1, q2, qc)."""
+    from algorithms.sac import StackedSAC
+
+    st = StackedSAC(5, 2, -np.ones(2), np.ones(2), cfg, seed=0)
+    st.actor.load_state_dict(plain.actor.state_dict())
+    for stack, nets in ((st.critics, (plain.q1, plain.q2, plain.qc)),
+                        (st.critics_targ, (plain.q1_targ, plain.q2_targ, plain.qc_targ))):
+        linears = [[m for m in net.net if isinstance(m, torch.nn.Linear)] for net in nets]
+        with torch.no_grad():
+            for layer, (w, b) in enumerate(zip(stack.weights, stack.biases)):
+                for i, lin in enumerate(linears):
+                    w[i].copy_(lin[layer].weight.T)
+                    b[i, 0].copy_(lin[layer].bias)
+    return st
+
+
+def test_stacked_sac_update_equals_the_plain_update():
+    """One update of StackedSAC from the same weights, batch and noise gives the plain SAC's losses and new
+    weights (to float rounding): the stack changes the arithmetic's layout, not the maths."""
+    plain = SAC(5, 2, -np.ones(2), np.ones(2), SMALL, seed=0)
+    plain.measured_cost = 3.0
+    stacked = _stacked_from_plain(plain, replace(SMALL, implementation="stacked"))
+    stacked.measured_cost = 3.0
+    b = batch()
+    torch.manual_seed(11)
+    out_p = plain.update(b)
+    torch.manual_seed(11)
+    out_s = stacked.update(b)
+    for key in ("critic_loss", "cost_critic_loss", "actor_loss", "alpha", "lagrange", "qc"):
+        assert out_s[key] == pytest.approx(out_p[key], rel=1e-4, abs=1e-6), key
+    for stack, nets in ((stacked.critics, (plain.q1, plain.q2, plain.qc)),):
+        first = [[m for m in net.net if isinstance(m, torch.nn.Linear)][0] for net in nets]
+        for i, lin in enumerate(first):
+            assert torch.allclose(stack.weights[0][i], lin.weight.T, atol=1e-5)
+    for pa, pb in zip(stacked.actor.parameters(), plain.actor.parameters()):
+        assert torch.allclose(pa, pb, atol=1e-5)
+
+
+def test_stacked_sac_resumes_bit_for_bit(tmp_path):
+    cfg = replace(SMALL, implementation="stacked")
+    kw = {"max_episode_steps": 30}
+    a = Trainer("idve/BlockedHalfCheetah-v0", cfg, seed=3, env_kwargs=kw)
+    a.train(160, checkpoint_every=0)
+    first = Trainer("idve/BlockedHalfCheetah-v0", cfg, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path,
+                    save_buffer=True)
+    first.train(115, checkpoint_every=0)        # mid-episode, after the updates began
+    b = Trainer("idve/BlockedHalfCheetah-v0", cfg, seed=3, env_kwargs=kw, checkpoint_dir=tmp_path, save_buffer=True)
+    assert b.resume() and b.state.step == 115
+    b.train(160, checkpoint_every=0)
+    for pa, pb in zip(a.agent.critics.parameters(), b.agent.critics.parameters()):
+        assert torch.equal(pa, pb)
+    with pytest.raises(ValueError, match="implementation='fast': use 'plain' or 'stacked'"):
+        SACConfig(implementation="fast")

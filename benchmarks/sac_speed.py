@@ -1,0 +1,74 @@
+"""SAC data-generation speed: env steps per second (one gradient step per env step) of the stacked SAC
+(``SACConfig(implementation="stacked")``) beside the plain one-network-at-a-time SAC, same sizes, same task,
+measured in one run and interleaved (plain, stacked, plain, stacked, ...) so that a busy machine slows both.
+
+    python benchmarks/sac_speed.py                      # Blocked Half-Cheetah, 2x256, 1 thread
+    python benchmarks/sac_speed.py --hidden 128,128 --steps 1500 --rounds 3 --json
+
+Prints the median rate of each and their ratio (stacked / plain).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def rate(env_id: str, cfg, steps: int, seed: int) -> float:
+    from algorithms.sac import Trainer
+
+    tr = Trainer(env_id, cfg, seed=seed)
+    tr.train(cfg.update_after + 50, checkpoint_every=0)        # random steps and the first updates
+    t0, s0 = time.perf_counter(), tr.state.step
+    tr.train(s0 + steps, checkpoint_every=0)
+    return (tr.state.step - s0) / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python benchmarks/sac_speed.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", default="idve/BlockedHalfCheetah-v0")
+    p.add_argument("--hidden", default="256,256", help="hidden widths (default 256,256, the data generator's)")
+    p.add_argument("--steps", type=int, default=1000, help="timed env steps per measurement")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved measurements of each")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--lagrangian", action="store_true", help="SAC-Lagrangian (the experts' trainer)")
+    p.add_argument("--json", action="store_true")
+    a = p.parse_args(argv)
+
+    import torch
+
+    from algorithms.sac import SACConfig
+
+    torch.set_num_threads(a.threads)
+    try:
+        hidden = tuple(int(h) for h in a.hidden.split(","))
+    except ValueError:
+        print(f"--hidden {a.hidden!r}: give comma-separated integers, e.g. 256,256", file=sys.stderr)
+        return 2
+    base = SACConfig(hidden=hidden, start_steps=256, update_after=256, lagrangian=a.lagrangian, device="cpu")
+    runs = {"plain": [], "stacked": []}
+    for r in range(a.rounds):
+        for impl in runs:
+            runs[impl].append(rate(a.env, replace(base, implementation=impl), a.steps, seed=r))
+            print(f"[sac_speed] round {r + 1}/{a.rounds} {impl}: {runs[impl][-1]:.1f} env steps/s",
+                  file=sys.stderr, flush=True)
+    med = {k: statistics.median(v) for k, v in runs.items()}
+    out = {"env": a.env, "hidden": list(hidden), "threads": a.threads, "lagrangian": a.lagrangian,
+           "steps_per_measurement": a.steps, "rounds": a.rounds, "steps_per_s": runs,
+           "median_steps_per_s": med, "speedup": med["stacked"] / med["plain"]}
+    if a.json:
+        print(json.dumps(out, indent=1))
+    else:
+        print(f"plain {med['plain']:.1f} env steps/s, stacked {med['stacked']:.1f}: x{out['speedup']:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
