@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from algorithms.sac import SAC, Actor, SACConfig, Trainer
+from algorithms.sac import SAC, Actor, SACConfig, StackedSAC, Trainer
 
 pytest.importorskip("mujoco")
 
@@ -188,10 +188,8 @@ def test_resume_without_the_buffer_continues_from_the_networks(tmp_path):
     assert second.agent.updates > first.agent.updates
 
 
-def _stacked_from_plain(plain: SAC, cfg: SACConfig) -> "StackedSAC":
+def _stacked_from_plain(plain: SAC, cfg: SACConfig) -> StackedSAC:
     """A StackedSAC holding exactly the plain agent's weights (critic i of the stack = q1, q2, qc)."""
-    from algorithms.sac import StackedSAC
-
     st = StackedSAC(5, 2, -np.ones(2), np.ones(2), cfg, seed=0)
     st.actor.load_state_dict(plain.actor.state_dict())
     for stack, nets in ((st.critics, (plain.q1, plain.q2, plain.qc)),
