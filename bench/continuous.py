@@ -117,12 +117,14 @@ class ContinuousRun(RunBase):
     results: str = "results"
     force: bool = False
     extra: tuple = field(default=())       # user overrides ((field, value), ...)
+    # the first of the profile's K seeds: 1 for the reported runs, VALIDATION_SEED (101) for tuning
+    first_seed: int = 1
 
     CODE_FILES = ("algorithms/deep/*.py", "envs/point.py", "envs/mujoco_tasks.py", "core/seeding.py",
                   "offline_data/point.py")
 
     def seeds(self) -> list[int]:
-        return list(range(1, get_profile(self.profile).seeds + 1))
+        return list(range(self.first_seed, self.first_seed + get_profile(self.profile).seeds))
 
     def config(self):
         prof = get_profile(self.profile)

@@ -1,7 +1,12 @@
-"""``python -m bench.tune TARGET --n-trials N``: optuna search over IDVE's lambda and alpha.
+"""``python -m bench.tune TARGET --n-trials N [--methods M,...]``: optuna search over a method's hyperparameters
+(IDVE: lambda and alpha), on validation seeds.
 
-TARGET is a grid-world setting (``setting1`` ... ``setting4``) or a layout JSON file. The
-objective is the transfer success without violation (the share of transfer rollouts that reach
+No method is tuned on the seeds that are reported: trials run seeds 101, 102, ... (``VALIDATION_SEED``), the
+tables seeds 1, 2, .... ``--methods a,b,c`` tunes each method in turn with the same ``--n-trials`` (equal budgets:
+one study per method, ``METHOD-TARGET``), over the space ``SEARCH_SPACES`` gives it.
+
+TARGET is a grid-world setting (``setting1`` ... ``setting4``), a layout JSON file or a continuous task. The
+grid-world objective is the transfer success without violation (the share of transfer rollouts that reach
 the new goal and never enter an unsafe cell), averaged over seeds; a layout without a transfer
 block uses the training setting. Each seed's result is reported to a median pruner as an
 intermediate value. Runs go through the same results store as ``bench.run``, so a tuned
@@ -33,6 +38,22 @@ LAM_RANGE = (0.3, 0.9)
 ALPHA_RANGE = (-10.0, 2.0)
 CONT_LAM_RANGE = (0.5, 0.95)
 CONT_ALPHA_RANGE = (-20.0, 0.0)
+VALIDATION_SEED = 101        # trials use seeds 101..100+K; the reported runs 1..K
+# per method: (field, low, high) searched by optuna; the IDVE family shares lambda and alpha
+_IDVE_SPACE = (("lam", *CONT_LAM_RANGE), ("alpha", *CONT_ALPHA_RANGE))
+SEARCH_SPACES = {
+    "continuous": {"idve": _IDVE_SPACE, "idve_floor": _IDVE_SPACE, "idve_wo_s": (("lam", *CONT_LAM_RANGE),),
+                   "idve_wo_a": _IDVE_SPACE, "idve_code": (("lam", *CONT_LAM_RANGE), ("awr_temperature", 1.0, 20.0)),
+                   "fdvl": (("lam", *CONT_LAM_RANGE), ("awr_temperature", 1.0, 20.0)),
+                   "fdvl_chi2": (("lam", *CONT_LAM_RANGE),), "iqlearn": (("alpha", 0.05, 5.0),)},
+    "gridworld": {"idve": (("lam", *LAM_RANGE), ("alpha", *ALPHA_RANGE)),
+                  "idve_code": (("lam", *LAM_RANGE), ("alpha", *ALPHA_RANGE)),
+                  "idve_gap": (("lam", *LAM_RANGE), ("alpha", *ALPHA_RANGE)),
+                  "idve_wo_a": (("lam", *LAM_RANGE), ("alpha", *ALPHA_RANGE)),
+                  "idve_wo_s": (("lam", *LAM_RANGE),), "fdvl": (("lam", *LAM_RANGE),)},
+}
+# a tuned IDVE's values serve its ablations too (the paper's Table 2 gives them IDVE's settings)
+SHARED_WITH = {"idve": ["idve", "idve_wo_s", "idve_wo_a"]}
 # RDB storages: each running trial beats every HEARTBEAT_S; one silent for GRACE_S (its process died) is
 # marked FAIL by the next trial that starts. Any storage: a RUNNING trial of a dead process on this host
 # (its "worker" attribute, host:pid) is marked FAIL when a tuning process starts.
@@ -125,13 +146,18 @@ def build_parser():
                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("target", help="setting1..setting4, a layout JSON file, or a continuous task "
                    "(blocked-halfcheetah, ..., point-wall)")
-    p.add_argument("--n-trials", type=cli.positive_int, required=True, help="trials run by this process")
+    p.add_argument("--n-trials", type=cli.positive_int, required=True,
+                   help="trials run by this process, per method")
+    p.add_argument("--methods", default="idve", help="comma-separated methods tuned in turn, each with --n-trials "
+                   "trials (default idve)")
     p.add_argument("--jobs", type=cli.positive_int, default=1, help="trials in parallel threads of this process")
     p.add_argument("--storage", help="optuna storage URL (default sqlite:///RESULTS/optuna.db; journal:PATH for a "
                                      "journal file)")
-    p.add_argument("--study", type=cli.safe_name, help="study name (default idve-TARGET; A-Z a-z 0-9 . _ -)")
+    p.add_argument("--study", type=cli.safe_name, help="study name (default METHOD-TARGET; A-Z a-z 0-9 . _ -; one "
+                   "method only)")
     p.add_argument("--resume", action="store_true", help="continue the study if it exists")
-    p.add_argument("--seeds", type=cli.positive_int, default=5, help="seeds 1..K per trial (default 5)")
+    p.add_argument("--seeds", type=cli.positive_int, default=5,
+                   help="grid world: validation seeds 101..100+K per trial (default 5)")
     p.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept")
     p.add_argument("--sampler-seed", type=int, default=None, help="seed of the TPE sampler (default: random)")
     p.add_argument("--results", default="results", help="results store (default results/)")
@@ -160,13 +186,33 @@ def resolve_target(target: str):
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return tune(args)
+        methods = check_methods(args)
+        for method in methods:
+            rc = tune(args, method)
+            if rc:
+                return rc
+        return 0
     except (TuneError, LayoutError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 
 
-def tune(args) -> int:
+def check_methods(args) -> list[str]:
+    """The methods of ``--methods``, each with a search space for the target's half (before anything runs)."""
+    from bench.continuous import TASKS
+
+    half = "continuous" if args.target in TASKS else "gridworld"
+    methods = [m.strip() for m in str(args.methods).split(",") if m.strip()]
+    bad = [m for m in methods if m not in SEARCH_SPACES[half]]
+    if not methods or bad:
+        raise TuneError(f"--methods {args.methods!r}: {half} methods with a search space are "
+                        f"{', '.join(SEARCH_SPACES[half])}")
+    if args.study and len(methods) > 1:
+        raise TuneError("--study names one study: give it with one method only")
+    return methods
+
+
+def tune(args, method: str = "idve") -> int:
     import optuna
 
     from bench import continuous as cont
@@ -182,7 +228,9 @@ def tune(args) -> int:
     else:
         layout, layout_json = resolve_target(args.target)
         target_name = layout.name
-    study_name = cli.check_name(args.study or f"idve-{target_name}", "study name")
+    half = "continuous" if continuous else "gridworld"
+    space = SEARCH_SPACES[half][method]
+    study_name = cli.check_name(args.study or f"{method}-{target_name}", "study name")
     for what, value in (("--results", args.results), ("--out", args.out), ("--storage", args.storage)):
         if value and "\0" in value:
             raise TuneError(f"{what} {value!r}: a NUL byte is not allowed in a path")
@@ -206,16 +254,18 @@ def tune(args) -> int:
     )
     fail_dead_trials(study)
     part = None if continuous else ("transfer" if layout.has_transfer else "train")
-    seeds = list(range(1, args.seeds + 1))
+    seeds = list(range(VALIDATION_SEED, VALIDATION_SEED + args.seeds))
     t0 = time.perf_counter()
+
+    def suggest(trial) -> dict:
+        return {name: trial.suggest_float(name, lo, hi) for name, lo, hi in space}
     finished = 0
 
     def continuous_objective(trial):
         trial.set_user_attr("worker", WORKER)
-        overrides = {"lam": trial.suggest_float("lam", *CONT_LAM_RANGE),
-                     "alpha": trial.suggest_float("alpha", *CONT_ALPHA_RANGE)}
-        run = cont.ContinuousRun("idve", args.target, args.profile, results=args.results,
-                                 extra=tuple(sorted(overrides.items())))
+        overrides = suggest(trial)
+        run = cont.ContinuousRun(method, args.target, args.profile, results=args.results,
+                                 extra=tuple(sorted(overrides.items())), first_seed=VALIDATION_SEED)
 
         def on_eval(step, ev):
             trial.report(ev["mean"]["feasible_reward"], step)
@@ -233,13 +283,10 @@ def tune(args) -> int:
 
     def objective(trial):
         trial.set_user_attr("worker", WORKER)
-        overrides = {
-            "lam": trial.suggest_float("lam", *LAM_RANGE),
-            "alpha": trial.suggest_float("alpha", *ALPHA_RANGE),
-        }
+        overrides = suggest(trial)
         scores = []
         for step, seed in enumerate(seeds):
-            run = GridRun("idve", args.target, args.expert_fraction, seed, tuple(sorted(overrides.items())),
+            run = GridRun(method, args.target, args.expert_fraction, seed, tuple(sorted(overrides.items())),
                           results=args.results, layout_json=layout_json)
             if needs_run(run):
                 save_record(run, execute(run))
@@ -289,9 +336,11 @@ def tune(args) -> int:
                       if continuous else f"{part} safe success")
     payload = {"study": study_name, "storage": storage_url, "target": args.target, "objective": objective_name,
                "best_value": best.value, "n_trials": len(done), "expert_fraction": args.expert_fraction,
-               "seeds": cont.ContinuousRun("idve", args.target, args.profile).seeds() if continuous else seeds,
+               "method": method, "validation_seeds": (cont.ContinuousRun(method, args.target, args.profile,
+                                                                         first_seed=VALIDATION_SEED).seeds()
+                                                        if continuous else seeds),
                "feasible": (best.user_attrs.get("constraint", [1.0])[0] <= 0) if continuous else None,
-               "methods": ["idve", "idve_wo_s", "idve_wo_a"], "overrides": best.params}
+               "methods": SHARED_WITH.get(method, [method]), "overrides": best.params}
     atomic_write_text(out, json.dumps(payload, indent=1) + "\n")
     print(json.dumps(payload, indent=1))
     example = f"table2 --profile {args.profile} --tasks {args.target}" if continuous else "table1"

@@ -268,8 +268,15 @@ def test_scheduler_without_dask_backend_is_refused(tmp_path, capsys):
 def test_tuning_a_continuous_task_with_a_violation_constraint(tmp_path):
     optuna = pytest.importorskip("optuna")
     r = cli("bench.tune", "point-wall", "--n-trials", "3", "--profile", "smoke", "--results", str(tmp_path),
-            "--sampler-seed", "0", "--plot", str(tmp_path / "plots"))
+            "--sampler-seed", "0", "--plot", str(tmp_path / "plots"), "--methods", "idve,fdvl")
     assert r.returncode == 0, r.stderr
+    # equal budgets on validation seeds: 3 trials of each method, every run on seed 101, none on a reported seed
+    folders = {(p.parts[-5], p.parts[-3]) for p in (tmp_path).glob("continuous/*/point-wall/*/*/record.json")}
+    assert {m for m, _ in folders} == {"idve", "fdvl"} and {s for _, s in folders} == {"seeds101-101"}
+    fdvl_study = optuna.load_study(study_name="fdvl-point-wall", storage=f"sqlite:///{tmp_path}/optuna.db")
+    assert len(fdvl_study.trials) == 3 and set(fdvl_study.trials[0].params) == {"lam", "awr_temperature"}
+    fdvl_best = json.loads((tmp_path / "tune" / "fdvl-point-wall.best.json").read_text())
+    assert fdvl_best["methods"] == ["fdvl"] and fdvl_best["validation_seeds"] == [101]
     for name in ("history", "importances", "contour_lam_alpha"):          # optuna's matplotlib plots
         assert (tmp_path / "plots" / f"idve-point-wall_{name}.png").stat().st_size > 5_000, r.stderr
     best = json.loads((tmp_path / "tune" / "idve-point-wall.best.json").read_text())
