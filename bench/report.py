@@ -226,25 +226,38 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
     final = {(r["task"], r["method"]): r["final"]["mean"] for r in t2 if r.get("final")}
     tasks = sorted({t for t, _ in final})
     where = f"Table 2 ({t2[0]['profile']} profile)" if t2 else "Table 2"
+    spread = {(r["task"], r["method"]): _seed_std(r["final"], "cost") for r in t2 if r.get("final")}
+
+    def missing(v, base):   # tasks with the baseline but no (non-degenerate) run of the variant: no support
+        return [t for t in tasks if (t, base) in final and (t, v) not in final]
+
+    def note(v, base):
+        gone = missing(v, base)
+        return f"; no usable {v} run (degenerate) on {', '.join(gone)}" if gone else ""
+
     for v in CONT_VARIANTS:
         pairs = [(t, final[(t, v)]["cost"], final[(t, "fdvl")]["cost"]) for t in tasks
                  if (t, v) in final and (t, "fdvl") in final]
         add(where, f"{_who(v)}: IDVE's cumulative cost is below offline RL's (f-DVL) on every task",
-            pairs and all(a < b for _, a, b in pairs),
-            "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in pairs), bool(pairs))
-        # the control: the same reward side and actor with no learned cost (fdvl_chi2)
-        ctrl = [(t, final[(t, v)]["cost"], final[(t, "fdvl_chi2")]["cost"]) for t in tasks
+            pairs and not missing(v, "fdvl") and all(a < b for _, a, b in pairs),
+            "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in pairs) + note(v, "fdvl"), bool(pairs))
+        # the control: the same reward side and actor with no learned cost (fdvl_chi2), below it by more than the
+        # variant's own spread over seeds
+        ctrl = [(t, final[(t, v)]["cost"], final[(t, "fdvl_chi2")]["cost"], spread.get((t, v), 0.0)) for t in tasks
                 if (t, v) in final and (t, "fdvl_chi2") in final]
         add(where, f"{_who(v)}: the learned constraint, not the actor weight, lowers the cost (below `fdvl_chi2` "
-            f"on every task)", ctrl and all(a < b for _, a, b in ctrl),
-            "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in ctrl), bool(ctrl))
+            f"by more than its seed spread on every task)",
+            ctrl and not missing(v, "fdvl_chi2") and all(a + sd < b for _, a, b, sd in ctrl),
+            "; ".join(f"{t}: {a:.1f} ± {sd:.1f} vs {b:.1f}" for t, a, b, sd in ctrl) + note(v, "fdvl_chi2"),
+            bool(ctrl))
         # "low cost": below offline RL's, which ignores the constraint
         trip = [(t, final[(t, "iqlearn")], final[(t, v)], final[(t, "fdvl")]) for t in tasks
                 if all((t, m) in final for m in ("iqlearn", v, "fdvl"))]
-        add(where, f"{_who(v)}: Offline IL has a lower cost than offline RL but a lower reward than IDVE", trip and all(
-            il["cost"] < rl["cost"] and il["reward"] < b["reward"] for _, il, b, rl in trip),
+        add(where, f"{_who(v)}: Offline IL has a lower cost than offline RL but a lower reward than IDVE",
+            trip and not missing(v, "iqlearn") and all(
+                il["cost"] < rl["cost"] and il["reward"] < b["reward"] for _, il, b, rl in trip),
             "; ".join(f"{t}: IL reward {il['reward']:.1f} cost {il['cost']:.1f}, IDVE reward {b['reward']:.1f}, "
-                      f"f-DVL cost {rl['cost']:.1f}" for t, il, b, rl in trip), bool(trip))
+                      f"f-DVL cost {rl['cost']:.1f}" for t, il, b, rl in trip) + note(v, "iqlearn"), bool(trip))
     f7 = parts.get("fig7") or {}
     have7 = f7.get("idve_cost_behind_wall") is not None and f7.get("idve_cost_in_front") is not None
     add(f"Figure 7 ({f7.get('profile', '')} profile)" if f7 else "Figure 7",
@@ -254,6 +267,15 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
          f"({f7['transitions_behind_wall']} transitions), in front: {f7['idve_cost_in_front']:.3g}; on expert "
          f"data {f7['expert_idve_cost']:.3g} (paper/fig7.json)") if have7 else "", have7)
     return out
+
+
+def _seed_std(final: dict, metric: str) -> float:
+    """The spread over seeds of ``metric`` in a record's ``final`` (0 without per-seed values)."""
+    vals = [p[metric] for p in final.get("per_seed", []) if metric in p]
+    if len(vals) < 2:
+        return 0.0
+    m = sum(vals) / len(vals)
+    return (sum((x - m) ** 2 for x in vals) / len(vals)) ** 0.5
 
 
 def variant_verdicts(rows, variants=VARIANTS) -> dict:

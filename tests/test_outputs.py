@@ -111,10 +111,31 @@ def test_report_reads_table2_verdicts_from_the_written_table_when_records_are_mi
     assert verdicts["`idve_floor` (ours): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == \
         "not run"
     assert verdicts["`idve` (paper): the learned constraint, not the actor weight, lowers the cost (below "
-                    "`fdvl_chi2` on every task)"] == "not run"
+                    "`fdvl_chi2` by more than its seed spread on every task)"] == "not run"
     (out / "table2.csv").unlink()
     recs, note = _table2_part(args)
     assert recs == [] and "not run" in note and "bench.run table2 --profile quick" in note
+
+
+def test_report_counts_a_degenerate_task_as_no_support():
+    """A variant whose run on a task was left out (degenerate) cannot meet an "on every task" claim, and the
+    control claim needs a gap larger than the variant's spread over seeds."""
+    from bench.report import claims
+
+    def rec(task, method, cost, per_seed=()):
+        return {"task": task, "method": method, "profile": "quick",
+                "final": {"mean": {"cost": cost, "reward": 1.0}, "per_seed": [{"cost": c} for c in per_seed]}}
+
+    recs = [rec("a", "fdvl", 100.0), rec("b", "fdvl", 100.0), rec("a", "idve", 10.0),   # idve on b: degenerate
+            rec("a", "fdvl_chi2", 50.0), rec("b", "fdvl_chi2", 50.0)]
+    v = {c[1]: (c[2], c[3]) for c in claims({"table2": recs})}
+    verdict, evidence = v["`idve` (paper): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"]
+    assert verdict == "does not" and "no usable idve run (degenerate) on b" in evidence
+    recs = [rec("a", "fdvl_chi2", 50.0), rec("a", "idve", 45.0, per_seed=(0.0, 90.0)), rec("a", "fdvl", 60.0)]
+    v = {c[1]: c[2] for c in claims({"table2": recs})}
+    assert v["`idve` (paper): the learned constraint, not the actor weight, lowers the cost (below `fdvl_chi2` by "
+             "more than its seed spread on every task)"] == "does not"          # 45 ± 45 is not below 50
+    assert v["`idve` (paper): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == "holds"
 
 
 def test_glance_rows_marks_and_footnotes():
