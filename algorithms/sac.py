@@ -393,21 +393,17 @@ class SAC:
         return out
 
     # ------------------------------------------------------------ state
+    # the networks and optimisers a checkpoint holds, by attribute name
+    STATE_PARTS = ("actor", "q1", "q2", "q1_targ", "q2_targ", "qc", "qc_targ",
+                   "actor_opt", "critic_opt", "cost_opt", "alpha_opt", "lagrange_opt")
+
     def state_dict(self) -> dict:
-        return {
-            "actor": self.actor.state_dict(), "q1": self.q1.state_dict(), "q2": self.q2.state_dict(),
-            "q1_targ": self.q1_targ.state_dict(), "q2_targ": self.q2_targ.state_dict(),
-            "qc": self.qc.state_dict(), "qc_targ": self.qc_targ.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
-            "cost_opt": self.cost_opt.state_dict(), "alpha_opt": self.alpha_opt.state_dict(),
-            "lagrange_opt": self.lagrange_opt.state_dict(),
-            "log_alpha": self.log_alpha.detach().cpu(), "nu": self.nu.detach().cpu(),
-            "updates": self.updates, "gen": self.gen.get_state(),
-        }
+        return {**{name: getattr(self, name).state_dict() for name in self.STATE_PARTS},
+                "log_alpha": self.log_alpha.detach().cpu(), "nu": self.nu.detach().cpu(),
+                "updates": self.updates, "gen": self.gen.get_state()}
 
     def load_state_dict(self, sd: dict) -> None:
-        for name in ("actor", "q1", "q2", "q1_targ", "q2_targ", "qc", "qc_targ",
-                     "actor_opt", "critic_opt", "cost_opt", "alpha_opt", "lagrange_opt"):
+        for name in self.STATE_PARTS:
             getattr(self, name).load_state_dict(sd[name])
         with torch.no_grad():
             self.log_alpha.copy_(sd["log_alpha"])
@@ -454,6 +450,8 @@ class StackedSAC(SAC):
     all critics is the separate optimisers); the actor's gradient comes from ``torch.autograd.grad`` on its own
     parameters (no critic weight gradients), the temperature and multiplier stay tensors (no host syncs in the
     losses), and the Polyak step is one foreach lerp."""
+
+    STATE_PARTS = ("actor", "critics", "critics_targ", "actor_opt", "critic_opt", "alpha_opt", "lagrange_opt")
 
     def __init__(self, obs_dim: int, act_dim: int, low, high, config: SACConfig = SACConfig(), seed: int = 0):
         self.cfg = config
@@ -533,25 +531,6 @@ class StackedSAC(SAC):
         self.updates += 1
         out.update(actor_loss=la.item(), alpha=self.alpha, lagrange=self.lagrange)
         return out
-
-    def state_dict(self) -> dict:
-        return {
-            "actor": self.actor.state_dict(), "critics": self.critics.state_dict(),
-            "critics_targ": self.critics_targ.state_dict(), "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(), "alpha_opt": self.alpha_opt.state_dict(),
-            "lagrange_opt": self.lagrange_opt.state_dict(),
-            "log_alpha": self.log_alpha.detach().cpu(), "nu": self.nu.detach().cpu(),
-            "updates": self.updates, "gen": self.gen.get_state(),
-        }
-
-    def load_state_dict(self, sd: dict) -> None:
-        for name in ("actor", "critics", "critics_targ", "actor_opt", "critic_opt", "alpha_opt", "lagrange_opt"):
-            getattr(self, name).load_state_dict(sd[name])
-        with torch.no_grad():
-            self.log_alpha.copy_(sd["log_alpha"])
-            self.nu.copy_(sd["nu"])
-        self.updates = int(sd["updates"])
-        self.gen.set_state(sd["gen"])
 
 
 def make_agent(obs_dim: int, act_dim: int, low, high, config: SACConfig = SACConfig(), seed: int = 0) -> SAC:
