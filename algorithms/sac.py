@@ -258,6 +258,20 @@ class SAC:
         self.gen = torch.Generator().manual_seed(seed)  # replay sampling
         h = tuple(config.hidden)
         self.actor = Actor(obs_dim, act_dim, h, low, high).to(self.device)
+        self._build_critics(obs_dim, act_dim, h)
+        self.log_alpha = torch.tensor(math.log(config.init_alpha), device=self.device, requires_grad=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, foreach=True)
+        # lambda = softplus(nu) >= 0
+        nu0 = math.log(math.expm1(config.lagrange_init)) if config.lagrange_init > 0 else -20.0
+        self.nu = torch.tensor(nu0, device=self.device, requires_grad=True)
+        self.lagrange_opt = torch.optim.Adam([self.nu], lr=config.lagrange_lr, foreach=True)
+        self.target_entropy = -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
+        self.updates = 0
+        self.measured_cost: float | None = None  # J_c: mean cost of the last episodes (set by the loop)
+
+    def _build_critics(self, obs_dim: int, act_dim: int, h: tuple) -> None:
+        """The critics, their targets and the actor's and critics' optimisers (after the actor, in this order:
+        the initial weights come from the global generator seeded in ``__init__``)."""
         self.q1, self.q2 = Critic(obs_dim, act_dim, h).to(self.device), Critic(obs_dim, act_dim, h).to(self.device)
         self.q1_targ, self.q2_targ = (
             Critic(obs_dim, act_dim, h).to(self.device),
@@ -270,20 +284,11 @@ class SAC:
         self.qc_targ.load_state_dict(self.qc.state_dict())
         for net in (self.q1_targ, self.q2_targ, self.qc_targ):
             net.requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, foreach=True)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr, foreach=True)
         self.critic_opt = torch.optim.Adam(
-            list(self.q1.parameters()) + list(self.q2.parameters()), lr=config.critic_lr, foreach=True
+            list(self.q1.parameters()) + list(self.q2.parameters()), lr=self.cfg.critic_lr, foreach=True
         )
-        self.cost_opt = torch.optim.Adam(self.qc.parameters(), lr=config.critic_lr, foreach=True)
-        self.log_alpha = torch.tensor(math.log(config.init_alpha), device=self.device, requires_grad=True)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, foreach=True)
-        # lambda = softplus(nu) >= 0
-        nu0 = math.log(math.expm1(config.lagrange_init)) if config.lagrange_init > 0 else -20.0
-        self.nu = torch.tensor(nu0, device=self.device, requires_grad=True)
-        self.lagrange_opt = torch.optim.Adam([self.nu], lr=config.lagrange_lr, foreach=True)
-        self.target_entropy = -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
-        self.updates = 0
-        self.measured_cost: float | None = None  # J_c: mean cost of the last episodes (set by the loop)
+        self.cost_opt = torch.optim.Adam(self.qc.parameters(), lr=self.cfg.critic_lr, foreach=True)
 
     @property
     def alpha(self) -> float:
@@ -453,30 +458,15 @@ class StackedSAC(SAC):
 
     STATE_PARTS = ("actor", "critics", "critics_targ", "actor_opt", "critic_opt", "alpha_opt", "lagrange_opt")
 
-    def __init__(self, obs_dim: int, act_dim: int, low, high, config: SACConfig = SACConfig(), seed: int = 0):
-        self.cfg = config
-        self.device = pick_device(config.device)
-        torch.manual_seed(seed)
-        self.gen = torch.Generator().manual_seed(seed)  # replay sampling
-        h = tuple(config.hidden)
-        self.actor = Actor(obs_dim, act_dim, h, low, high).to(self.device)
-        n = 3 if config.lagrangian else 2
-        self.critics = StackedCritics(n, obs_dim + act_dim, h, nonneg=(2,) if config.lagrangian else ()).to(self.device)
-        self.critics_targ = StackedCritics(n, obs_dim + act_dim, h, nonneg=(2,) if config.lagrangian else ()).to(
-            self.device)
+    def _build_critics(self, obs_dim: int, act_dim: int, h: tuple) -> None:
+        n, nonneg = (3, (2,)) if self.cfg.lagrangian else (2, ())
+        self.critics = StackedCritics(n, obs_dim + act_dim, h, nonneg).to(self.device)
+        self.critics_targ = StackedCritics(n, obs_dim + act_dim, h, nonneg).to(self.device)
         self.critics_targ.load_state_dict(self.critics.state_dict())
         self.critics_targ.requires_grad_(False)
         fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {"foreach": True}
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, **fused)
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=config.critic_lr, **fused)
-        self.log_alpha = torch.tensor(math.log(config.init_alpha), device=self.device, requires_grad=True)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, foreach=True)
-        nu0 = math.log(math.expm1(config.lagrange_init)) if config.lagrange_init > 0 else -20.0
-        self.nu = torch.tensor(nu0, device=self.device, requires_grad=True)
-        self.lagrange_opt = torch.optim.Adam([self.nu], lr=config.lagrange_lr, foreach=True)
-        self.target_entropy = -float(act_dim) if config.target_entropy is None else float(config.target_entropy)
-        self.updates = 0
-        self.measured_cost: float | None = None
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr, **fused)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=self.cfg.critic_lr, **fused)
 
     def update(self, b: dict) -> dict:
         """One gradient step on every loss of :meth:`SAC.update` (same objectives), then the Polyak targets."""
