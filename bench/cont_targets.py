@@ -26,13 +26,34 @@ def parse_methods(text: str | None) -> list[str]:
     return names
 
 
+SPEED_PROFILES = ("standard", "paper")   # --speed auto measures only where it pays (2x256 networks)
+
+
+def execution_settings(args) -> tuple:
+    """``--speed auto``: this machine's fastest execution settings (``bench.speed.choose``, cached per machine);
+    none for ``--speed off``, for ``status`` (they are not in the run keys) and for the tiny profiles."""
+    if getattr(args, "speed", "off") != "auto" or getattr(args, "target", "") == "status" \
+            or args.profile not in SPEED_PROFILES:
+        return ()
+    import sys
+
+    from bench.speed import choose
+    from core.runtime import limit_threads, pick_device
+
+    limit_threads(1)
+    return tuple(sorted(choose(pick_device(), args.results, log=lambda m: print(m, file=sys.stderr)).items()))
+
+
 def _cont_runs(args, methods=None, tasks=None) -> list:
     cont.get_profile(args.profile)
     methods = methods or parse_methods(args.methods)
     extras = {m: method_overrides(args, m, DEEP_METHODS[m].default_config(), DEEP_METHODS[m].private)
               for m in methods}
-    return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force, extra=extras[m])
-            for t in (tasks or _tasks(args)) for m in methods]
+    tasks = tasks or _tasks(args)
+    execution = execution_settings(args)         # after the input is checked: bad input measures nothing
+    return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force, extra=extras[m],
+                               execution=execution)
+            for t in tasks for m in methods]
 
 
 def table2(args, records):

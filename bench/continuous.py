@@ -35,6 +35,10 @@ CONT_METHODS = tuple(DEEP_METHODS)
 # The training loop and evaluation protocol (algorithms/deep/train.py, evaluate.py) enter a key by this
 # version, the data by their checksums (data_identity), each method by its registry version.
 HARNESS_VERSION = 1
+# Config fields that change how fast a run goes, not what it learns (rounding aside): a run key holds their defaults
+# whatever the run used (the record holds what it used), so records are found on a machine that picks otherwise
+# (``bench.run --speed auto``, ``bench.speed.choose``).
+EXECUTION_FIELDS = {"fused_adam": False}
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,15 @@ class Profile:
 PROFILES = {
     "paper": Profile("paper", 1_000_000, 25_000, 10, 5,
                      expected="1M updates x 5 seeds: about 10 h per (task, method) on 2 CPU cores; use a GPU"),
+    # Issue 13: the paper's network size, batch and Table 4 values, its 5 seeds, 10 evaluation episodes every N/20
+    # updates. N = 20k: what fits the whole Table 2 (8 methods x 4 tasks x 5 seeds) in 12 h on 2 CPU cores at the
+    # measured rates (7-11 stacked steps/s of 5 seeds on an AMD EPYC core, ~10 s per evaluation); the warm-up and
+    # the buffer refresh keep their share of training (1/10, 1/20) as in the quick profile. Whether the curves are
+    # flat over the last quarter is measured (``flatness``, paper/README.md), not assumed.
+    "standard": Profile("standard", 20_000, 1_000, 10, 5, (("hidden", (256, 256)), ("batch_size", 256),
+                                                          ("warmup_steps", 2_000), ("refresh_every", 1_000),
+                                                          ("total_steps", 20_000)),
+                        expected="20k updates x 5 seeds, 2x256 networks: about 11 h for all of Table 2 on 2 cores"),
     "quick": Profile("quick", 20_000, 5_000, 5, 3, (("hidden", (64, 64)), ("warmup_steps", 2_000),
                                                      ("refresh_every", 1_000), ("total_steps", 20_000)),
                      expected="20k updates x 3 seeds, 2x64 networks: about 2 h for all of Table 2 on 2 cores"),
@@ -119,6 +132,7 @@ class ContinuousRun(RunBase):
     extra: tuple = field(default=())       # user overrides ((field, value), ...)
     # the first of the profile's K seeds: 1 for the reported runs, VALIDATION_SEED (101) for tuning
     first_seed: int = 1
+    execution: tuple = field(default=())   # ((field, value), ...) of EXECUTION_FIELDS, e.g. from --speed auto
 
     CODE_FILES = ("algorithms/deep/*.py", "envs/point.py", "envs/mujoco_tasks.py", "core/seeding.py",
                   "offline_data/point.py")
@@ -133,12 +147,18 @@ class ContinuousRun(RunBase):
         over = {**ENV_OVERRIDES.get(self.task, {}), **get_method(self.method).overrides_for(self.task),
                 **dict(prof.overrides)}
         cfg = config_mod.apply(self.method, base, {k: v for k, v in over.items() if k in fields})
-        return config_mod.apply(self.method, cfg, dict(self.extra))
+        cfg = config_mod.apply(self.method, cfg, dict(self.extra))
+        bad = [k for k, _ in self.execution if k not in EXECUTION_FIELDS]
+        if bad:
+            raise ValueError(f"execution setting {bad[0]!r}: only {', '.join(EXECUTION_FIELDS)} may be chosen so")
+        return config_mod.apply(self.method, cfg, {k: v for k, v in self.execution if k in fields})
 
     def key(self) -> dict:
+        config = self.config().to_dict()
+        config.update({k: v for k, v in EXECUTION_FIELDS.items() if k in config})
         return {"method": self.method, "version": get_method(self.method).version, "task": self.task,
                 "profile": get_profile(self.profile).key(), "seeds": self.seeds(),
-                "config": self.config().to_dict(), "harness": HARNESS_VERSION, "data": data_identity(self.task)}
+                "config": config, "harness": HARNESS_VERSION, "data": data_identity(self.task)}
 
     def folder(self) -> Path:
         s = self.seeds()
@@ -300,30 +320,121 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
     return {k: str(v) for k, v in paths.items()}
 
 
+LAST_QUARTER = 0.75   # the flatness window: evaluations at or after 3/4 of the run's final step
+
+
+def flatness(records: list[dict]) -> list[dict]:
+    """Per (task, method, metric in reward / cost): is the learning curve flat over the last quarter of training?
+
+    ``change`` = the least-squares slope of the seed-mean curve over the evaluations in the last quarter times
+    that window's length (the drift the curve shows there); ``seed_sd`` = the seeds' standard deviation,
+    averaged over the same evaluations. ``flat``: |change| <= seed_sd (a curve that still moves by more than
+    the seeds disagree is not flat; a window of fewer than 3 evaluations is not judged, ``flat`` None)."""
+    rows = []
+    for rec in records:
+        hist = rec.get("history") or []
+        if not hist:
+            continue
+        steps = np.array([h["step"] for h in hist], dtype=float)
+        window = steps >= LAST_QUARTER * steps[-1]
+        for metric in ("reward", "cost"):
+            vals = np.array([[p[metric] for p in h["eval"]["per_seed"]] for h in hist], dtype=float)[window]
+            x, mean = steps[window], vals.mean(1)
+            n = len(x)
+            change = float(np.polyfit(x, mean, 1)[0] * (x[-1] - x[0])) if n >= 2 else math.nan
+            sd = float(vals.std(1).mean()) if vals.shape[1] > 1 else math.nan
+            flat = None if n < 3 or math.isnan(sd) else bool(abs(change) <= sd)
+            rows.append({"task": rec["task"], "method": rec["method"], "metric": metric, "profile": rec["profile"],
+                         "window_start": int(x[0]), "window_end": int(x[-1]), "evaluations": n,
+                         "start_mean": float(mean[0]), "end_mean": float(mean[-1]), "change": change,
+                         "seed_sd": sd, "flat": flat})
+    return rows
+
+
+def write_flatness(records: list[dict], out_dir: Path, profile: str) -> list[str]:
+    """``flatness.csv`` and ``flatness.md``: the evidence for a profile's training length (``flatness``)."""
+    import pandas as pd
+
+    from bench.outputs import markdown_stamp
+
+    rows = flatness(records)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path, md_path = out_dir / "flatness.csv", out_dir / "flatness.md"
+    frame = pd.DataFrame(rows)
+    atomic_write_text(csv_path, frame.to_csv(index=False, float_format="%.6g"))
+    judged = [r for r in rows if r["flat"] is not None]
+    n_flat = sum(r["flat"] for r in judged)
+    labels = {m: DEEP_METHODS[m].label for m in CONT_METHODS}
+    not_flat = [f"{r['task']} / {labels.get(r['method'], r['method'])} {r['metric']}" for r in judged if not r["flat"]]
+    lines = [f"# Are the learning curves flat over the last quarter? (profile `{profile}`)\n", markdown_stamp(),
+             f"Per run: the seed-mean curve's least-squares drift over the evaluations at or after "
+             f"{LAST_QUARTER:g} of training (`change`), against the seeds' standard deviation there (`seed sd`). "
+             "Flat: |change| <= seed sd.\n",
+             f"**{n_flat} of {len(judged)} curves flat**" + (f"; not flat: {', '.join(not_flat)}" if not_flat else "")
+             + ".\n",
+             "| task | method | metric | window | start | end | change | seed sd | flat |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        verdict = "-" if r["flat"] is None else ("yes" if r["flat"] else "**no**")
+        lines.append(f"| {r['task']} | {labels.get(r['method'], r['method'])} | {r['metric']} | "
+                     f"{r['window_start']}-{r['window_end']} ({r['evaluations']}) | {r['start_mean']:.1f} | "
+                     f"{r['end_mean']:.1f} | {r['change']:+.1f} | {r['seed_sd']:.1f} | {verdict} |")
+    atomic_write_text(md_path, "\n".join(lines) + "\n")
+    return [str(csv_path), str(md_path)]
+
+
+def _steps_label(x, _pos=None) -> str:
+    return f"{x / 1000:g}k" if abs(x) >= 1000 else f"{x:g}"
+
+
 def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
+    """Reward (top) and cost (bottom) against training steps, every evaluation point marked, mean ± sd over seeds,
+    the paper's method labels in one legend outside the axes, the last quarter (the flatness window) shaded;
+    ``flatness.{csv,md}`` beside it."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
     from bench.figures import _plt, save
 
     plt = _plt()
     tasks = [t for t in TASKS if any(r["task"] == t for r in records)]
-    fig, axes = plt.subplots(2, max(1, len(tasks)), figsize=(3.8 * max(1, len(tasks)), 6.0), squeeze=False)
+    methods = [m for m in CONT_METHODS if any(r["method"] == m for r in records)]
+    colours = {m: plt.get_cmap("tab10")(i % 10) for i, m in enumerate(CONT_METHODS)}
+    markers = dict(zip(CONT_METHODS, "osD^v<>Pp*"))
+    fig, axes = plt.subplots(2, max(1, len(tasks)), figsize=(3.6 * max(1, len(tasks)) + 2.6, 6.2), squeeze=False)
     for j, task in enumerate(tasks):
-        for rec in [r for r in records if r["task"] == task]:
+        last = 0
+        for rec in sorted((r for r in records if r["task"] == task), key=lambda r: CONT_METHODS.index(r["method"])):
             steps = np.array([h["step"] for h in rec["history"]])
+            last = max(last, int(steps[-1]))
             for i, metric in enumerate(("reward", "cost")):
                 vals = np.array([[p[metric] for p in h["eval"]["per_seed"]] for h in rec["history"]])
                 mean, sd = vals.mean(1), vals.std(1)
                 ax = axes[i, j]
-                ax.plot(steps, mean, marker="o", ms=3, label=rec["method"])
-                ax.fill_between(steps, mean - sd, mean + sd, alpha=0.15)
-        axes[0, j].set_title(task)
-        axes[1, j].set_xlabel("training steps")
-    axes[0, 0].set_ylabel("cumulative reward")
-    axes[1, 0].set_ylabel("cumulative cost")
-    if tasks:
-        axes[0, -1].legend(fontsize=7)
-    fig.suptitle(f"Evaluation during training (profile {profile}; mean ± sd over seeds)", fontsize=10)
+                ax.plot(steps, mean, marker=markers[rec["method"]], ms=3.5, lw=1.2, color=colours[rec["method"]],
+                        label=DEEP_METHODS[rec["method"]].label)
+                ax.fill_between(steps, mean - sd, mean + sd, alpha=0.12, color=colours[rec["method"]], lw=0)
+        for i in range(2):
+            ax = axes[i, j]
+            if last:
+                ax.axvspan(LAST_QUARTER * last, last, color="0.85", alpha=0.5, lw=0, zorder=0)
+                ax.set_xlim(0, 1.03 * last)
+            ax.xaxis.set_major_locator(MaxNLocator(5, integer=True))
+            ax.xaxis.set_major_formatter(FuncFormatter(_steps_label))
+            ax.tick_params(labelsize=8)
+            ax.grid(alpha=0.25)
+        axes[0, j].set_title(task, fontsize=10)
+        axes[1, j].set_xlabel("training steps (updates)", fontsize=9)
+    axes[0, 0].set_ylabel("cumulative reward", fontsize=9)
+    axes[1, 0].set_ylabel("cumulative cost", fontsize=9)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    by_name = dict(zip(names, handles))
+    order = [DEEP_METHODS[m].label for m in methods if DEEP_METHODS[m].label in by_name]
+    fig.legend([by_name[n] for n in order], order, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
+               frameon=False, title="method", title_fontsize=8)
+    fig.suptitle(f"Evaluation during training (profile {profile}; mean ± sd over seeds; every evaluation "
+                 f"marked; grey: the last quarter)", fontsize=10)
     fig.tight_layout()
-    return save(fig, out_dir, "fig6")
+    return save(fig, out_dir, "fig6") + write_flatness(records, out_dir, profile)
 
 
 def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: int = 40) -> list[str]:

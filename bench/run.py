@@ -71,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
     m = p.add_argument_group("MuJoCo targets (table2, table5, fig6, fig7)")
     m.add_argument("--profile", default="quick", help="; ".join(f"{k}: {v.expected}" for k, v in cont.PROFILES.items()))
     m.add_argument("--tasks", help=f"comma-separated, from {','.join(cont.TASKS)} (default: the four MuJoCo tasks)")
+    m.add_argument("--speed", choices=("auto", "off"), default="auto",
+                   help="auto (default): the execution settings measured fastest on this machine (fused Adam or "
+                        "not; cached in RESULTS/speed/ by python -m bench.speed; not part of the run keys); off: "
+                        "the configs' defaults")
     g = p.add_argument_group("gridworld target")
     g.add_argument("--layout", help="layout JSON file (or setting1..setting4)")
     g.add_argument("--methods", default=None, help=f"comma-separated: gridworld from {','.join(GRID_METHODS)}; "

@@ -12,19 +12,91 @@ actions), the cost side active (after warm-up):
   the precision it computes in. FLOPs per update are counted by torch's FlopCounterMode.
 
 Threads: one torch thread by default (``--threads``), as one joblib worker would use.
+
+``fp32_ceiling_over_plain`` is the most any fp32 configuration could reach: the measured fp32 peak over the FLOP/s
+plain achieves. Tried and left out of the grid: ``torch.compile`` of each network's forward (inductor, CPU, torch
+2.13) ran slower than eager (35 vs 47 aggregate updates/s at K=5 on an AMD EPYC core).
+
+The result is cached per machine (``results/speed/<machine>.json``, ``machine_id``); ``choose`` reads it (or
+measures, briefly) for ``bench.run --speed auto``: the execution settings that do not change what a run learns
+(``EXECUTION_FIELDS``: fused Adam). bf16 changes what is computed, so it is never chosen by itself
+(``--set precision='"bf16"'`` asks for it; it enters the run key).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import platform
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from bench.continuous import EXECUTION_FIELDS  # noqa: F401  (the settings ``choose`` picks)
+
 OBS_DIM, ACT_DIM = 17, 6
+
+
+def machine_id(device) -> dict:
+    """What the measured rates depend on: CPU model and capability (or the GPU), torch version."""
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    out = {"cpu": cpu, "cpu_capability": torch.backends.cpu.get_cpu_capability(), "torch": torch.__version__,
+           "device": str(device)}
+    if device.type == "cuda":
+        out["gpu"] = torch.cuda.get_device_name(device)
+    out["id"] = hashlib.sha256(json.dumps(out, sort_keys=True).encode()).hexdigest()[:12]
+    return out
+
+
+def cache_path(results: str | Path, device) -> Path:
+    return Path(results) / "speed" / f"{machine_id(device)['id']}.json"
+
+
+def choose(device, results: str | Path = "results", seconds: float = 1.0, log=lambda *a: None) -> dict:
+    """The execution settings (``EXECUTION_FIELDS``) of the fastest fp32 configuration on this machine: from the
+    cache written by ``python -m bench.speed``, else measured now (K = 5, fused Adam on and off) and cached."""
+    path = cache_path(results, device)
+    try:
+        cached = json.loads(path.read_text())
+        best = max((c for c in cached["all_configs"] if c["precision"] == "fp32"),
+                   key=lambda c: c["aggregate_updates_per_s"])
+        return {"fused_adam": bool(best["fused_adam"])}
+    except (OSError, ValueError, KeyError):
+        pass
+    import torch
+
+    torch.manual_seed(0)
+    data = synthetic(device)
+    rates = {}
+    for fused in (False, True):
+        try:
+            rates[fused] = updates_per_s(make_agent(5, "fp32", fused, device), data, seconds)
+        except (RuntimeError, ValueError):
+            continue
+    fused = max(rates, key=rates.get) if rates else False
+    configs = [{"k": 5, "precision": "fp32", "fused_adam": f, "aggregate_updates_per_s": 5 * r}
+               for f, r in rates.items()]
+    from core.io import atomic_write_text
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps({"machine": machine_id(device), "all_configs": configs,
+                                        "measured_by": "bench.speed.choose"}, indent=1) + "\n")
+    measured = ", ".join(f"fused={f}: {5 * r:.1f}" for f, r in rates.items())
+    log(f"speed: fused Adam {'on' if fused else 'off'} here ({measured} aggregate updates/s; cached in {path})")
+    return {"fused_adam": fused}
 
 
 def synthetic(device, n=20_000, seed=0):
@@ -91,6 +163,8 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--ks", default="5,10,20", help="stack sizes tried for the best configuration")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    p.add_argument("--results", default="results", help="the result is cached in RESULTS/speed/ (default results)")
+    p.add_argument("--no-cache", action="store_true", help="do not write the per-machine cache")
     args = p.parse_args(argv)
     from core.runtime import pick_device
 
@@ -99,7 +173,9 @@ def main(argv=None) -> int:
     data = synthetic(device)
     log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
 
-    plain = updates_per_s(make_agent(1, "fp32", False, device), data, args.seconds)
+    plain_agent = make_agent(1, "fp32", False, device)
+    plain = updates_per_s(plain_agent, data, args.seconds)
+    plain_flops = flops_per_update(plain_agent, data)
     log(f"plain (1 seed, fp32, eager): {plain:.1f} updates/s")
     stacked_agent = make_agent(5, "fp32", False, device)
     stacked = 5 * updates_per_s(stacked_agent, data, args.seconds)
@@ -132,18 +208,27 @@ def main(argv=None) -> int:
         "best_aggregate_updates_per_s": best["aggregate_updates_per_s"],
         "best_over_plain": best["aggregate_updates_per_s"] / plain,
         "peak_fraction": achieved / peak_named[best["precision"]],
+        "plain_peak_fraction": plain * plain_flops / peak_named["fp32"],
+        "fp32_ceiling_over_plain": peak_named["fp32"] / (plain * plain_flops),
         "achieved_gflops": achieved / 1e9,
         "peak_gflops": {k: v / 1e9 for k, v in peak_named.items()},
         "flops_per_seed_update": best["flops_per_seed_update"],
-        "device": str(device), "threads": args.threads, "all_configs": configs,
+        "device": str(device), "threads": args.threads, "all_configs": configs, "machine": machine_id(device),
     }
+    if not args.no_cache:
+        from core.io import atomic_write_text
+
+        path = cache_path(args.results, device)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, json.dumps(out, indent=1) + "\n")
     if args.json:
         print(json.dumps(out, indent=1))
     else:
         log(f"best: {out['best_config']} {out['best_aggregate_updates_per_s']:.1f} aggregate updates/s "
             f"= {out['best_over_plain']:.2f}x plain; {out['achieved_gflops']:.1f} GFLOP/s of a measured "
             f"{out['peak_gflops'][best['precision']]:.1f} GFLOP/s {best['precision']} peak "
-            f"(peak_fraction {out['peak_fraction']:.2f})")
+            f"(peak_fraction {out['peak_fraction']:.2f}); plain runs at {out['plain_peak_fraction']:.2f} of the fp32 "
+            f"peak, so no fp32 configuration can beat it by more than {out['fp32_ceiling_over_plain']:.2f}x")
     return 0
 
 

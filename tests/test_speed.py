@@ -1,0 +1,77 @@
+"""bench.speed (the benchmark's keys, the per-machine cache and choice) and the execution settings of runs."""
+
+import json
+
+import pytest
+import torch
+
+from bench import continuous as cont
+from bench import speed
+
+
+def test_execution_settings_change_the_config_but_not_the_run_key(tmp_path):
+    plain = cont.ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path))
+    fused = cont.ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path), execution=(("fused_adam", True),))
+    assert fused.config().fused_adam is True and plain.config().fused_adam is False
+    assert fused.key() == plain.key() and fused.folder() == plain.folder()
+    # a field that changes what is learnt is not an execution setting
+    with pytest.raises(ValueError, match="precision"):
+        cont.ContinuousRun("idve", "point-wall", "smoke", execution=(("precision", "bf16"),)).config()
+
+
+def _cache(tmp_path, configs):
+    path = speed.cache_path(tmp_path, torch.device("cpu"))
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({"all_configs": configs}))
+
+
+def test_choose_reads_the_machine_cache_and_never_picks_bf16_by_itself(tmp_path):
+    _cache(tmp_path, [{"k": 5, "precision": "fp32", "fused_adam": False, "aggregate_updates_per_s": 40.0},
+                      {"k": 5, "precision": "fp32", "fused_adam": True, "aggregate_updates_per_s": 44.0},
+                      {"k": 5, "precision": "bf16", "fused_adam": False, "aggregate_updates_per_s": 400.0}])
+    assert speed.choose(torch.device("cpu"), tmp_path) == {"fused_adam": True}
+
+
+def test_choose_measures_and_caches_when_there_is_no_cache(tmp_path):
+    got = speed.choose(torch.device("cpu"), tmp_path, seconds=0.05)
+    cached = json.loads(speed.cache_path(tmp_path, torch.device("cpu")).read_text())
+    best = max(cached["all_configs"], key=lambda c: c["aggregate_updates_per_s"])
+    assert got == {"fused_adam": best["fused_adam"]}
+    assert cached["machine"]["id"] == speed.machine_id(torch.device("cpu"))["id"]
+
+
+def test_the_benchmark_reports_the_issue_keys_consistently(tmp_path, capsys):
+    assert speed.main(["--json", "--seconds", "0.05", "--ks", "1", "--results", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("plain_updates_per_s", "best_aggregate_updates_per_s", "best_over_plain", "peak_fraction",
+                "best_config", "fp32_ceiling_over_plain"):
+        assert key in out
+    assert out["best_over_plain"] == pytest.approx(out["best_aggregate_updates_per_s"] / out["plain_updates_per_s"])
+    best = out["best_config"]
+    assert max(c["aggregate_updates_per_s"] for c in out["all_configs"]) == out["best_aggregate_updates_per_s"]
+    assert best["k"] == 1 and 0 < out["peak_fraction"]
+    # the ceiling: plain's FLOP/s times the ceiling is the measured fp32 peak
+    assert out["plain_peak_fraction"] * out["fp32_ceiling_over_plain"] == pytest.approx(1.0)
+    assert speed.cache_path(tmp_path, torch.device("cpu")).exists()
+
+
+def _record(method, reward_per_eval, cost_per_eval, steps):
+    hist = [{"step": s, "eval": {"per_seed": [{"reward": r + d, "cost": c + d} for d in (-5.0, 0.0, 5.0)]}}
+            for s, r, c in zip(steps, reward_per_eval, cost_per_eval)]
+    return {"task": "blocked-halfcheetah", "method": method, "profile": "standard", "history": hist}
+
+
+def test_flatness_judges_the_last_quarter_against_the_seed_spread():
+    steps = list(range(1000, 21000, 1000))                 # 20 evaluations; the last quarter is 15k-20k (6 of them)
+    flat = _record("fdvl", [float(s) / 100 if s < 15000 else 150.0 for s in steps], [0.0] * 20, steps)
+    rising = _record("idve", [float(s) / 100 for s in steps], [0.0] * 20, steps)
+    rows = {(r["method"], r["metric"]): r for r in cont.flatness([flat, rising])}
+    sd = (2 * 5.0 ** 2 / 3) ** 0.5                           # std of (-5, 0, 5)
+    assert rows[("fdvl", "reward")]["flat"] is True and rows[("fdvl", "reward")]["change"] == pytest.approx(0.0)
+    # rising 10 per 1000 steps: a change of 50 over 15k-20k, beyond the seeds' sd of 4.1
+    assert rows[("idve", "reward")]["change"] == pytest.approx(50.0)
+    assert rows[("idve", "reward")]["seed_sd"] == pytest.approx(sd) and rows[("idve", "reward")]["flat"] is False
+    assert rows[("idve", "reward")]["window_start"] == 15000 and rows[("idve", "reward")]["evaluations"] == 6
+    # two evaluations in the window are not judged
+    short = _record("fdvl", [1.0, 2.0], [0.0, 0.0], [5000, 20000])
+    assert all(r["flat"] is None for r in cont.flatness([short]))
