@@ -168,6 +168,10 @@ class ContinuousRun(RunBase):
     def checkpoint(self) -> Path:
         return self.folder() / "checkpoint.pt"
 
+    def weights(self) -> Path:
+        """The trained networks alone (``save_weights``): what figures read, small enough to commit."""
+        return self.folder() / "weights.pt"
+
     def execute(self, on_eval=None) -> dict:
         return execute(self, on_eval)
 
@@ -224,6 +228,7 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
         record["degenerate"] = bool(record["degenerate_seeds"])
         if out["status"] == "ok":
             record["final"] = out["final"]
+            save_weights(run)
         else:
             record["error"] = out["error"]
         record["device"] = str(device)
@@ -237,8 +242,22 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
     return record
 
 
+def save_weights(run: ContinuousRun) -> Path | None:
+    """``weights.pt`` from the run's checkpoint: every network (target copies included), no optimiser states,
+    generators or buffers (a 2x256, 5-seed IDVE: ~12 MB of a ~30 MB checkpoint), written atomically; None
+    without a checkpoint."""
+    from algorithms.deep.common import load_checkpoint, save_checkpoint
+    from core.runtime import pick_device
+
+    if not run.checkpoint().exists():
+        return None
+    state = load_checkpoint(run.checkpoint(), pick_device("cpu"))["agent"]
+    save_checkpoint(run.weights(), {"step": state["step"], "seeds": state["seeds"], "modules": state["modules"]})
+    return run.weights()
+
+
 def load_agent(run: ContinuousRun):
-    """The trained agent of a finished run (from its checkpoint)."""
+    """The trained agent of a finished run: from its checkpoint, else its networks from ``weights.pt``."""
     from algorithms.deep.common import load_checkpoint
     from core.runtime import pick_device
 
@@ -246,7 +265,16 @@ def load_agent(run: ContinuousRun):
     expert, _ = task_data(run.task)
     cls = get_method(run.method).agent_class()
     agent = cls(run.config(), expert["observations"].shape[1], expert["actions"].shape[1], run.seeds(), device)
-    agent.load_state_dict(load_checkpoint(run.checkpoint(), device)["agent"])
+    if run.checkpoint().exists():
+        agent.load_state_dict(load_checkpoint(run.checkpoint(), device)["agent"])
+        return agent
+    if not run.weights().exists():
+        raise FileNotFoundError(f"{run.folder()}: neither checkpoint.pt nor weights.pt; rerun with "
+                                f"`python -m bench.run table2 --profile {run.profile} --force`")
+    saved = load_checkpoint(run.weights(), device)
+    for name, module in agent.modules().items():
+        module.load_state_dict(saved["modules"][name])
+    agent.step = saved["step"]
     return agent
 
 

@@ -114,3 +114,30 @@ def test_table2_marks_a_degenerate_run_and_lists_why(tmp_path):
     md = (tmp_path / "table2.md").read_text()
     assert "IDVE ⚠" in md and "Offline RL (f-DVL) ⚠" not in md
     assert "⚠ degenerate (point-wall, IDVE): seed 2: actor-weight mass 0 < 0.001" in md
+
+
+def test_a_finished_run_leaves_weights_that_give_the_trained_agent_without_its_checkpoint(smoke):
+    import torch
+
+    from bench import continuous as cont
+
+    base, _ = smoke
+    run = cont.ContinuousRun("idve", "point-wall", "smoke", results=str(base / "res"))
+    assert run.weights().exists() and run.weights().stat().st_size < run.checkpoint().stat().st_size
+    from offline_data import task_data
+
+    expert, _ = task_data("point-wall")
+    obs = torch.as_tensor(expert["observations"][:12], dtype=torch.float32)[None]
+    act = torch.as_tensor(expert["actions"][:12], dtype=torch.float32)[None]
+    trained = cont.load_agent(run)
+    from_checkpoint, acts = trained.cost_of(obs, act), trained.act(obs)
+    moved = run.checkpoint().rename(run.checkpoint().with_suffix(".away"))
+    try:
+        agent = cont.load_agent(run)
+        assert torch.equal(agent.cost_of(obs, act), from_checkpoint) and agent.step == 40
+        assert torch.equal(agent.act(obs), acts)
+        run.weights().rename(run.weights().with_suffix(".gone"))
+        with pytest.raises(FileNotFoundError, match="neither checkpoint.pt nor weights.pt"):
+            cont.load_agent(run)
+    finally:
+        moved.rename(run.checkpoint())
