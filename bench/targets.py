@@ -249,9 +249,10 @@ TARGETS: dict[str, Target] = {
         ),
         Target(
             "table2",
-            "Table 2: MuJoCo reward / cost / feasible reward / violation rate, 4 tasks x 5 methods "
-            "(--profile paper, quick, toy or smoke; --tasks)",
-            "quick: ~1.3 h with --jobs 2 (~2.6 h on one core); toy / smoke on point-wall: ~20-40 s",
+            "Table 2: MuJoCo reward / cost / feasible reward / violation rate, 4 tasks x 8 methods "
+            "(--profile standard, paper, quick, toy or smoke; --tasks, --methods)",
+            "standard: ~12-14 h with --jobs 2 (estimated from its first runs); quick: ~1.3 h with --jobs 2; "
+            "toy / smoke on point-wall: ~20-40 s",
             table2,
             _cont_runs,
         ),
