@@ -250,6 +250,19 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
             ctrl and not missing(v, "fdvl_chi2") and all(a + sd < b for _, a, b, sd in ctrl),
             "; ".join(f"{t}: {a:.1f} ± {sd:.1f} vs {b:.1f}" for t, a, b, sd in ctrl) + note(v, "fdvl_chi2"),
             bool(ctrl))
+        # issue 13's goal, measured: at most half of f-DVL's cost on every task, and IQ-Learn's reward on 3 of 4
+        add(where, f"{_who(v)}: IDVE's cost is at most half of f-DVL's on every task",
+            pairs and not missing(v, "fdvl") and all(a <= 0.5 * b for _, a, b in pairs),
+            "; ".join(f"{t}: {a:.1f} vs half of {b:.1f} = {0.5 * b:.1f}" for t, a, b in pairs) + note(v, "fdvl"),
+            bool(pairs))
+        rw = [(t, final[(t, v)]["reward"], final[(t, "iqlearn")]["reward"]) for t in tasks
+              if (t, v) in final and (t, "iqlearn") in final]
+        need = min(3, len([t for t in tasks if (t, "iqlearn") in final]))
+        add(where, f"{_who(v)}: IDVE's reward is at least Offline IL's (IQ-Learn) on {need} of "
+            f"{len([t for t in tasks if (t, 'iqlearn') in final])} tasks",
+            bool(rw) and sum(a >= b for _, a, b in rw) >= need,
+            f"{sum(a >= b for _, a, b in rw)} tasks: " + "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in rw)
+            + note(v, "iqlearn"), bool(rw))
         # "low cost": below offline RL's, which ignores the constraint
         trip = [(t, final[(t, "iqlearn")], final[(t, v)], final[(t, "fdvl")]) for t in tasks
                 if all((t, m) in final for m in ("iqlearn", v, "fdvl"))]
@@ -315,6 +328,14 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
         lines.append(f"| {where} | {claim} | **{verdict}** | {evidence} |")
     if parts.get("table2_note"):
         lines += ["", parts["table2_note"]]
+    flat = [r for r in parts.get("flatness") or [] if isinstance(r.get("flat"), bool)]
+    if parts.get("flatness"):
+        profile = parts["flatness"][0].get("profile", "")
+        lines += ["", (f"Training length ({profile} profile): {sum(r['flat'] for r in flat)} of {len(flat)} reward and "
+                       "cost curves are flat over the last quarter of training (drift within the seeds' spread; "
+                       "[flatness.md](flatness.md))." if flat else
+                       f"Training length ({profile} profile): too few evaluations in the last quarter to judge "
+                       "whether the curves are flat ([flatness.md](flatness.md)).")]
     lines += ["", "### Which gridworld IDVE meets each claim", "",
               "`idve`: the paper as written (Eq 12-13, the authors' solver); `idve_code`: the authors' code; "
               "`idve_gap`: our gap rule (DEVIATIONS.md).", "", "| where | claim | " + " | ".join(

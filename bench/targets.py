@@ -121,6 +121,10 @@ def report(args, records):
     parts["table2"], parts["table2_note"] = _table2_part(args)
     fig7_summary = _out(args) / "fig7.json"
     parts["fig7"] = json.loads(fig7_summary.read_text()) if fig7_summary.exists() else None
+    import pandas as pd
+
+    flat = _out(args) / "flatness.csv"
+    parts["flatness"] = pd.read_csv(flat).to_dict("records") if flat.exists() and flat.stat().st_size > 1 else []
     return write_report(parts, _out(args), args)
 
 

@@ -138,6 +138,27 @@ def test_report_counts_a_degenerate_task_as_no_support():
     assert v["`idve` (paper): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == "holds"
 
 
+def test_report_judges_issue_13s_goals_half_the_cost_and_the_il_reward_on_three_of_four():
+    from bench.report import claims
+
+    def rec(task, method, cost, reward):
+        return {"task": task, "method": method, "profile": "standard",
+                "final": {"mean": {"cost": cost, "reward": reward}, "per_seed": []}}
+
+    tasks = ("a", "b", "c", "d")
+    recs = [rec(t, "fdvl", 100.0, 0.0) for t in tasks] + [rec(t, "iqlearn", 0.0, 50.0) for t in tasks]
+    half = "`idve` (paper): IDVE's cost is at most half of f-DVL's on every task"
+    il = "`idve` (paper): IDVE's reward is at least Offline IL's (IQ-Learn) on 3 of 4 tasks"
+    ok = recs + [rec("a", "idve", 50.0, 60.0), rec("b", "idve", 10.0, 50.0), rec("c", "idve", 0.0, 70.0),
+                 rec("d", "idve", 0.0, 10.0)]
+    v = {c[1]: c[2] for c in claims({"table2": ok})}
+    assert v[half] == "holds" and v[il] == "holds"           # 50 <= 50; rewards >= 50 on a, b, c
+    worse = recs + [rec("a", "idve", 50.1, 60.0), rec("b", "idve", 10.0, 49.0), rec("c", "idve", 0.0, 70.0),
+                    rec("d", "idve", 0.0, 10.0)]
+    v = {c[1]: c[2] for c in claims({"table2": worse})}
+    assert v[half] == "does not" and v[il] == "does not"     # 50.1 > 50; only 2 of 4 at IQ-Learn's reward
+
+
 def test_glance_rows_marks_and_footnotes():
     both = pd.DataFrame([
         {"task": "a", "method": "fdvl", "metric": "cost", "value": 100.0, "std": 5.0, "source": "ours"},
