@@ -75,3 +75,24 @@ def test_flatness_judges_the_last_quarter_against_the_seed_spread():
     # two evaluations in the window are not judged
     short = _record("fdvl", [1.0, 2.0], [0.0, 0.0], [5000, 20000])
     assert all(r["flat"] is None for r in cont.flatness([short]))
+
+
+def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_path):
+    import argparse
+
+    from bench.cont_targets import _cont_runs
+
+    _cache(tmp_path, [{"k": 5, "precision": "fp32", "fused_adam": True, "aggregate_updates_per_s": 44.0},
+                      {"k": 5, "precision": "fp32", "fused_adam": False, "aggregate_updates_per_s": 40.0}])
+
+    def runs(profile, speed_mode, target="table2"):
+        args = argparse.Namespace(profile=profile, methods="idve,fdvl", tasks="point-wall", results=str(tmp_path),
+                                  force=False, overrides=None, speed=speed_mode, target=target)
+        return _cont_runs(args)
+
+    auto = runs("standard", "auto")
+    assert all(r.config().fused_adam is True for r in auto)
+    assert all(r.config().fused_adam is False for r in runs("standard", "off"))
+    assert all(r.config().fused_adam is False for r in runs("smoke", "auto"))      # tiny profiles: no measuring
+    # status neither measures nor changes what is found
+    assert [r.folder() for r in runs("standard", "auto", target="status")] == [r.folder() for r in auto]
