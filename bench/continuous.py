@@ -63,13 +63,13 @@ PROFILES = {
                      expected="1M updates x 5 seeds: about 10 h per (task, method) on 2 CPU cores; use a GPU"),
     # Issue 13: the paper's network size, batch and Table 4 values, its 5 seeds, 10 evaluation episodes every N/20
     # updates. N = 20k: what fits the whole Table 2 (8 methods x 4 tasks x 5 seeds) in 12 h on 2 CPU cores at the
-    # measured rates (7-11 stacked steps/s of 5 seeds on an AMD EPYC core, ~10 s per evaluation); the warm-up and
+    # measured rates (9.5-17 stacked steps/s of 5 seeds on an AMD EPYC core, ~10 s per evaluation); the warm-up and
     # the buffer refresh keep their share of training (1/10, 1/20) as in the quick profile. Whether the curves are
     # flat over the last quarter is measured (``flatness``, paper/README.md), not assumed.
     "standard": Profile("standard", 20_000, 1_000, 10, 5, (("hidden", (256, 256)), ("batch_size", 256),
                                                           ("warmup_steps", 2_000), ("refresh_every", 1_000),
                                                           ("total_steps", 20_000)),
-                        expected="20k updates x 5 seeds, 2x256 networks: about 11 h for all of Table 2 on 2 cores"),
+                        expected="20k updates x 5 seeds, 2x256 networks: about 9 h for all of Table 2 on 2 cores"),
     "quick": Profile("quick", 20_000, 5_000, 5, 3, (("hidden", (64, 64)), ("warmup_steps", 2_000),
                                                      ("refresh_every", 1_000), ("total_steps", 20_000)),
                      expected="20k updates x 3 seeds, 2x64 networks: about 2 h for all of Table 2 on 2 cores"),
