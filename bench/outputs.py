@@ -18,6 +18,7 @@ PAPER_DIR = "paper"
 COMMITTED_PROFILE = "quick"       # the continuous profile whose records are committed (results/continuous/)
 DEFAULT_SEEDS = 5
 CONTINUOUS_TARGETS = ("table2", "fig6", "fig7", "table5")
+REPORT_TARGETS = ("report", "all")   # they judge Table 2 from the records of --profile / --tasks
 
 _STAMP: dict | None = None        # the provenance of the target being rendered (None: canonical)
 
@@ -39,7 +40,7 @@ def deviations(args) -> dict:
             out[name] = getattr(args, name)
     if getattr(args, "methods", None):
         out["methods"] = args.methods
-    if _kind(target) == "continuous":
+    if _kind(target) == "continuous" or target in REPORT_TARGETS:
         if target != "table5" and getattr(args, "profile", COMMITTED_PROFILE) != COMMITTED_PROFILE:
             out["profile"] = args.profile
         if getattr(args, "tasks", None):
@@ -48,7 +49,7 @@ def deviations(args) -> dict:
             tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
             if sorted(set(tasks)) != sorted(MUJOCO_TASKS):
                 out["tasks"] = tasks
-    else:
+    if _kind(target) != "continuous":
         if getattr(args, "seeds", DEFAULT_SEEDS) != DEFAULT_SEEDS:
             out["seeds"] = args.seeds
         if getattr(args, "layout", None) or target == "gridworld":

@@ -22,6 +22,8 @@ def parse(*argv):
     (["table1"], True),
     (["all"], True),
     (["report"], True),
+    (["report", "--profile", "standard"], False),      # it would judge Table 2 from another profile's records
+    (["all", "--tasks", "blocked-walker"], False),
     (["table2"], True),                                # quick profile, all four tasks: the committed records
     (["table2", "--tasks", "blocked-walker,blocked-halfcheetah,limited-speed-ant,limit-arm-halfcheetah"], True),
     (["table1", "--seeds", "1"], False),
