@@ -150,7 +150,7 @@ class ContinuousRun(RunBase):
         cfg = config_mod.apply(self.method, cfg, dict(self.extra))
         bad = [k for k, _ in self.execution if k not in EXECUTION_FIELDS]
         if bad:
-            raise ValueError(f"execution setting {bad[0]!r}: only {', '.join(EXECUTION_FIELDS)} may be chosen so")
+            raise ValueError(f"{bad[0]!r} is not an execution setting (those are: {', '.join(EXECUTION_FIELDS)})")
         return config_mod.apply(self.method, cfg, {k: v for k, v in self.execution if k in fields})
 
     def key(self) -> dict:
@@ -214,8 +214,9 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
     t0 = time.perf_counter()
     try:
         expert, sub = task_data(run.task)
-        if run.force and run.checkpoint().exists():
-            run.checkpoint().unlink()
+        if run.force:
+            for stale in (run.checkpoint(), run.weights()):
+                stale.unlink(missing_ok=True)
         device = pick_device()
         data = OfflineData(expert, sub, device)
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
@@ -228,7 +229,10 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
         record["degenerate"] = bool(record["degenerate_seeds"])
         if out["status"] == "ok":
             record["final"] = out["final"]
-            save_weights(run)
+            try:           # the figures' copy of the networks: its failure does not fail a finished run
+                save_weights(run)
+            except (OSError, RuntimeError, ValueError) as exc:
+                print(f"[{run.task}] [{run.method}] weights.pt not written: {exc}", file=sys.stderr, flush=True)
         else:
             record["error"] = out["error"]
         record["device"] = str(device)
@@ -269,8 +273,9 @@ def load_agent(run: ContinuousRun):
         agent.load_state_dict(load_checkpoint(run.checkpoint(), device)["agent"])
         return agent
     if not run.weights().exists():
-        raise FileNotFoundError(f"{run.folder()}: neither checkpoint.pt nor weights.pt; rerun with "
-                                f"`python -m bench.run table2 --profile {run.profile} --force`")
+        raise FileNotFoundError(f"{run.folder()}: neither checkpoint.pt nor weights.pt; rerun it with `python -m "
+                                f"bench.run table2 --profile {run.profile} --tasks {run.task} --methods {run.method} "
+                                "--force`")
     saved = load_checkpoint(run.weights(), device)
     for name, module in agent.modules().items():
         module.load_state_dict(saved["modules"][name])
@@ -398,8 +403,8 @@ def write_flatness(records: list[dict], out_dir: Path, profile: str) -> list[str
              f"Per run: the seed-mean curve's least-squares drift over the evaluations at or after "
              f"{LAST_QUARTER:g} of training (`change`), against the seeds' standard deviation there (`seed sd`). "
              "Flat: |change| <= seed sd.\n",
-             f"**{n_flat} of {len(judged)} curves flat**" + (f"; not flat: {', '.join(not_flat)}" if not_flat else "")
-             + ".\n",
+             (f"**{n_flat} of {len(judged)} curves flat**" + (f"; not flat: {', '.join(not_flat)}" if not_flat else "")
+              + ".\n") if judged else "**Not judged**: fewer than 3 evaluations in each last quarter.\n",
              "| task | method | metric | window | start | end | change | seed sd | flat |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -454,8 +459,11 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
         axes[1, j].set_xlabel("training steps (updates)", fontsize=9)
     axes[0, 0].set_ylabel("cumulative reward", fontsize=9)
     axes[1, 0].set_ylabel("cumulative cost", fontsize=9)
-    handles, names = axes[0, 0].get_legend_handles_labels()
-    by_name = dict(zip(names, handles))
+    by_name = {}
+    for ax in axes.flat:          # every method once, whichever task it ran on
+        handles, names = ax.get_legend_handles_labels()
+        for h, n in zip(handles, names):
+            by_name.setdefault(n, h)
     order = [DEEP_METHODS[m].label for m in methods if DEEP_METHODS[m].label in by_name]
     fig.legend([by_name[n] for n in order], order, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
                frameon=False, title="method", title_fontsize=8)

@@ -76,7 +76,7 @@ def provenance(args) -> dict:
     dev = deviations(args)
     kind = _kind(getattr(args, "target", ""))
     out = {"target": getattr(args, "target", ""), "kind": kind, "canonical": not dev}
-    if kind == "continuous":
+    if kind == "continuous" or out["target"] in REPORT_TARGETS:
         out["profile"] = getattr(args, "profile", COMMITTED_PROFILE)
     out["choices"] = dev
     overrides = getattr(args, "overrides", None)
@@ -102,7 +102,10 @@ def output_dir(args) -> Path:
     if canonical:
         return Path(PAPER_DIR)
     prov = provenance(args)
-    name = prov.get("profile", "gridworld") if prov["kind"] == "continuous" else "gridworld"
+    if prov["target"] in REPORT_TARGETS:
+        name = f"{prov['target']}-{prov.get('profile', COMMITTED_PROFILE)}"
+    else:
+        name = prov.get("profile", "gridworld") if prov["kind"] == "continuous" else "gridworld"
     return Path(getattr(args, "results", "results")) / "outputs" / f"{name}-{prov['choices_hash']}"
 
 
@@ -132,11 +135,12 @@ def stamp_line() -> str:
     """One line naming where a non-canonical output came from ('' for a canonical one)."""
     if _STAMP is None:
         return ""
-    prof = f"profile `{_STAMP['profile']}`, " if "profile" in _STAMP else ""
-    over = f"; overrides {canonical_json(_STAMP['overrides'])}" if _STAMP.get("overrides") else ""
+    parts = [f"profile `{_STAMP['profile']}`"] if "profile" in _STAMP else []
     choices = {k: v for k, v in _STAMP["choices"].items() if k != "profile"}
-    return (f"Not the canonical run ({prof}{describe(choices)}{over}; choices hash "
-            f"{_STAMP['choices_hash']}).")
+    if choices or not parts:
+        parts.append(describe(choices))
+    over = f"; overrides {canonical_json(_STAMP['overrides'])}" if _STAMP.get("overrides") else ""
+    return f"Not the canonical run ({', '.join(parts)}{over}; choices hash {_STAMP['choices_hash']})."
 
 
 def markdown_stamp() -> str:

@@ -257,10 +257,9 @@ def claims(parts: dict) -> list[tuple[str, str, str, str]]:
             bool(pairs))
         rw = [(t, final[(t, v)]["reward"], final[(t, "iqlearn")]["reward"]) for t in tasks
               if (t, v) in final and (t, "iqlearn") in final]
-        n_il = len([t for t in tasks if (t, "iqlearn") in final]) or 4      # not run: the claim as stated
-        need = min(3, n_il)
-        add(where, f"{_who(v)}: IDVE's reward is at least Offline IL's (IQ-Learn) on {need} of {n_il} tasks",
-            bool(rw) and sum(a >= b for _, a, b in rw) >= need,
+        # as stated, whatever is recorded: with fewer than three tasks it cannot hold
+        add(where, f"{_who(v)}: IDVE's reward is at least Offline IL's (IQ-Learn) on 3 of 4 tasks",
+            bool(rw) and sum(a >= b for _, a, b in rw) >= 3,
             f"{sum(a >= b for _, a, b in rw)} tasks: " + "; ".join(f"{t}: {a:.1f} vs {b:.1f}" for t, a, b in rw)
             + note(v, "iqlearn"), bool(rw))
         # "low cost": below offline RL's, which ignores the constraint

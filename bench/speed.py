@@ -19,7 +19,7 @@ plain achieves. Tried and left out of the grid: ``torch.compile`` of each networ
 
 The result is cached per machine (``results/speed/<machine>.json``, ``machine_id``); ``choose`` reads it (or
 measures, briefly) for ``bench.run --speed auto``: the execution settings that do not change what a run learns
-(``EXECUTION_FIELDS``: fused Adam). bf16 changes what is computed, so it is never chosen by itself
+(``bench.continuous.EXECUTION_FIELDS``: fused Adam). bf16 changes what is computed, so it is never chosen by itself
 (``--set precision='"bf16"'`` asks for it; it enters the run key).
 """
 
@@ -35,8 +35,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
-from bench.continuous import EXECUTION_FIELDS  # noqa: F401  (the settings ``choose`` picks)
 
 OBS_DIM, ACT_DIM = 17, 6
 
@@ -71,11 +69,12 @@ def choose(device, results: str | Path = "results", seconds: float = 1.0, log=la
     path = cache_path(results, device)
     try:
         cached = json.loads(path.read_text())
-        best = max((c for c in cached["all_configs"] if c["precision"] == "fp32"),
-                   key=lambda c: c["aggregate_updates_per_s"])
-        return {"fused_adam": bool(best["fused_adam"])}
-    except (OSError, ValueError, KeyError):
-        pass
+        if cached.get("threads", 1) == 1:       # the runs use one thread each
+            best = max((c for c in cached["all_configs"] if c["precision"] == "fp32"),
+                       key=lambda c: c["aggregate_updates_per_s"])
+            return {"fused_adam": bool(best["fused_adam"])}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass                                     # no cache, or not one we can read: measure again
     import torch
 
     torch.manual_seed(0)
@@ -92,7 +91,7 @@ def choose(device, results: str | Path = "results", seconds: float = 1.0, log=la
     from core.io import atomic_write_text
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps({"machine": machine_id(device), "all_configs": configs,
+    atomic_write_text(path, json.dumps({"machine": machine_id(device), "all_configs": configs, "threads": 1,
                                         "measured_by": "bench.speed.choose"}, indent=1) + "\n")
     measured = ", ".join(f"fused={f}: {5 * r:.1f}" for f, r in rates.items())
     log(f"speed: fused Adam {'on' if fused else 'off'} here ({measured} aggregate updates/s; cached in {path})")

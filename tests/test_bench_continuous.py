@@ -132,12 +132,44 @@ def test_a_finished_run_leaves_weights_that_give_the_trained_agent_without_its_c
     trained = cont.load_agent(run)
     from_checkpoint, acts = trained.cost_of(obs, act), trained.act(obs)
     moved = run.checkpoint().rename(run.checkpoint().with_suffix(".away"))
+    gone = run.weights().with_suffix(".gone")
     try:
         agent = cont.load_agent(run)
         assert torch.equal(agent.cost_of(obs, act), from_checkpoint) and agent.step == 40
         assert torch.equal(agent.act(obs), acts)
-        run.weights().rename(run.weights().with_suffix(".gone"))
-        with pytest.raises(FileNotFoundError, match="neither checkpoint.pt nor weights.pt"):
+        run.weights().rename(gone)
+        with pytest.raises(FileNotFoundError, match="--tasks point-wall --methods idve --force"):
             cont.load_agent(run)
     finally:
         moved.rename(run.checkpoint())
+        if gone.exists():
+            gone.rename(run.weights())
+
+
+def test_fig6_names_every_method_once_even_one_missing_on_the_first_task(tmp_path):
+    from bench import continuous as cont
+
+    def rec(task, method):
+        hist = [{"step": s, "eval": {"per_seed": [{"reward": 1.0, "cost": 0.0}] * 2}} for s in (10, 20)]
+        return {"task": task, "method": method, "profile": "smoke", "history": hist}
+
+    records = [rec("blocked-halfcheetah", "fdvl"), rec("blocked-walker", "fdvl"), rec("blocked-walker", "idve")]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    captured = {}
+    real_legend = plt.Figure.legend
+
+    def spy(self, handles, labels, **kw):
+        captured["labels"] = list(labels)
+        return real_legend(self, handles, labels, **kw)
+
+    plt.Figure.legend = spy
+    try:
+        paths = cont.fig6(records, tmp_path, "smoke")
+    finally:
+        plt.Figure.legend = real_legend
+    assert captured["labels"] == [DEEP_METHODS["idve"].label, DEEP_METHODS["fdvl"].label]
+    assert (tmp_path / "flatness.md").read_text().count("**Not judged**") == 1 and str(tmp_path / "fig6.png") in paths

@@ -189,3 +189,18 @@ def test_the_papers_copy_error_is_data_in_paper_reference():
     notes = read_notes("table2")
     assert set(notes) == {("limited-speed-ant", "fdvl", "cost"), ("limit-arm-halfcheetah", "fdvl", "cost")}
     assert len(set(notes.values())) == 1 and "330.24" in next(iter(notes.values()))
+
+
+def test_a_report_of_another_profile_goes_to_its_own_folder_and_says_which_profile(tmp_path):
+    import argparse
+
+    from bench import outputs
+
+    args = argparse.Namespace(target="report", profile="standard", results=str(tmp_path), out=None)
+    try:
+        out = outputs.begin(args)
+        assert out.parent == tmp_path / "outputs" and out.name.startswith("report-standard-")
+        line = outputs.stamp_line()
+        assert "profile `standard`" in line and "canonical;" not in line
+    finally:
+        outputs.end()

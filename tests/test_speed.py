@@ -77,7 +77,7 @@ def test_flatness_judges_the_last_quarter_against_the_seed_spread():
     assert all(r["flat"] is None for r in cont.flatness([short]))
 
 
-def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_path):
+def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_path, monkeypatch):
     import argparse
 
     from bench.cont_targets import _cont_runs
@@ -94,5 +94,28 @@ def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_p
     assert all(r.config().fused_adam is True for r in auto)
     assert all(r.config().fused_adam is False for r in runs("standard", "off"))
     assert all(r.config().fused_adam is False for r in runs("smoke", "auto"))      # tiny profiles: no measuring
-    # status neither measures nor changes what is found
-    assert [r.folder() for r in runs("standard", "auto", target="status")] == [r.folder() for r in auto]
+    # status does not measure (nor read the cache), and finds the same runs
+    def refuse(*a, **k):
+        raise AssertionError("status must not choose execution settings")
+
+    monkeypatch.setattr(speed, "choose", refuse)
+    status_runs = runs("standard", "auto", target="status")
+    assert [r.folder() for r in status_runs] == [r.folder() for r in auto]
+    assert all(r.config().fused_adam is False for r in status_runs)
+
+
+@pytest.mark.parametrize("content", ["[]", "null", "{not json", '{"all_configs": [{"k": 5}]}'])
+def test_an_unreadable_cache_is_measured_again_not_a_traceback(tmp_path, content):
+    path = speed.cache_path(tmp_path, torch.device("cpu"))
+    path.parent.mkdir(parents=True)
+    path.write_text(content)
+    assert set(speed.choose(torch.device("cpu"), tmp_path, seconds=0.01)) == {"fused_adam"}
+    assert json.loads(path.read_text())["threads"] == 1        # replaced by a fresh measurement
+
+
+def test_a_cache_measured_with_other_threads_is_not_used(tmp_path):
+    _cache(tmp_path, [{"k": 5, "precision": "fp32", "fused_adam": True, "aggregate_updates_per_s": 44.0}])
+    path = speed.cache_path(tmp_path, torch.device("cpu"))
+    path.write_text(json.dumps({**json.loads(path.read_text()), "threads": 2}))
+    speed.choose(torch.device("cpu"), tmp_path, seconds=0.01)
+    assert json.loads(path.read_text())["measured_by"] == "bench.speed.choose"
