@@ -41,8 +41,6 @@ OBS_DIM, ACT_DIM = 17, 6
 
 def machine_id(device) -> dict:
     """What the measured rates depend on: CPU model and capability (or the GPU), torch version."""
-    import torch
-
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -63,6 +61,13 @@ def cache_path(results: str | Path, device) -> Path:
     return Path(results) / "speed" / f"{machine_id(device)['id']}.json"
 
 
+def write_cache(path: Path, result: dict) -> None:
+    from core.io import atomic_write_text
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(result, indent=1) + "\n")
+
+
 def choose(device, results: str | Path = "results", seconds: float = 1.0, log=lambda *a: None) -> dict:
     """The execution settings (``EXECUTION_FIELDS``) of the fastest fp32 configuration on this machine: from the
     cache written by ``python -m bench.speed``, else measured now (K = 5, fused Adam on and off) and cached."""
@@ -75,8 +80,6 @@ def choose(device, results: str | Path = "results", seconds: float = 1.0, log=la
             return {"fused_adam": bool(best["fused_adam"])}
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         pass                                     # no cache, or not one we can read: measure again
-    import torch
-
     torch.manual_seed(0)
     data = synthetic(device)
     rates = {}
@@ -88,11 +91,8 @@ def choose(device, results: str | Path = "results", seconds: float = 1.0, log=la
     fused = max(rates, key=rates.get) if rates else False
     configs = [{"k": 5, "precision": "fp32", "fused_adam": f, "aggregate_updates_per_s": 5 * r}
                for f, r in rates.items()]
-    from core.io import atomic_write_text
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps({"machine": machine_id(device), "all_configs": configs, "threads": 1,
-                                        "measured_by": "bench.speed.choose"}, indent=1) + "\n")
+    write_cache(path, {"machine": machine_id(device), "all_configs": configs, "threads": 1,
+                       "measured_by": "bench.speed.choose"})
     measured = ", ".join(f"fused={f}: {5 * r:.1f}" for f, r in rates.items())
     log(f"speed: fused Adam {'on' if fused else 'off'} here ({measured} aggregate updates/s; cached in {path})")
     return {"fused_adam": fused}
@@ -215,11 +215,7 @@ def main(argv=None) -> int:
         "device": str(device), "threads": args.threads, "all_configs": configs, "machine": machine_id(device),
     }
     if not args.no_cache:
-        from core.io import atomic_write_text
-
-        path = cache_path(args.results, device)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps(out, indent=1) + "\n")
+        write_cache(cache_path(args.results, device), out)
     if args.json:
         print(json.dumps(out, indent=1))
     else:
