@@ -169,8 +169,13 @@ class ContinuousRun(RunBase):
         return self.folder() / "checkpoint.pt"
 
     def weights(self) -> Path:
-        """The trained networks alone (``save_weights``): what figures read, small enough to commit."""
+        """The trained networks alone (``save_weights``; ~12 MB at 2x256 x 5 seeds, not committed)."""
         return self.folder() / "weights.pt"
+
+    def figure_weights(self) -> Path:
+        """The networks a figure reads (``FIGURE_MODULES``; ~3-4.5 MB at 2x256 x 5 seeds): committed for the
+        runs a canonical figure draws, so that it redraws on a fresh clone."""
+        return self.folder() / "figure.pt"
 
     def execute(self, on_eval=None) -> dict:
         return execute(self, on_eval)
@@ -215,7 +220,7 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
     try:
         expert, sub = task_data(run.task)
         if run.force:
-            for stale in (run.checkpoint(), run.weights()):
+            for stale in (run.checkpoint(), run.weights(), run.figure_weights()):
                 stale.unlink(missing_ok=True)
         device = pick_device()
         data = OfflineData(expert, sub, device)
@@ -246,10 +251,15 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
     return record
 
 
+# What the figures call on a trained agent, and the networks that needs: fig7 draws IDVE's ``cost_of``
+# ((Q^c - V^c)_+) and IQ-Learn's ``recovered_reward`` (Q and the actor's soft value); ``act`` needs the actor.
+FIGURE_MODULES = {"idve": ("actor", "qc", "vc"), "iqlearn": ("actor", "q")}
+
+
 def save_weights(run: ContinuousRun) -> Path | None:
     """``weights.pt`` from the run's checkpoint: every network (target copies included), no optimiser states,
-    generators or buffers (a 2x256, 5-seed IDVE: ~12 MB of a ~30 MB checkpoint), written atomically; None
-    without a checkpoint."""
+    generators or buffers (a 2x256, 5-seed IDVE: ~12 MB of a ~30 MB checkpoint), written atomically; and, for a
+    method of ``FIGURE_MODULES``, ``figure.pt`` with those networks alone. None without a checkpoint."""
     from algorithms.deep.common import load_checkpoint, save_checkpoint
     from core.runtime import pick_device
 
@@ -257,11 +267,36 @@ def save_weights(run: ContinuousRun) -> Path | None:
         return None
     state = load_checkpoint(run.checkpoint(), pick_device("cpu"))["agent"]
     save_checkpoint(run.weights(), {"step": state["step"], "seeds": state["seeds"], "modules": state["modules"]})
+    save_figure_weights(run, state)
     return run.weights()
 
 
-def load_agent(run: ContinuousRun):
-    """The trained agent of a finished run: from its checkpoint, else its networks from ``weights.pt``."""
+def save_figure_weights(run: ContinuousRun, state: dict | None = None) -> Path | None:
+    """``figure.pt``: the networks of ``FIGURE_MODULES[run.method]`` from ``state`` (else the run's checkpoint,
+    else its ``weights.pt``); None for a method no figure reads or a run without saved networks."""
+    from algorithms.deep.common import load_checkpoint, save_checkpoint
+    from core.runtime import pick_device
+
+    names = FIGURE_MODULES.get(run.method)
+    if names is None:
+        return None
+    if state is None:
+        source = next((p for p in (run.checkpoint(), run.weights()) if p.exists()), None)
+        if source is None:
+            return None
+        state = load_checkpoint(source, pick_device("cpu"))
+        state = state.get("agent", state)
+    modules = {name: state["modules"][name] for name in names}
+    save_checkpoint(run.figure_weights(), {"step": state["step"], "seeds": state["seeds"], "modules": modules})
+    return run.figure_weights()
+
+
+def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
+    """The trained agent of a finished run. Without ``needs``: its whole state from the checkpoint, else its
+    networks from ``weights.pt``. With ``needs`` (the networks a figure calls): the networks alone, from the
+    checkpoint, ``weights.pt`` or ``figure.pt``, whichever is there first and holds them all, into a freshly
+    seeded agent, so that a figure's sampling is the same from every source (the other networks stay
+    untrained: call only what ``needs`` covers)."""
     from algorithms.deep.common import load_checkpoint
     from core.runtime import pick_device
 
@@ -269,18 +304,25 @@ def load_agent(run: ContinuousRun):
     expert, _ = task_data(run.task)
     cls = get_method(run.method).agent_class()
     agent = cls(run.config(), expert["observations"].shape[1], expert["actions"].shape[1], run.seeds(), device)
-    if run.checkpoint().exists():
+    if needs is None and run.checkpoint().exists():
         agent.load_state_dict(load_checkpoint(run.checkpoint(), device)["agent"])
         return agent
-    if not run.weights().exists():
-        raise FileNotFoundError(f"{run.folder()}: neither checkpoint.pt nor weights.pt; rerun it with `python -m "
-                                f"bench.run table2 --profile {run.profile} --tasks {run.task} --methods {run.method} "
-                                "--force`")
-    saved = load_checkpoint(run.weights(), device)
-    for name, module in agent.modules().items():
-        module.load_state_dict(saved["modules"][name])
-    agent.step = saved["step"]
-    return agent
+    sources = [run.weights()] if needs is None else [run.checkpoint(), run.weights(), run.figure_weights()]
+    for source in sources:
+        if not source.exists():
+            continue
+        saved = load_checkpoint(source, device)
+        saved = saved.get("agent", saved)
+        if set(needs or agent.modules()) - set(saved["modules"]):
+            continue
+        for name, module in agent.modules().items():
+            if name in saved["modules"]:
+                module.load_state_dict(saved["modules"][name])
+        agent.step = saved["step"]
+        return agent
+    raise FileNotFoundError(f"{run.folder()}: no checkpoint.pt, weights.pt or figure.pt with the networks needed; "
+                            f"rerun it with `python -m bench.run table2 --profile {run.profile} --tasks {run.task} "
+                            f"--methods {run.method} --force`")
 
 
 METRICS = ("reward", "cost", "feasible_reward", "violation_rate")
@@ -485,8 +527,8 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
     act = np.concatenate([expert["actions"], sub["actions"]])
     nxt = np.concatenate([expert["next_observations"], sub["next_observations"]])
     term = np.concatenate([expert["terminals"], sub["terminals"]])
-    idve = load_agent(idve_run)
-    il = load_agent(il_run)
+    idve = load_agent(idve_run, FIGURE_MODULES.get(idve_run.method))
+    il = load_agent(il_run, FIGURE_MODULES.get(il_run.method))
     k = len(idve.seeds)
 
     def stack(x, kk):

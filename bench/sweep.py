@@ -119,9 +119,11 @@ def dask_client(scheduler: str | None, timeout_s: float = 5.0):
 
 
 def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs: int = 2, label: str = "sweep",
-            backend: str = "joblib", scheduler: str | None = None) -> dict:
+            backend: str = "joblib", scheduler: str | None = None, serial_below: int = 8) -> dict:
     """Compute ``fn(spec)`` for each spec where ``todo(spec)`` is true and ``save(spec, result)``
-    each result as it arrives. Returns counts ``ran``, ``skipped``, ``failed``."""
+    each result as it arrives. Fewer than ``serial_below`` pending runs go in this process (worker start-up
+    outweighs seconds-long runs; a sweep of minutes-long runs passes 2). Returns counts ``ran``, ``skipped``,
+    ``failed``."""
     if backend not in BACKENDS:
         raise BackendError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     pending = [s for s in specs if todo(s)]
@@ -142,7 +144,7 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
 
     if backend == "dask":
         failed += _run_dask(fn, pending, save, progress, scheduler, label)
-    elif jobs == 1 or len(pending) < 8:
+    elif jobs == 1 or len(pending) < max(serial_below, 2):
         consume((s, _worker(fn, s)) for s in pending)
     else:
         from joblib import Parallel, delayed, parallel_config

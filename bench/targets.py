@@ -92,8 +92,10 @@ def _execute(runs: list, args, label: str) -> list[dict]:
     if missing:
         raise UsageError(f"{label}: {len(missing)} dataset(s) cannot be read; first: {missing[0]}")
     rerun_stale = getattr(args, "rerun_stale", False)
+    # continuous runs last minutes to hours: two of them already fill two workers
+    serial_below = 2 if tasks else 8
     summary = run_all(execute_run, runs, lambda r: needs_run(r, rerun_stale), save_record, jobs=args.jobs,
-                      label=label, backend=args.backend, scheduler=args.scheduler)
+                      label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below)
     if summary["failed"]:
         print(f"[{label}] {summary['failed']} runs failed; see their records under {args.results}/", file=sys.stderr)
     return load_records(runs)

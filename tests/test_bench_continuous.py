@@ -146,6 +146,30 @@ def test_a_finished_run_leaves_weights_that_give_the_trained_agent_without_its_c
             gone.rename(run.weights())
 
 
+def test_fig7_redraws_the_same_from_the_committed_figure_weights_alone(smoke, tmp_path):
+    from bench import continuous as cont
+
+    base, args = smoke
+    runs = [cont.ContinuousRun(m, "point-wall", "smoke", results=str(base / "res")) for m in ("idve", "iqlearn")]
+    for run in runs:
+        assert run.figure_weights().stat().st_size < run.weights().stat().st_size
+    assert not cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(base / "res")).figure_weights().exists()
+    out_all, out_fig = tmp_path / "all", tmp_path / "fig"
+    cont.fig7(*runs, out_all)
+    hidden = [(p, p.with_suffix(".hidden")) for run in runs for p in (run.checkpoint(), run.weights())]
+    try:
+        for p, h in hidden:
+            p.rename(h)
+        cont.fig7(*runs, out_fig)
+        with pytest.raises(FileNotFoundError):      # the whole agent is not in figure.pt
+            cont.load_agent(runs[0])
+    finally:
+        for p, h in hidden:
+            h.rename(p)
+    bins = [json.loads((d / "fig7.json").read_text())["bins"] for d in (out_all, out_fig)]
+    assert bins[0] == bins[1] and any(b["idve_cost"] for b in bins[0] if b["transitions"])
+
+
 def test_fig6_names_every_method_once_even_one_missing_on_the_first_task(tmp_path):
     from bench import continuous as cont
 

@@ -148,6 +148,17 @@ def by_value():
     cloudpickle.unregister_pickle_by_value(module)
 
 
+def test_two_long_runs_go_to_two_workers_and_a_few_short_ones_stay_in_this_process():
+    from bench.sweep import run_all
+
+    saved = []
+    run_all(_pid_run, _specs(2, sleep=0.5), lambda s: True, lambda s, r: saved.append(r), jobs=2, serial_below=2)
+    assert len({r["pid"] for r in saved}) == 2 and os.getpid() not in {r["pid"] for r in saved}
+    saved.clear()
+    run_all(_pid_run, _specs(3), lambda s: True, lambda s, r: saved.append(r), jobs=2)
+    assert {r["pid"] for r in saved} == {os.getpid()}
+
+
 def test_dask_one_worker_cluster_gets_every_run(by_value):
     distributed = pytest.importorskip("distributed")
     from bench.sweep import run_all
