@@ -177,6 +177,10 @@ class ContinuousRun(RunBase):
         runs a canonical figure draws, so that it redraws on a fresh clone."""
         return self.folder() / "figure.pt"
 
+    def timing(self) -> Path:
+        """``{"step", "train_wall_s"}`` at the last checkpoint: a resumed run's time so far (``execute``)."""
+        return self.folder() / "timing.json"
+
     def execute(self, on_eval=None) -> dict:
         return execute(self, on_eval)
 
@@ -216,18 +220,25 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
     record = {"method": run.method, "task": run.task, "profile": run.profile, "seeds": run.seeds(),
               "config": cfg.to_dict(), "key_hash": run.key_hash(), "key": run.key(), "code_hash": run.code_hash(),
               "data": data_identity(run.task), "git_commit": git_commit(), "versions": versions()}
-    t0 = time.perf_counter()
+    t0, before = time.perf_counter(), 0.0
     try:
         expert, sub = task_data(run.task)
         if run.force:
-            for stale in (run.checkpoint(), run.weights(), run.figure_weights()):
+            for stale in (run.checkpoint(), run.weights(), run.figure_weights(), run.timing()):
                 stale.unlink(missing_ok=True)
+        before = _time_before(run)
+
+        def timed_eval(step, ev):   # after each checkpoint: the time it holds, for a later resume to add on
+            atomic_write_text(run.timing(), json.dumps(
+                {"step": step, "train_wall_s": before + time.perf_counter() - t0}) + "\n")
+            return on_eval(step, ev) if on_eval is not None else False
+
         device = pick_device()
         data = OfflineData(expert, sub, device)
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
                     prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
                     eval_max_steps=prof.eval_max_steps,
-                    log=lambda m: print(f"[{run.task}] {m}", file=sys.stderr, flush=True), on_eval=on_eval)
+                    log=lambda m: print(f"[{run.task}] {m}", file=sys.stderr, flush=True), on_eval=timed_eval)
         record["status"] = out["status"]
         record["history"] = out["history"]
         record["degenerate_seeds"] = degenerate_seeds(out["history"], run.seeds())
@@ -248,7 +259,20 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
             {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
         )
     record["wall_s"] = time.perf_counter() - t0
+    if record.get("status") == "ok":
+        record["train_wall_s"] = before + record["wall_s"]      # every piece of a resumed run
     return record
+
+
+def _time_before(run: ContinuousRun) -> float:
+    """The wall time of the pieces before this one: ``timing.json`` beside a checkpoint (0 without either, or
+    when it is unreadable: a run resumed from a checkpoint made before timing.json existed counts from here)."""
+    if not (run.checkpoint().exists() and run.timing().exists()):
+        return 0.0
+    try:
+        return float(json.loads(run.timing().read_text())["train_wall_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0.0
 
 
 # What the figures call on a trained agent, and the networks that needs: fig7 draws IDVE's ``cost_of``

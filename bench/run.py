@@ -19,6 +19,7 @@ from bench import cli, outputs
 from bench import config as config_mod
 from bench import continuous as cont
 from bench.plan import UsageError
+from bench.runs import measured_run_time
 from bench.sweep import BACKENDS, BackendError, dask_client
 from bench.targets import TARGETS, run_target, status, target_lines, targets_markdown
 from envs.gridworld import LayoutError
@@ -112,6 +113,10 @@ def main(argv=None) -> int:
                 print(json.dumps(counts))
             else:
                 print("  ".join(f"{k} {v}" for k, v in counts.items()))
+                seconds, partial = measured_run_time(TARGETS[args.what].runs(args) if TARGETS[args.what].runs else [])
+                note = (f" ({partial} records made before per-piece timing: a resumed one counts its last piece only)"
+                        if partial else "")
+                print(f"measured run time of the done runs: {seconds / 3600:.2f} h, one worker each{note}")
             return 0
         if args.target == "gridworld" and args.json == "-":
             raise UsageError("gridworld: --json needs a file name")

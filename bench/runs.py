@@ -102,6 +102,19 @@ def status_counts(runs) -> dict:
     return counts
 
 
+def measured_run_time(runs) -> tuple[float, int]:
+    """Seconds the done runs took (``train_wall_s``: every piece of a resumed continuous run; else ``wall_s``)
+    and how many continuous records predate per-piece timing (their ``wall_s`` is their last piece only)."""
+    total, partial = 0.0, 0
+    for run in runs:
+        if run_state(run) != "done":
+            continue
+        rec = read_record(run.path())
+        total += float(rec.get("train_wall_s", rec.get("wall_s", 0.0)))
+        partial += "train_wall_s" not in rec and "history" in rec
+    return total, partial
+
+
 def dedupe(runs) -> list:
     seen, out = set(), []
     for r in runs:

@@ -170,6 +170,24 @@ def test_fig7_redraws_the_same_from_the_committed_figure_weights_alone(smoke, tm
     assert bins[0] == bins[1] and any(b["idve_cost"] for b in bins[0] if b["transitions"])
 
 
+def test_a_resumed_run_adds_the_time_of_its_earlier_pieces(smoke):
+    from bench import continuous as cont
+
+    base, _ = smoke
+    run = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(base / "res"))
+    rec = json.loads(run.path().read_text())
+    assert rec["train_wall_s"] == rec["wall_s"]           # one piece
+    timing = json.loads(run.timing().read_text())
+    assert timing["step"] == 40 and 0 < timing["train_wall_s"] <= rec["wall_s"]
+    saved = run.timing().read_text()
+    try:      # as if killed after its last checkpoint, with 1000 s behind it: the resume adds them
+        run.timing().write_text(json.dumps({"step": 40, "train_wall_s": 1000.0}))
+        again = cont.execute(run)
+        assert again["status"] == "ok" and 1000.0 < again["train_wall_s"] < 1000.0 + again["wall_s"] + 1e-6
+    finally:
+        run.timing().write_text(saved)
+
+
 def test_fig6_names_every_method_once_even_one_missing_on_the_first_task(tmp_path):
     from bench import continuous as cont
 
