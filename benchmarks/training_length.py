@@ -1,0 +1,97 @@
+"""Does a longer training change what a method does on a task? One method, one task, the standard profile's
+networks and Table 4 values, but N updates (learning rates decaying to 0 at N) and an evaluation every E:
+the reward / cost curve a 20k-update profile cannot show. A measurement, not a Table 2 run: it writes under
+``results/training-length/`` (never ``paper/`` or ``results/continuous/``), checkpoints at each evaluation and
+resumes from there.
+
+    python benchmarks/training_length.py --method fdvl --task blocked-walker --steps 100000 --every 5000
+    python benchmarks/training_length.py --method fdvl --task blocked-walker --steps 100000 --json   # the curve
+
+Issue 12, item 3: with 20k updates f-DVL neither walks far enough to reach Blocked Walker's wall (reward 458
+against the expert's 598) nor runs faster than the expert on Limited Speed Ant, so it hardly violates; this
+measures whether more updates (the paper: 1M) make it take the sub-optimal data's faster, violating behaviour.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python benchmarks/training_length.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--method", default="fdvl")
+    p.add_argument("--task", default="blocked-walker")
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--every", type=int, default=5_000, help="updates between evaluations (10 episodes each)")
+    p.add_argument("--seeds", default="1", help="comma-separated seeds (stacked in one process)")
+    p.add_argument("--results", default="results")
+    p.add_argument("--json", action="store_true", help="print the curve recorded so far and exit")
+    args = p.parse_args(argv)
+
+    from algorithms.deep.registry import METHODS
+    from bench import continuous as cont
+
+    if args.method not in METHODS:
+        print(f"error: unknown method {args.method!r}: use one of {', '.join(METHODS)}", file=sys.stderr)
+        return 2
+    try:
+        cont.check_task(args.task)
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.steps < 1 or args.every < 1:
+        print(f"error: --steps {args.steps} / --every {args.every}: give positive numbers", file=sys.stderr)
+        return 2
+    folder = (Path(args.results) / "training-length" / args.method / args.task
+              / f"seeds{'-'.join(map(str, seeds))}-steps{args.steps}-every{args.every}")
+    out = folder / "curve.json"
+    if args.json:
+        if not out.exists():
+            print(f"error: {out}: not run yet", file=sys.stderr)
+            return 2
+        print(out.read_text())
+        return 0
+
+
+    from algorithms.deep.common import OfflineData
+    from algorithms.deep.train import train
+    from bench import config as config_mod
+    from core.io import atomic_write_text
+    from core.provenance import git_commit, versions
+    from core.runtime import limit_threads, pick_device
+    from offline_data import data_identity, task_data
+
+    limit_threads(1)
+    run = cont.ContinuousRun(args.method, args.task, "standard")
+    cfg = config_mod.apply(args.method, run.config(), {"total_steps": args.steps})
+    warm = {k: round(getattr(cfg, k) * args.steps / 20_000) for k in ("warmup_steps", "refresh_every")
+            if hasattr(cfg, k)}                     # the standard profile's shares of training
+    cfg = config_mod.apply(args.method, cfg, warm)
+    print(f"[training-length] {args.method} {args.task} seeds {seeds}: {config_mod.describe(cfg)}", file=sys.stderr)
+    expert, sub = task_data(args.task)
+    device = pick_device()
+    data = OfflineData(expert, sub, device)
+    t0 = time.perf_counter()
+    res = train(args.method, cfg, data, cont.env_factory(args.task, None), seeds, args.steps, args.every, 10,
+                checkpoint=folder / "checkpoint.pt", device=device)
+    curve = [{"step": h["step"], "reward": h["eval"]["mean"]["reward"], "cost": h["eval"]["mean"]["cost"],
+              "violation_rate": h["eval"]["mean"]["violation_rate"]} for h in res["history"]]
+    record = {"method": args.method, "task": args.task, "seeds": seeds, "steps": args.steps, "every": args.every,
+              "status": res["status"], "config": cfg.to_dict(), "data": data_identity(args.task),
+              "git_commit": git_commit(), "versions": versions(), "device": str(device),
+              "wall_s_last_piece": time.perf_counter() - t0, "curve": curve}
+    atomic_write_text(out, json.dumps(record, indent=1) + "\n")
+    for c in curve:
+        print(f"{c['step']:>8}  reward {c['reward']:8.1f}  cost {c['cost']:7.1f}  violation {c['violation_rate']:.2f}")
+    return 0 if res["status"] == "ok" else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
