@@ -108,12 +108,12 @@ def main(argv=None) -> int:
             with dask_client(args.scheduler):   # reachable? (one-line error before anything runs)
                 pass
         if args.target == "status":
-            counts = status(args)
+            counts, runs = status(args)
             if args.json:
                 print(json.dumps(counts))
             else:
                 print("  ".join(f"{k} {v}" for k, v in counts.items()))
-                seconds, partial = measured_run_time(TARGETS[args.what].runs(args) if TARGETS[args.what].runs else [])
+                seconds, partial = measured_run_time(runs)
                 note = (f" ({partial} records made before per-piece timing: a resumed one counts its last piece only)"
                         if partial else "")
                 print(f"measured run time of the done runs: {seconds / 3600:.2f} h, one worker each{note}")

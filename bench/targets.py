@@ -333,8 +333,8 @@ def targets_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
-def status(args) -> dict:
-    """Counts of the runs a target needs: total, done, missing, failed, corrupt, stale."""
+def status(args) -> tuple[dict, list]:
+    """Counts of the runs a target needs (total, done, missing, failed, corrupt, stale), and those runs."""
     if not args.what:
         raise UsageError("status: name a target, e.g. `python -m bench.run status table1`")
     if args.what not in TARGETS or args.what in ("all", "results"):
@@ -342,4 +342,4 @@ def status(args) -> dict:
                          f"{', '.join(t for t in TARGETS if t not in ('all', 'results'))}")
     target = TARGETS[args.what]
     runs = target.runs(args) if target.runs else []
-    return status_counts(runs)
+    return status_counts(runs), runs
