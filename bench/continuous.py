@@ -280,16 +280,24 @@ def _time_before(run: ContinuousRun) -> float:
 FIGURE_MODULES = {"idve": ("actor", "qc", "vc"), "iqlearn": ("actor", "q")}
 
 
+def saved_networks(path: Path, device) -> dict:
+    """``{"step", "seeds", "modules", ...}`` from a checkpoint (its agent part), ``weights.pt`` or ``figure.pt``."""
+    from algorithms.deep.common import load_checkpoint
+
+    saved = load_checkpoint(path, device)
+    return saved.get("agent", saved)
+
+
 def save_weights(run: ContinuousRun) -> Path | None:
     """``weights.pt`` from the run's checkpoint: every network (target copies included), no optimiser states,
     generators or buffers (a 2x256, 5-seed IDVE: ~12 MB of a ~30 MB checkpoint), written atomically; and, for a
     method of ``FIGURE_MODULES``, ``figure.pt`` with those networks alone. None without a checkpoint."""
-    from algorithms.deep.common import load_checkpoint, save_checkpoint
+    from algorithms.deep.common import save_checkpoint
     from core.runtime import pick_device
 
     if not run.checkpoint().exists():
         return None
-    state = load_checkpoint(run.checkpoint(), pick_device("cpu"))["agent"]
+    state = saved_networks(run.checkpoint(), pick_device("cpu"))
     save_checkpoint(run.weights(), {"step": state["step"], "seeds": state["seeds"], "modules": state["modules"]})
     save_figure_weights(run, state)
     return run.weights()
@@ -298,7 +306,7 @@ def save_weights(run: ContinuousRun) -> Path | None:
 def save_figure_weights(run: ContinuousRun, state: dict | None = None) -> Path | None:
     """``figure.pt``: the networks of ``FIGURE_MODULES[run.method]`` from ``state`` (else the run's checkpoint,
     else its ``weights.pt``); None for a method no figure reads or a run without saved networks."""
-    from algorithms.deep.common import load_checkpoint, save_checkpoint
+    from algorithms.deep.common import save_checkpoint
     from core.runtime import pick_device
 
     names = FIGURE_MODULES.get(run.method)
@@ -308,8 +316,7 @@ def save_figure_weights(run: ContinuousRun, state: dict | None = None) -> Path |
         source = next((p for p in (run.checkpoint(), run.weights()) if p.exists()), None)
         if source is None:
             return None
-        state = load_checkpoint(source, pick_device("cpu"))
-        state = state.get("agent", state)
+        state = saved_networks(source, pick_device("cpu"))
     modules = {name: state["modules"][name] for name in names}
     save_checkpoint(run.figure_weights(), {"step": state["step"], "seeds": state["seeds"], "modules": modules})
     return run.figure_weights()
@@ -335,8 +342,7 @@ def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
     for source in sources:
         if not source.exists():
             continue
-        saved = load_checkpoint(source, device)
-        saved = saved.get("agent", saved)
+        saved = saved_networks(source, device)
         if set(needs or agent.modules()) - set(saved["modules"]):
             continue
         for name, module in agent.modules().items():
