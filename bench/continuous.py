@@ -24,7 +24,17 @@ import numpy as np
 from algorithms.deep.registry import ENV_OVERRIDES, get_method
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from bench import config as config_mod
-from bench.runs import RunBase, load_records, needs_run, run_state, save_record, status_counts  # noqa: F401
+from bench.runs import (  # noqa: F401
+    BUSY,
+    RunBase,
+    load_records,
+    lock_holder,
+    needs_run,
+    run_state,
+    save_record,
+    status_counts,
+    try_lock,
+)
 from core.io import atomic_write_text, config_hash
 from core.provenance import git_commit, versions
 from envs import CONTINUOUS_TASKS, MUJOCO_TASKS, TOY_TASKS, continuous_task  # noqa: F401
@@ -184,6 +194,13 @@ class ContinuousRun(RunBase):
     def execute(self, on_eval=None) -> dict:
         return execute(self, on_eval)
 
+    def progress_note(self) -> str:
+        try:
+            step = int(json.loads(self.timing().read_text())["step"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return ""
+        return f"step {step} of {get_profile(self.profile).steps} at its last checkpoint"
+
 
 DEAD_WEIGHT_MASS = 1e-3        # mean actor weight below this: the actor gets (almost) no gradient
 FLAGGED_EXPERT_SHARE = 0.5     # more expert moves flagged than this: the learned constraint forbids the expert
@@ -208,7 +225,16 @@ def degenerate_seeds(history: list[dict], seeds: list[int]) -> list[dict]:
 
 
 def execute(run: ContinuousRun, on_eval=None) -> dict:
-    """Train (resuming from the run's checkpoint), evaluate, and return the record."""
+    """Train (resuming from the run's checkpoint), evaluate, and return the record; status ``busy`` (saved by
+    no one) while another process holds the run's lock, i.e. trains it now."""
+    lock = try_lock(run.folder())
+    if lock is None:
+        return {"method": run.method, "task": run.task, "status": BUSY, "holder": lock_holder(run.folder())}
+    with lock:
+        return _train(run, on_eval)
+
+
+def _train(run: ContinuousRun, on_eval=None) -> dict:
     import torch
 
     from algorithms.deep.common import OfflineData

@@ -19,7 +19,7 @@ from bench import cli, outputs
 from bench import config as config_mod
 from bench import continuous as cont
 from bench.plan import UsageError
-from bench.runs import measured_run_time
+from bench.runs import describe_run, in_progress, measured_run_time
 from bench.sweep import BACKENDS, BackendError, dask_client
 from bench.targets import TARGETS, run_target, status, target_lines, targets_markdown
 from envs.gridworld import LayoutError
@@ -117,6 +117,8 @@ def main(argv=None) -> int:
                 note = (f" ({partial} records made before per-piece timing: a resumed one counts its last piece only)"
                         if partial else "")
                 print(f"measured run time of the done runs: {seconds / 3600:.2f} h, one worker each{note}")
+                for run, pid in in_progress(runs):
+                    print(f"in progress (pid {pid or '?'}): {describe_run(run)}")
             return 0
         if args.target == "gridworld" and args.json == "-":
             raise UsageError("gridworld: --json needs a file name")

@@ -10,7 +10,8 @@ that says what it computes and where its record lives:
   provenance (``code_hash``); a record whose hash differs from the code now is *stale*: ``bench.run
   status`` counts those and ``--rerun-stale`` reruns them.
 * ``folder()``: ``results/<kind>/<method>/<env>/<seed(s)>/<key hash>/``, holding ``record.json``.
-* ``execute()``: train and evaluate, returning the record (status ``ok`` or ``failed``, never raising).
+* ``execute()``: train and evaluate, returning the record (status ``ok`` or ``failed``, never raising; a
+  long run returns status ``busy`` instead, saving nothing, while another process holds its ``run.lock``).
 
 The functions below (state, load, save, counts) are the same for every kind of run.
 """
@@ -18,12 +19,15 @@ The functions below (state, load, save, counts) are the same for every kind of r
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from core.io import atomic_write_text, config_hash, dumps
 from core.provenance import code_version
 
 STATES = ("done", "missing", "failed", "corrupt")
+BUSY = "busy"           # the status of a run that another process is computing now (never saved)
+LOCK_NAME = "run.lock"
 
 
 class RunBase:
@@ -48,6 +52,10 @@ class RunBase:
 
     def code_hash(self) -> str:
         return code_version(tuple(self.CODE_FILES))
+
+    def progress_note(self) -> str:
+        """How far an unfinished run has got (``""`` where a kind of run does not keep it)."""
+        return ""
 
 
 def read_record(path: Path) -> dict | None:
@@ -122,3 +130,61 @@ def dedupe(runs) -> list:
             seen.add(r)
             out.append(r)
     return out
+
+
+def try_lock(folder: Path):
+    """Take ``folder/run.lock`` for this process: the open lock file (closing it, or this process ending in any
+    way, releases it), or None when another process holds it. Two processes that train one run would write one
+    checkpoint; a sweep and a figure started side by side would. Where ``fcntl`` is missing (Windows) nothing is
+    locked and a dummy is returned."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover
+        return open(os.devnull, "w")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    handle = open(folder / LOCK_NAME, "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    return handle
+
+
+def lock_holder(folder: Path) -> int | None:
+    """The pid of the process holding ``folder/run.lock`` now (0 when it cannot be read), else None."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover
+        return None
+    path = Path(folder) / LOCK_NAME
+    try:
+        handle = open(path)
+    except OSError:
+        return None
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            text = handle.read().strip()
+            return int(text) if text.isdigit() else 0
+        fcntl.flock(handle, fcntl.LOCK_UN)
+        return None
+
+
+def in_progress(runs) -> list[tuple]:
+    """``(run, pid)`` for each run without a done record whose lock another process holds now."""
+    return [(run, pid) for run in runs if run_state(run) != "done"
+            and (pid := lock_holder(run.folder())) is not None]
+
+
+def describe_run(run) -> str:
+    """``method task-or-setting ... [progress]``: one run in a line of text."""
+    parts = [str(getattr(run, k)) for k in ("method", "task", "layout", "expert_fraction", "seed") if hasattr(run, k)]
+    note = run.progress_note()
+    return " ".join(parts) + (f", {note}" if note else "")

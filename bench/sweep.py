@@ -122,8 +122,8 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
             backend: str = "joblib", scheduler: str | None = None, serial_below: int = 8) -> dict:
     """Compute ``fn(spec)`` for each spec where ``todo(spec)`` is true and ``save(spec, result)``
     each result as it arrives. Fewer than ``serial_below`` pending runs go in this process (worker start-up
-    outweighs seconds-long runs; a sweep of minutes-long runs passes 2). Returns counts ``ran``, ``skipped``,
-    ``failed``."""
+    outweighs seconds-long runs; a sweep of minutes-long runs passes 2). A result of status ``busy`` (another
+    process computes that run now) is not saved. Returns counts ``ran``, ``skipped``, ``failed``, ``busy``."""
     if backend not in BACKENDS:
         raise BackendError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     pending = [s for s in specs if todo(s)]
@@ -131,19 +131,23 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
     if skipped:
         print(f"[{label}] {skipped} of {len(specs)} runs already recorded, skipped", file=sys.stderr)
     if not pending:
-        return {"ran": 0, "skipped": skipped, "failed": 0}
+        return {"ran": 0, "skipped": skipped, "failed": 0, "busy": 0}
     progress = Progress(len(pending), label)
-    failed = 0
+    failed = busy = 0
 
     def consume(pairs):
-        nonlocal failed
+        nonlocal failed, busy
         for spec, result in pairs:
-            _save(save, spec, result)
-            failed += result.get("status") == "failed"
+            if _is_busy(spec, result, label):
+                busy += 1
+            else:
+                _save(save, spec, result)
+                failed += result.get("status") == "failed"
             progress.update()
 
     if backend == "dask":
-        failed += _run_dask(fn, pending, save, progress, scheduler, label)
+        more_failed, busy = _run_dask(fn, pending, save, progress, scheduler, label)
+        failed += more_failed
     elif jobs == 1 or len(pending) < max(serial_below, 2):
         consume((s, _worker(fn, s)) for s in pending)
     else:
@@ -165,7 +169,17 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
                     gen.close()
                 kill_loky_workers()
             raise
-    return {"ran": len(pending), "skipped": skipped, "failed": failed}
+    return {"ran": len(pending) - busy, "skipped": skipped, "failed": failed, "busy": busy}
+
+
+def _is_busy(spec, result, label: str) -> bool:
+    """A ``busy`` result (another process holds the run), said on stderr; it is not saved."""
+    if not (isinstance(result, dict) and result.get("status") == "busy"):
+        return False
+    what = " ".join(str(result[k]) for k in ("method", "task") if k in result) or repr(spec)
+    holder = f" (pid {result['holder']})" if result.get("holder") else ""
+    print(f"[{label}] {what}: another process{holder} is running it now; skipped here", file=sys.stderr, flush=True)
+    return True
 
 
 def _pair(fn, spec):
@@ -178,12 +192,12 @@ def _dask_task(fn, spec):
 
 def _run_dask(fn, pending, save, progress, scheduler, label) -> int:
     """Each run one task on the scheduler (whatever the number of workers); results saved as they
-    arrive. Returns the number of failed runs; a one-line :class:`BackendError` when there is no
+    arrive. Returns the numbers of failed and of busy runs; a one-line :class:`BackendError` when there is no
     worker for ``dask_worker_timeout()`` seconds, at the start or mid-sweep."""
     from dask.distributed import as_completed
 
     wait_s = dask_worker_timeout()
-    failed = saved = 0
+    failed = saved = busy = 0
     with dask_client(scheduler) as client:
         try:
             client.wait_for_workers(1, timeout=wait_s)
@@ -208,9 +222,12 @@ def _run_dask(fn, pending, save, progress, scheduler, label) -> int:
                           file=sys.stderr, flush=True)
                     progress.update()
                     continue
-                _save(save, spec, result)
-                saved += 1
-                failed += result.get("status") == "failed"
+                if _is_busy(spec, result, label):
+                    busy += 1
+                else:
+                    _save(save, spec, result)
+                    saved += 1
+                    failed += result.get("status") == "failed"
                 progress.update()
             if batch:
                 no_worker_since = None
@@ -229,7 +246,7 @@ def _run_dask(fn, pending, save, progress, scheduler, label) -> int:
                 raise BackendError(f"every Dask worker of {scheduler!r} left and none came back in {wait_s:g} s; "
                                    f"{saved} of {len(pending)} runs finished and are saved, rerun to do the rest")
             time.sleep(0.2)
-    return failed
+    return failed, busy
 
 
 def _save(save: Callable, spec, result) -> None:

@@ -98,6 +98,9 @@ def _execute(runs: list, args, label: str) -> list[dict]:
                       label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below)
     if summary["failed"]:
         print(f"[{label}] {summary['failed']} runs failed; see their records under {args.results}/", file=sys.stderr)
+    if summary["busy"]:
+        print(f"[{label}] {summary['busy']} runs are being trained by another process; rerun when it has finished "
+              f"(`python -m bench.run status {label}` shows them)", file=sys.stderr)
     return load_records(runs)
 
 

@@ -215,3 +215,37 @@ def test_fig6_names_every_method_once_even_one_missing_on_the_first_task(tmp_pat
         plt.Figure.legend = real_legend
     assert captured["labels"] == [DEEP_METHODS["idve"].label, DEEP_METHODS["fdvl"].label]
     assert (tmp_path / "flatness.md").read_text().count("**Not judged**") == 1 and str(tmp_path / "fig6.png") in paths
+
+
+def test_a_run_another_process_trains_is_skipped_not_trained_twice(tmp_path, capsys):
+    """A second process (a figure started beside a sweep) must not train a run the first holds: it writes no
+    record or checkpoint there, says who holds it, and `status` lists it as in progress; once the holder is gone,
+    the run trains."""
+    import subprocess
+    import sys
+
+    from bench import continuous as cont
+
+    res, out = tmp_path / "res", tmp_path / "out"
+    run = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(res))
+    args = ["--profile", "smoke", "--tasks", "point-wall", "--methods", "fdvl",
+            "--results", str(res), "--out", str(out)]
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from bench.runs import try_lock; h = try_lock(sys.argv[1]); "
+         "print('held' if h else 'not', flush=True); sys.stdin.read()", str(run.folder())],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        capsys.readouterr()
+        assert main(["table2", *args]) != 0
+        err = capsys.readouterr().err
+        assert f"another process (pid {holder.pid}) is running it now" in err
+        assert not run.path().exists() and not run.checkpoint().exists()
+        assert main(["status", "table2", *args]) == 0
+        assert f"in progress (pid {holder.pid}): fdvl point-wall" in capsys.readouterr().out
+    finally:
+        holder.communicate("")
+    assert main(["table2", *args]) == 0
+    assert json.loads(run.path().read_text())["status"] == "ok"
+    assert main(["status", "table2", *args]) == 0
+    assert "in progress" not in capsys.readouterr().out

@@ -169,7 +169,7 @@ def test_dask_one_worker_cluster_gets_every_run(by_value):
             worker_pids = set(client.run(os.getpid).values())
         summary = run_all(_pid_run, _specs(3), lambda s: True, lambda s, r: saved.append(r), backend="dask",
                           scheduler=cluster.scheduler_address)
-    assert summary == {"ran": 3, "skipped": 0, "failed": 0}
+    assert summary == {"ran": 3, "skipped": 0, "failed": 0, "busy": 0}
     assert sorted(r["n"] for r in saved) == [0, 1, 2]
     assert {r["pid"] for r in saved} == worker_pids and os.getpid() not in worker_pids
 
@@ -584,3 +584,16 @@ def test_a_bit_flipped_dataset_is_reported_damaged_in_one_line(tmp_path):
     out = bench("-m", "bench.data", "info", "--task", "blocked-halfcheetah", env={"IDVE_DATA": str(tmp_path / "data")})
     assert "Traceback" not in out.stderr and "zlib" not in out.stderr, out.stderr
     assert "damaged" in out.stdout + out.stderr and str(path) in out.stdout + out.stderr
+
+
+def test_a_busy_result_is_counted_not_saved(capsys):
+    from bench.sweep import run_all
+
+    def fn(spec):
+        return {"status": "busy", "method": "m", "task": f"t{spec}", "holder": 42} if spec % 2 else {"status": "ok"}
+
+    saved = []
+    summary = run_all(fn, [0, 1, 2, 3], lambda s: True, lambda s, r: saved.append(s), jobs=1, label="x")
+    assert saved == [0, 2]
+    assert summary == {"ran": 2, "skipped": 0, "failed": 0, "busy": 2}
+    assert "[x] m t1: another process (pid 42) is running it now" in capsys.readouterr().err
