@@ -20,6 +20,7 @@ from bench import config as config_mod
 from bench import continuous as cont
 from bench.plan import UsageError
 from bench.runs import describe_run, in_progress, measured_run_time
+from bench.snapshot import snapshot_markdown
 from bench.sweep import BACKENDS, BackendError, dask_client
 from bench.targets import TARGETS, run_target, status, target_lines, targets_markdown
 from envs.gridworld import LayoutError
@@ -48,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one of the targets below, or `status TARGET`")
     p.add_argument("--list-targets", action="store_true", help="print the targets (name, what, expected time) and "
                    "exit; with --markdown as the README's table")
-    p.add_argument("--markdown", action="store_true", help="with --list-targets: a Markdown table")
+    p.add_argument("--markdown", action="store_true", help="with --list-targets: a Markdown table; with status "
+                   "table2: the done records' reward / cost as a task x method Markdown table")
     p.add_argument("what", nargs="?", help=argparse.SUPPRESS)
     p.add_argument("--seeds", type=cli.positive_int, default=5, help="seeds 1..N (default 5, Table 4)")
     p.add_argument("--jobs", type=cli.positive_int, default=2, help="joblib workers (default 2, one thread each)")
@@ -109,7 +111,12 @@ def main(argv=None) -> int:
                 pass
         if args.target == "status":
             counts, runs = status(args)
-            if args.json:
+            if args.markdown:
+                if not runs or not all(isinstance(r, cont.ContinuousRun) for r in runs):
+                    raise UsageError(f"status --markdown: {args.what!r} has no MuJoCo runs; it is for table2, fig6 "
+                                     "and fig7")
+                print(snapshot_markdown(runs), end="")
+            elif args.json:
                 print(json.dumps(counts))
             else:
                 print("  ".join(f"{k} {v}" for k, v in counts.items()))

@@ -249,3 +249,24 @@ def test_a_run_another_process_trains_is_skipped_not_trained_twice(tmp_path, cap
     assert json.loads(run.path().read_text())["status"] == "ok"
     assert main(["status", "table2", *args]) == 0
     assert "in progress" not in capsys.readouterr().out
+
+
+def test_status_markdown_shows_each_done_record_and_what_is_missing(smoke, capsys):
+    base, args = smoke
+    capsys.readouterr()
+    assert main(["status", "table2", *args, "--markdown"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("8 of 8 runs done (smoke profile, seeds 1-1)")
+    row = next(line for line in out.splitlines() if line.startswith("| point-wall |"))
+    fdvl = json.loads(next((base / "res" / "continuous" / "fdvl").rglob("record.json")).read_text())
+    header = next(line for line in out.splitlines() if line.startswith("| task |"))
+    cells = dict(zip(header.strip("|").split(" | "), row.strip("|").split(" | ")))
+    reward, cost = (float(v) for v in cells["`fdvl`"].split(" ⚠")[0].split(" / "))
+    assert reward == pytest.approx(fdvl["final"]["mean"]["reward"], abs=0.5)
+    assert cost == pytest.approx(fdvl["final"]["mean"]["cost"], abs=0.05)
+    missing = ["--profile", "smoke", "--tasks", "point-wall", "--results", str(base / "empty")]
+    assert main(["status", "table2", *missing, "--markdown"]) == 0
+    assert capsys.readouterr().out.startswith("0 of 8 runs done")
+    assert main(["status", "table1", "--markdown"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no MuJoCo runs" in err[0]
