@@ -194,12 +194,23 @@ class ContinuousRun(RunBase):
     def execute(self, on_eval=None) -> dict:
         return execute(self, on_eval)
 
-    def progress_note(self) -> str:
+    def _last_checkpoint(self) -> tuple[int, float] | None:
+        """``(step, seconds trained)`` at the checkpoint a resume would start from (``timing.json``), else None."""
+        if not self.checkpoint().exists():
+            return None
         try:
-            step = int(json.loads(self.timing().read_text())["step"])
+            timing = json.loads(self.timing().read_text())
+            return int(timing["step"]), float(timing["train_wall_s"])
         except (OSError, ValueError, KeyError, TypeError):
-            return ""
-        return f"step {step} of {get_profile(self.profile).steps} at its last checkpoint"
+            return None
+
+    def progress(self) -> tuple[float, float] | None:
+        last = self._last_checkpoint()
+        return None if last is None else (min(last[0] / get_profile(self.profile).steps, 1.0), last[1])
+
+    def progress_note(self) -> str:
+        last = self._last_checkpoint()
+        return "" if last is None else f"step {last[0]} of {get_profile(self.profile).steps} at its last checkpoint"
 
 
 DEAD_WEIGHT_MASS = 1e-3        # mean actor weight below this: the actor gets (almost) no gradient

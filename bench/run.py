@@ -19,7 +19,7 @@ from bench import cli, outputs
 from bench import config as config_mod
 from bench import continuous as cont
 from bench.plan import UsageError
-from bench.runs import describe_run, in_progress, measured_run_time
+from bench.runs import describe_run, in_progress, measured_run_time, time_left
 from bench.snapshot import snapshot_markdown
 from bench.sweep import BACKENDS, BackendError, dask_client
 from bench.targets import TARGETS, run_target, status, target_lines, targets_markdown
@@ -124,6 +124,12 @@ def main(argv=None) -> int:
                 note = (f" ({partial} records made before per-piece timing: a resumed one counts its last piece only)"
                         if partial else "")
                 print(f"measured run time of the done runs: {seconds / 3600:.2f} h, one worker each{note}")
+                left = time_left(runs)
+                if left and left[1]:
+                    print(f"time left (estimated): {left[0] / 3600:.1f} h of one-worker time for {left[1]} runs "
+                          f"(each at its method's mean time over the done runs, else all done runs' mean, less what a "
+                          f"resumable one has done), about {left[0] / 3600 / max(args.jobs, 1):.1f} h with --jobs "
+                          f"{max(args.jobs, 1)}")
                 for run, pid in in_progress(runs):
                     print(f"in progress (pid {pid or '?'}): {describe_run(run)}")
             return 0

@@ -53,6 +53,10 @@ class RunBase:
     def code_hash(self) -> str:
         return code_version(tuple(self.CODE_FILES))
 
+    def progress(self) -> tuple[float, float] | None:
+        """``(share done, seconds so far)`` of an unfinished run that can resume, else None."""
+        return None
+
     def progress_note(self) -> str:
         """How far an unfinished run has got (``""`` where a kind of run does not keep it)."""
         return ""
@@ -110,6 +114,32 @@ def status_counts(runs) -> dict:
     return counts
 
 
+def _run_seconds(rec: dict) -> float:
+    return float(rec.get("train_wall_s", rec.get("wall_s", 0.0)))
+
+
+def time_left(runs) -> tuple[float, int] | None:
+    """One-worker seconds the runs without a done record still need, and how many they are: each at the mean
+    measured time of the done runs of its method (of all done runs where its method has none), less the share a
+    resumable one has done. None while no run is done (nothing to estimate from)."""
+    by_method: dict[str, list[float]] = {}
+    for run in runs:
+        if run_state(run) == "done":
+            by_method.setdefault(run.method, []).append(_run_seconds(read_record(run.path())))
+    every = [t for times in by_method.values() for t in times]
+    if not every:
+        return None
+    left, n = 0.0, 0
+    for run in runs:
+        if run_state(run) == "done":
+            continue
+        times = by_method.get(run.method) or every
+        progress = run.progress()
+        left += sum(times) / len(times) * (1.0 - (progress[0] if progress else 0.0))
+        n += 1
+    return left, n
+
+
 def measured_run_time(runs) -> tuple[float, int]:
     """Seconds the done runs took (``train_wall_s``: every piece of a resumed continuous run; else ``wall_s``)
     and how many continuous records predate per-piece timing (their ``wall_s`` is their last piece only)."""
@@ -118,7 +148,7 @@ def measured_run_time(runs) -> tuple[float, int]:
         if run_state(run) != "done":
             continue
         rec = read_record(run.path())
-        total += float(rec.get("train_wall_s", rec.get("wall_s", 0.0)))
+        total += _run_seconds(rec)
         partial += "train_wall_s" not in rec and "history" in rec
     return total, partial
 

@@ -270,3 +270,22 @@ def test_status_markdown_shows_each_done_record_and_what_is_missing(smoke, capsy
     assert main(["status", "table1", "--markdown"]) != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no MuJoCo runs" in err[0]
+
+
+def test_time_left_is_each_missing_run_at_its_methods_measured_time_less_what_it_has_done(smoke):
+    from bench import continuous as cont
+    from bench.runs import time_left
+
+    base, _ = smoke
+    res = str(base / "res")
+    done = {m: cont.ContinuousRun(m, "point-wall", "smoke", results=res) for m in ("fdvl", "idve")}
+    seconds = {m: json.loads(r.path().read_text())["train_wall_s"] for m, r in done.items()}
+    half = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=res, extra=(("lam", 0.5),))
+    fresh = cont.ContinuousRun("idve", "point-wall", "smoke", results=res, extra=(("lam", 0.5),))
+    half.folder().mkdir(parents=True)
+    half.checkpoint().write_bytes(b"")          # only its presence is read here
+    half.timing().write_text(json.dumps({"step": 10, "train_wall_s": 3.0}))     # 10 of the smoke profile's 40
+    assert half.progress() == (0.25, 3.0) and "step 10 of 40" in half.progress_note()
+    left, n = time_left([*done.values(), half, fresh])
+    assert n == 2 and left == pytest.approx(0.75 * seconds["fdvl"] + seconds["idve"])
+    assert time_left([half, fresh]) is None
