@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-all table1 table6 all bench clean-results data table5 lint
+.PHONY: setup test test-all table1 table6 all bench clean-results data table5 lint readme
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -46,3 +46,7 @@ clean-results:
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+
+# the README's generated blocks (target table, Table 2 progress and verdicts) from the registry and the records
+readme: $(STAMP)
+	$(PY) -m bench.readme
