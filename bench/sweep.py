@@ -78,23 +78,40 @@ def _worker(fn: Callable, spec):
 
 
 class Progress:
-    def __init__(self, total: int, label: str, stream=sys.stderr, every_s: float = 1.0):
-        self.total, self.label, self.stream, self.every_s = total, label, stream, every_s
+    """``[label] runs done/total  elapsed  ETA`` on stderr. The ETA is this sweep's own rate (once two runs are
+    done and five seconds gone), or, where ``estimate`` is given, what it returns (seconds left, or None), e.g.
+    the measured times of earlier runs of the same methods: hours-long runs give no rate for hours."""
+
+    def __init__(self, total: int, label: str, stream=sys.stderr, every_s: float = 1.0,
+                 estimate: Callable[[], float | None] | None = None):
+        self.total, self.label, self.stream, self.every_s, self.estimate = total, label, stream, every_s, estimate
         self.done = 0
         self.start = time.perf_counter()
         self._last = 0.0
 
+    def _eta(self, elapsed: float) -> str:
+        if self.estimate is not None:
+            try:
+                left = self.estimate()
+            except Exception:  # noqa: BLE001  (an estimate never stops a sweep)
+                left = None
+            if left is not None:
+                return f"ETA {left:5.0f}s (from measured run times)"
+        if self.done >= 2 and elapsed >= 5.0:
+            return f"ETA {elapsed / self.done * (self.total - self.done):5.1f}s"
+        return "ETA --"
+
+    def show(self) -> None:
+        now = time.perf_counter()
+        self._last = now
+        elapsed = now - self.start
+        print(f"[{self.label}] runs {self.done}/{self.total}  elapsed {elapsed:5.1f}s  {self._eta(elapsed)}",
+              file=self.stream, flush=True)
+
     def update(self, n: int = 1) -> None:
         self.done += n
-        now = time.perf_counter()
-        if now - self._last >= self.every_s or self.done == self.total:
-            self._last = now
-            elapsed = now - self.start
-            # an ETA only once it means something: two runs done and five seconds gone
-            eta = (f"ETA {elapsed / self.done * (self.total - self.done):5.1f}s"
-                   if self.done >= 2 and elapsed >= 5.0 else "ETA --")
-            print(f"[{self.label}] runs {self.done}/{self.total}  elapsed {elapsed:5.1f}s  {eta}",
-                  file=self.stream, flush=True)
+        if time.perf_counter() - self._last >= self.every_s or self.done == self.total:
+            self.show()
 
 
 @contextmanager
@@ -119,11 +136,13 @@ def dask_client(scheduler: str | None, timeout_s: float = 5.0):
 
 
 def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs: int = 2, label: str = "sweep",
-            backend: str = "joblib", scheduler: str | None = None, serial_below: int = 8) -> dict:
+            backend: str = "joblib", scheduler: str | None = None, serial_below: int = 8,
+            estimate: Callable[[], float | None] | None = None) -> dict:
     """Compute ``fn(spec)`` for each spec where ``todo(spec)`` is true and ``save(spec, result)``
     each result as it arrives. Fewer than ``serial_below`` pending runs go in this process (worker start-up
     outweighs seconds-long runs; a sweep of minutes-long runs passes 2). A result of status ``busy`` (another
-    process computes that run now) is not saved. Returns counts ``ran``, ``skipped``, ``failed``, ``busy``."""
+    process computes that run now) is not saved. ``estimate``: seconds left (see :class:`Progress`), shown before
+    the first run ends and after each. Returns counts ``ran``, ``skipped``, ``failed``, ``busy``."""
     if backend not in BACKENDS:
         raise BackendError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     pending = [s for s in specs if todo(s)]
@@ -132,7 +151,9 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
         print(f"[{label}] {skipped} of {len(specs)} runs already recorded, skipped", file=sys.stderr)
     if not pending:
         return {"ran": 0, "skipped": skipped, "failed": 0, "busy": 0}
-    progress = Progress(len(pending), label)
+    progress = Progress(len(pending), label, estimate=estimate)
+    if estimate is not None:
+        progress.show()
     failed = busy = 0
 
     def consume(pairs):

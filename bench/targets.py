@@ -43,7 +43,7 @@ from bench.grid_targets import (
 )
 from bench.plan import UsageError, _grid, _out
 from bench.records_table import results_table
-from bench.runs import dedupe, load_records, needs_run, run_state, save_record, status_counts
+from bench.runs import dedupe, load_records, needs_run, run_state, save_record, status_counts, time_left
 from bench.sweep import run_all
 
 
@@ -94,8 +94,15 @@ def _execute(runs: list, args, label: str) -> list[dict]:
     rerun_stale = getattr(args, "rerun_stale", False)
     # continuous runs last minutes to hours: two of them already fill two workers
     serial_below = 2 if tasks else 8
+    workers = max(args.jobs, 1)
+
+    def estimate():   # continuous runs: each missing one at its method's measured time (bench.runs.time_left)
+        left = time_left(runs)
+        return None if left is None else left[0] / workers
+
     summary = run_all(execute_run, runs, lambda r: needs_run(r, rerun_stale), save_record, jobs=args.jobs,
-                      label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below)
+                      label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below,
+                      estimate=estimate if tasks and args.backend != "dask" else None)   # dask: its own rate
     if summary["failed"]:
         print(f"[{label}] {summary['failed']} runs failed; see their records under {args.results}/", file=sys.stderr)
     if summary["busy"]:

@@ -597,3 +597,14 @@ def test_a_busy_result_is_counted_not_saved(capsys):
     assert saved == [0, 2]
     assert summary == {"ran": 2, "skipped": 0, "failed": 0, "busy": 2}
     assert "[x] m t1: another process (pid 42) is running it now" in capsys.readouterr().err
+
+
+def test_a_sweep_shows_the_given_estimate_before_its_first_run_ends(capsys):
+    from bench.sweep import run_all
+
+    left = iter([7200.0, None])         # runs 1/2 is not shown (one line a second at most)
+    run_all(lambda s: {"status": "ok"}, [0, 1], lambda s: True, lambda s, r: None, jobs=1, label="x",
+            estimate=lambda: next(left))
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("[x] runs")]
+    assert "runs 0/2" in lines[0] and "ETA  7200s (from measured run times)" in lines[0]
+    assert "runs 2/2" in lines[-1] and "ETA --" in lines[-1]       # None: the sweep's own rate (too soon here)
