@@ -82,7 +82,7 @@ class Progress:
     done and five seconds gone), or, where ``estimate`` is given, what it returns (seconds left, or None), e.g.
     the measured times of earlier runs of the same methods: hours-long runs give no rate for hours."""
 
-    def __init__(self, total: int, label: str, stream=sys.stderr, every_s: float = 1.0,
+    def __init__(self, total: int, label: str, stream=None, every_s: float = 1.0,
                  estimate: Callable[[], float | None] | None = None):
         self.total, self.label, self.stream, self.every_s, self.estimate = total, label, stream, every_s, estimate
         self.done = 0
@@ -106,7 +106,7 @@ class Progress:
         self._last = now
         elapsed = now - self.start
         print(f"[{self.label}] runs {self.done}/{self.total}  elapsed {elapsed:5.1f}s  {self._eta(elapsed)}",
-              file=self.stream, flush=True)
+              file=self.stream or sys.stderr, flush=True)     # sys.stderr now, not at import
 
     def update(self, n: int = 1) -> None:
         self.done += n
