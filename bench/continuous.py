@@ -238,9 +238,14 @@ def degenerate_seeds(history: list[dict], seeds: list[int]) -> list[dict]:
 def execute(run: ContinuousRun, on_eval=None) -> dict:
     """Train (resuming from the run's checkpoint), evaluate, and return the record; status ``busy`` (saved by
     no one) while another process holds the run's lock, i.e. trains it now."""
-    lock = try_lock(run.folder())
+    lock, holder = None, None
+    for _ in range(3):
+        lock = try_lock(run.folder())
+        if lock is not None or (holder := lock_holder(run.folder())) is not None:
+            break
+        time.sleep(0.2)          # refused, yet no holder: it is letting go (or taking it) this instant
     if lock is None:
-        return {"method": run.method, "task": run.task, "status": BUSY, "holder": lock_holder(run.folder())}
+        return {"method": run.method, "task": run.task, "status": BUSY, "holder": holder}
     with lock:
         return _train(run, on_eval)
 

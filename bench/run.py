@@ -126,10 +126,11 @@ def main(argv=None) -> int:
                 print(f"measured run time of the done runs: {seconds / 3600:.2f} h, one worker each{note}")
                 left = time_left(runs)
                 if left and left[1]:
+                    jobs = max(args.jobs, 1)
                     print(f"time left (estimated): {left[0] / 3600:.1f} h of one-worker time for {left[1]} runs "
                           f"(each at its method's mean time over the done runs, else all done runs' mean, less what a "
-                          f"resumable one has done), about {left[0] / 3600 / max(args.jobs, 1):.1f} h with --jobs "
-                          f"{max(args.jobs, 1)}")
+                          f"resumable one has done), about {max(left[0] / jobs, left[2]) / 3600:.1f} h with --jobs "
+                          f"{jobs}")
                 for run, pid in in_progress(runs):
                     print(f"in progress (pid {pid or '?'}): {describe_run(run)}")
             return 0

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import json
 import os
+import socket
+import sys
 from pathlib import Path
 
 from core.io import atomic_write_text, config_hash, dumps
@@ -96,6 +98,8 @@ def needs_run(run: RunBase, rerun_stale: bool = False) -> bool:
 
 
 def save_record(run: RunBase, record: dict) -> None:
+    if record.get("status") == BUSY:     # another process trains this run: its record is that process's to write
+        raise ValueError(f"{run.folder()}: a busy result is not a record")
     atomic_write_text(run.path(), dumps(record))
 
 
@@ -118,10 +122,11 @@ def _run_seconds(rec: dict) -> float:
     return float(rec.get("train_wall_s", rec.get("wall_s", 0.0)))
 
 
-def time_left(runs) -> tuple[float, int] | None:
-    """One-worker seconds the runs without a done record still need, and how many they are: each at the mean
-    measured time of the done runs of its method (of all done runs where its method has none), less the share a
-    resumable one has done. None while no run is done (nothing to estimate from)."""
+def time_left(runs, remaining=None) -> tuple[float, int, float] | None:
+    """One-worker seconds that ``remaining`` (default: the ``runs`` without a done record) still need, how many
+    they are, and the longest of them: each at the mean measured time of the done runs of its method among
+    ``runs`` (of all of them where its method has none), less the share a resumable one has done (none for a
+    forced one, which starts over). None while no run is done (nothing to estimate from)."""
     by_method: dict[str, list[float]] = {}
     for run in runs:
         if run_state(run) == "done":
@@ -129,15 +134,15 @@ def time_left(runs) -> tuple[float, int] | None:
     every = [t for times in by_method.values() for t in times]
     if not every:
         return None
-    left, n = 0.0, 0
-    for run in runs:
-        if run_state(run) == "done":
+    left, n, longest = 0.0, 0, 0.0
+    for run in runs if remaining is None else remaining:
+        if remaining is None and run_state(run) == "done":
             continue
         times = by_method.get(run.method) or every
-        progress = run.progress()
-        left += sum(times) / len(times) * (1.0 - (progress[0] if progress else 0.0))
-        n += 1
-    return left, n
+        progress = None if run.force else run.progress()
+        this = sum(times) / len(times) * (1.0 - (progress[0] if progress else 0.0))
+        left, n, longest = left + this, n + 1, max(longest, this)
+    return left, n, longest
 
 
 def measured_run_time(runs) -> tuple[float, int]:
@@ -162,49 +167,108 @@ def dedupe(runs) -> list:
     return out
 
 
-def try_lock(folder: Path):
-    """Take ``folder/run.lock`` for this process: the open lock file (closing it, or this process ending in any
-    way, releases it), or None when another process holds it. Two processes that train one run would write one
-    checkpoint; a sweep and a figure started side by side would. Where ``fcntl`` is missing (Windows) nothing is
-    locked and a dummy is returned."""
+class HeldLock:
+    """A taken ``run.lock``: closing it (or the end of the ``with`` block) clears the holder line and releases the
+    lock; the end of the process in any way releases it too (a killed holder's line is left, and ``lock_holder``
+    sees that the process is gone)."""
+
+    def __init__(self, handle):
+        self.handle = handle
+
+    def close(self) -> None:
+        try:
+            self.handle.seek(0)
+            self.handle.truncate()
+        except OSError:
+            pass
+        self.handle.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class NoLock(HeldLock):
+    """Where locks cannot be taken (no ``fcntl``, or a file system without ``flock``): nothing is guarded."""
+
+    def __init__(self):
+        super().__init__(None)
+
+    def close(self) -> None:
+        pass
+
+
+_UNLOCKABLE_SAID: set = set()
+
+
+def try_lock(folder: Path) -> HeldLock | None:
+    """Take ``folder/run.lock`` for this process (``flock``): a :class:`HeldLock`, or None when another process
+    holds it. Two processes that train one run would write one checkpoint; a sweep and a figure started side by
+    side would. The file holds ``pid host`` of the holder while it is held. Without ``fcntl`` (Windows), or on a
+    file system that refuses ``flock``, nothing is locked (said once on stderr) and a :class:`NoLock` comes back."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover
-        return open(os.devnull, "w")
+        return NoLock()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    handle = open(folder / LOCK_NAME, "a+")
+    path = folder / LOCK_NAME
+    handle = open(path, "a+")
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    except BlockingIOError:
         handle.close()
         return None
+    except OSError as exc:      # e.g. ENOLCK / EOPNOTSUPP on some network file systems
+        handle.close()
+        if folder.parent not in _UNLOCKABLE_SAID:
+            _UNLOCKABLE_SAID.add(folder.parent)
+            print(f"cannot lock {path} ({exc.strerror or exc}): runs there are not guarded against a second "
+                  "process", file=sys.stderr, flush=True)
+        return NoLock()
     handle.seek(0)
     handle.truncate()
-    handle.write(f"{os.getpid()}\n")
+    handle.write(f"{os.getpid()} {socket.gethostname()}\n")
     handle.flush()
-    return handle
+    return HeldLock(handle)
+
+
+def _holds_open(pid: int, path: Path) -> bool:
+    """Whether process ``pid`` of this host is alive and (where ``/proc`` tells) has ``path`` open."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    fds = Path(f"/proc/{pid}/fd")
+    if not fds.is_dir():
+        return True
+    target = os.path.realpath(path)
+    try:
+        return any(os.path.realpath(fd) == target for fd in fds.iterdir())
+    except OSError:
+        return True
 
 
 def lock_holder(folder: Path) -> int | None:
-    """The pid of the process holding ``folder/run.lock`` now (0 when it cannot be read), else None."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover
-        return None
+    """The pid of the process holding ``folder/run.lock`` now, else None. Takes no lock itself (a probe that
+    took one would turn a sweep's worker away): it reads the holder line and, for this host, checks that the
+    process is alive and has the file open; a holder on another host (a Dask worker on shared storage) is
+    believed."""
     path = Path(folder) / LOCK_NAME
     try:
-        handle = open(path)
-    except OSError:
+        words = path.read_text().split()
+    except (OSError, UnicodeDecodeError):
         return None
-    with handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except OSError:
-            text = handle.read().strip()
-            return int(text) if text.isdigit() else 0
-        fcntl.flock(handle, fcntl.LOCK_UN)
+    if not words or not words[0].isdigit():
         return None
+    pid = int(words[0])
+    if len(words) > 1 and words[1] != socket.gethostname():
+        return pid
+    return pid if _holds_open(pid, path) else None
 
 
 def in_progress(runs) -> list[tuple]:

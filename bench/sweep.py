@@ -137,12 +137,13 @@ def dask_client(scheduler: str | None, timeout_s: float = 5.0):
 
 def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs: int = 2, label: str = "sweep",
             backend: str = "joblib", scheduler: str | None = None, serial_below: int = 8,
-            estimate: Callable[[], float | None] | None = None) -> dict:
+            estimate: Callable[[list], float | None] | None = None) -> dict:
     """Compute ``fn(spec)`` for each spec where ``todo(spec)`` is true and ``save(spec, result)``
     each result as it arrives. Fewer than ``serial_below`` pending runs go in this process (worker start-up
     outweighs seconds-long runs; a sweep of minutes-long runs passes 2). A result of status ``busy`` (another
-    process computes that run now) is not saved. ``estimate``: seconds left (see :class:`Progress`), shown before
-    the first run ends and after each. Returns counts ``ran``, ``skipped``, ``failed``, ``busy``."""
+    process computes that run now) is not saved. ``estimate(specs not finished yet)``: seconds left (see
+    :class:`Progress`), shown before the first run ends and after each. Returns counts ``ran``, ``skipped``,
+    ``failed``, ``busy``."""
     if backend not in BACKENDS:
         raise BackendError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     pending = [s for s in specs if todo(s)]
@@ -151,7 +152,8 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
         print(f"[{label}] {skipped} of {len(specs)} runs already recorded, skipped", file=sys.stderr)
     if not pending:
         return {"ran": 0, "skipped": skipped, "failed": 0, "busy": 0}
-    progress = Progress(len(pending), label, estimate=estimate)
+    unfinished = list(pending)
+    progress = Progress(len(pending), label, estimate=None if estimate is None else lambda: estimate(unfinished))
     if estimate is not None:
         progress.show()
     failed = busy = 0
@@ -159,6 +161,7 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
     def consume(pairs):
         nonlocal failed, busy
         for spec, result in pairs:
+            _forget(unfinished, spec)
             if _is_busy(spec, result, label):
                 busy += 1
             else:
@@ -193,6 +196,12 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
     return {"ran": len(pending) - busy, "skipped": skipped, "failed": failed, "busy": busy}
 
 
+def _forget(specs: list, spec) -> None:
+    """Drop ``spec`` (or its equal: a worker's result comes back as a copy) from ``specs``."""
+    if spec in specs:
+        specs.remove(spec)
+
+
 def _is_busy(spec, result, label: str) -> bool:
     """A ``busy`` result (another process holds the run), said on stderr; it is not saved."""
     if not (isinstance(result, dict) and result.get("status") == "busy"):
@@ -211,7 +220,7 @@ def _dask_task(fn, spec):
     return _worker(fn, spec)
 
 
-def _run_dask(fn, pending, save, progress, scheduler, label) -> int:
+def _run_dask(fn, pending, save, progress, scheduler, label) -> tuple[int, int]:
     """Each run one task on the scheduler (whatever the number of workers); results saved as they
     arrive. Returns the numbers of failed and of busy runs; a one-line :class:`BackendError` when there is no
     worker for ``dask_worker_timeout()`` seconds, at the start or mid-sweep."""

@@ -96,9 +96,9 @@ def _execute(runs: list, args, label: str) -> list[dict]:
     serial_below = 2 if tasks else 8
     workers = max(args.jobs, 1)
 
-    def estimate():   # continuous runs: each missing one at its method's measured time (bench.runs.time_left)
-        left = time_left(runs)
-        return None if left is None else left[0] / workers
+    def estimate(unfinished):   # each at its method's measured time (bench.runs.time_left); never below the longest
+        left = time_left(runs, unfinished)
+        return None if left is None else max(left[0] / workers, left[2])
 
     summary = run_all(execute_run, runs, lambda r: needs_run(r, rerun_stale), save_record, jobs=args.jobs,
                       label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below,
@@ -328,7 +328,8 @@ TARGETS: dict[str, Target] = {
 
 
 
-STATUS_HELP = ("`status TARGET [--json]`: total / done / missing / failed / corrupt / stale runs of a target", "~1 s")
+STATUS_HELP = ("`status TARGET [--json] [--markdown]`: total / done / missing / failed / corrupt / stale runs of a "
+               "target, time used and left, runs in progress", "~1 s")
 
 
 def target_lines() -> list[tuple[str, str, str]]:

@@ -59,6 +59,7 @@ SHARED_WITH = {"idve": ["idve", "idve_wo_s", "idve_wo_a"]}
 # (its "worker" attribute, host:pid) is marked FAIL when a tuning process starts.
 HEARTBEAT_S = int(os.environ.get("IDVE_TUNE_HEARTBEAT_S", "30"))
 GRACE_S = int(os.environ.get("IDVE_TUNE_GRACE_S", "120"))
+BUSY_POLL_S = 5.0      # a trial another worker is training: how often to look whether it has finished
 
 
 class TuneError(ValueError):
@@ -272,7 +273,13 @@ def tune(args, method: str = "idve") -> int:
             return trial.should_prune()
 
         if cont.needs_run(run):
-            cont.save_record(run, cont.execute(run, on_eval=on_eval))
+            rec = cont.execute(run, on_eval=on_eval)
+            # another tuning worker trains this very trial (same sampler seed): wait for its record
+            while rec["status"] == cont.BUSY and cont.run_state(run) != "done":
+                time.sleep(BUSY_POLL_S)
+                rec = cont.execute(run, on_eval=on_eval)
+            if rec["status"] != cont.BUSY:
+                cont.save_record(run, rec)
         rec = Store(args.results).load(run.path())
         if rec.get("status") != "ok":
             raise optuna.TrialPruned(rec.get("error", "run failed"))

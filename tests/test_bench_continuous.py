@@ -1,6 +1,7 @@
 """Smoke runs of the MuJoCo bench targets on the toy task (the MuJoCo tasks need their data)."""
 
 import json
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -233,7 +234,7 @@ def test_a_run_another_process_trains_is_skipped_not_trained_twice(tmp_path, cap
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys; from bench.runs import try_lock; h = try_lock(sys.argv[1]); "
          "print('held' if h else 'not', flush=True); sys.stdin.read()", str(run.folder())],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parent.parent)
     try:
         assert holder.stdout.readline().strip() == "held"
         capsys.readouterr()
@@ -272,13 +273,18 @@ def test_status_markdown_shows_each_done_record_and_what_is_missing(smoke, capsy
     assert len(err) == 1 and "no MuJoCo runs" in err[0]
 
 
-def test_time_left_is_each_missing_run_at_its_methods_measured_time_less_what_it_has_done(smoke):
+def test_time_left_is_each_missing_run_at_its_methods_measured_time_less_what_it_has_done(smoke, tmp_path):
+    import shutil
+
     from bench import continuous as cont
     from bench.runs import time_left
 
     base, _ = smoke
-    res = str(base / "res")
+    res = str(tmp_path / "res")          # a copy of two done records: the shared smoke results stay as they are
     done = {m: cont.ContinuousRun(m, "point-wall", "smoke", results=res) for m in ("fdvl", "idve")}
+    for m, run in done.items():
+        run.folder().mkdir(parents=True)
+        shutil.copy(cont.ContinuousRun(m, "point-wall", "smoke", results=str(base / "res")).path(), run.path())
     seconds = {m: json.loads(r.path().read_text())["train_wall_s"] for m, r in done.items()}
     half = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=res, extra=(("lam", 0.5),))
     fresh = cont.ContinuousRun("idve", "point-wall", "smoke", results=res, extra=(("lam", 0.5),))
@@ -286,6 +292,9 @@ def test_time_left_is_each_missing_run_at_its_methods_measured_time_less_what_it
     half.checkpoint().write_bytes(b"")          # only its presence is read here
     half.timing().write_text(json.dumps({"step": 10, "train_wall_s": 3.0}))     # 10 of the smoke profile's 40
     assert half.progress() == (0.25, 3.0) and "step 10 of 40" in half.progress_note()
-    left, n = time_left([*done.values(), half, fresh])
+    left, n, longest = time_left([*done.values(), half, fresh])
     assert n == 2 and left == pytest.approx(0.75 * seconds["fdvl"] + seconds["idve"])
+    assert longest == pytest.approx(max(0.75 * seconds["fdvl"], seconds["idve"]))
     assert time_left([half, fresh]) is None
+    forced = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=res, extra=(("lam", 0.5),), force=True)
+    assert time_left([*done.values()], [forced])[0] == pytest.approx(seconds["fdvl"])   # starts over

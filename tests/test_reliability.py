@@ -603,8 +603,61 @@ def test_a_sweep_shows_the_given_estimate_before_its_first_run_ends(capsys):
     from bench.sweep import run_all
 
     left = iter([7200.0, None])         # runs 1/2 is not shown (one line a second at most)
+    seen = []
     run_all(lambda s: {"status": "ok"}, [0, 1], lambda s: True, lambda s, r: None, jobs=1, label="x",
-            estimate=lambda: next(left))
+            estimate=lambda unfinished: seen.append(list(unfinished)) or next(left))
+    assert seen == [[0, 1], []]          # what is still to come, each time
     lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("[x] runs")]
     assert "runs 0/2" in lines[0] and "ETA  7200s (from measured run times)" in lines[0]
     assert "runs 2/2" in lines[-1] and "ETA --" in lines[-1]       # None: the sweep's own rate (too soon here)
+
+
+def _lock_holder_process(folder):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from bench.runs import try_lock; h = try_lock(sys.argv[1]); "
+         "print('held' if h else 'not', flush=True); sys.stdin.readline(); h.close(); print('released', flush=True); "
+         "sys.stdin.read()", str(folder)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parent.parent)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_the_run_lock_is_exclusive_probed_without_locking_and_freed_by_release_or_death(tmp_path):
+    import signal
+
+    from bench.runs import lock_holder, try_lock
+
+    folder = tmp_path / "run"
+    holder = _lock_holder_process(folder)
+    try:
+        for _ in range(3):         # a probe (bench.run status) must not turn a worker away
+            assert lock_holder(folder) == holder.pid
+        assert try_lock(folder) is None
+        holder.stdin.write("\n")
+        holder.stdin.flush()
+        assert holder.stdout.readline().strip() == "released"
+        assert lock_holder(folder) is None        # released: its line is cleared while the process lives on
+        mine = try_lock(folder)
+        assert mine is not None and lock_holder(folder) is not None
+        mine.close()
+    finally:
+        holder.communicate("")
+    killed = _lock_holder_process(folder)
+    killed.send_signal(signal.SIGKILL)
+    killed.wait()
+    assert lock_holder(folder) is None            # its line is left, but the process is gone
+    with try_lock(folder) as again:
+        assert again is not None
+
+
+def test_a_busy_result_is_never_written_as_a_record(tmp_path):
+    from bench import continuous as cont
+
+    run = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(tmp_path))
+    with pytest.raises(ValueError, match="busy"):
+        cont.save_record(run, {"status": "busy", "holder": 1})
+    assert not run.path().exists()
