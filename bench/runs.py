@@ -235,14 +235,21 @@ def try_lock(folder: Path) -> HeldLock | None:
     return HeldLock(handle)
 
 
-def _holds_open(pid: int, path: Path) -> bool:
-    """Whether process ``pid`` of this host is alive and (where ``/proc`` tells) has ``path`` open."""
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host exists (one of another user's counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
+    return True
+
+
+def _holds_open(pid: int, path: Path) -> bool:
+    """Whether process ``pid`` of this host is alive and (where ``/proc`` tells) has ``path`` open."""
+    if not pid_alive(pid):
+        return False
     fds = Path(f"/proc/{pid}/fd")
     if not fds.is_dir():
         return True

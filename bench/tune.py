@@ -31,6 +31,7 @@ from pathlib import Path
 
 from bench import cli
 from bench.gridworld import GridRun, execute, needs_run, save_record
+from bench.runs import pid_alive
 from bench.store import Store, atomic_write_text
 from envs.gridworld import SETTINGS, LayoutError, get_layout
 
@@ -107,16 +108,6 @@ def _open_storage(url: str):
 WORKER = f"{socket.gethostname()}:{os.getpid()}"
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def fail_dead_trials(study) -> list[int]:
     """Mark FAIL the RUNNING trials whose process (``worker`` attribute ``host:pid``, this host) is gone,
     e.g. after a SIGKILL, so they are neither left RUNNING nor counted; other hosts' trials are left to
@@ -129,7 +120,7 @@ def fail_dead_trials(study) -> list[int]:
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
         worker = str(t.user_attrs.get("worker", ""))
         whost, _, pid = worker.rpartition(":")
-        if whost != host or not pid.isdigit() or int(pid) == os.getpid() or _pid_alive(int(pid)):
+        if whost != host or not pid.isdigit() or int(pid) == os.getpid() or pid_alive(int(pid)):
             continue
         try:
             if study._storage.set_trial_state_values(t._trial_id, state=optuna.trial.TrialState.FAIL):
