@@ -162,11 +162,8 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
         nonlocal failed, busy
         for spec, result in pairs:
             _forget(unfinished, spec)
-            if _is_busy(spec, result, label):
-                busy += 1
-            else:
-                _save(save, spec, result)
-                failed += result.get("status") == "failed"
+            outcome = _take(save, spec, result, label)
+            busy, failed = busy + (outcome == "busy"), failed + (outcome == "failed")
             progress.update()
 
     if backend == "dask":
@@ -202,14 +199,17 @@ def _forget(specs: list, spec) -> None:
         specs.remove(spec)
 
 
-def _is_busy(spec, result, label: str) -> bool:
-    """A ``busy`` result (another process holds the run), said on stderr; it is not saved."""
-    if not (isinstance(result, dict) and result.get("status") == "busy"):
-        return False
-    what = " ".join(str(result[k]) for k in ("method", "task") if k in result) or repr(spec)
-    holder = f" (pid {result['holder']})" if result.get("holder") else ""
-    print(f"[{label}] {what}: another process{holder} is running it now; skipped here", file=sys.stderr, flush=True)
-    return True
+def _take(save: Callable, spec, result, label: str) -> str:
+    """Save one result and say what it was: ``busy`` (another process holds the run: said on stderr, not
+    saved), ``failed`` or ``ok``."""
+    if isinstance(result, dict) and result.get("status") == "busy":
+        what = " ".join(str(result[k]) for k in ("method", "task") if k in result) or repr(spec)
+        holder = f" (pid {result['holder']})" if result.get("holder") else ""
+        print(f"[{label}] {what}: another process{holder} is running it now; skipped here", file=sys.stderr,
+              flush=True)
+        return "busy"
+    _save(save, spec, result)
+    return "failed" if result.get("status") == "failed" else "ok"
 
 
 def _pair(fn, spec):
@@ -252,12 +252,9 @@ def _run_dask(fn, pending, save, progress, scheduler, label) -> tuple[int, int]:
                           file=sys.stderr, flush=True)
                     progress.update()
                     continue
-                if _is_busy(spec, result, label):
-                    busy += 1
-                else:
-                    _save(save, spec, result)
-                    saved += 1
-                    failed += result.get("status") == "failed"
+                outcome = _take(save, spec, result, label)
+                busy, failed = busy + (outcome == "busy"), failed + (outcome == "failed")
+                saved += outcome != "busy"
                 progress.update()
             if batch:
                 no_worker_since = None
