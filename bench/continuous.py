@@ -548,18 +548,28 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
     colours = {m: plt.get_cmap("tab10")(i % 10) for i, m in enumerate(CONT_METHODS)}
     markers = dict(zip(CONT_METHODS, "osD^v<>Pp*"))
     fig, axes = plt.subplots(2, max(1, len(tasks)), figsize=(3.6 * max(1, len(tasks)) + 2.6, 6.2), squeeze=False)
+    identical: dict[tuple[str, str], list[str]] = {}    # (label, label of the run it equals) -> tasks
     for j, task in enumerate(tasks):
         last = 0
+        drawn: list[tuple[str, np.ndarray, np.ndarray]] = []    # (method, steps, per-seed reward and cost)
         for rec in sorted((r for r in records if r["task"] == task), key=lambda r: CONT_METHODS.index(r["method"])):
             steps = np.array([h["step"] for h in rec["history"]])
             last = max(last, int(steps[-1]))
-            for i, metric in enumerate(("reward", "cost")):
-                vals = np.array([[p[metric] for p in h["eval"]["per_seed"]] for h in rec["history"]])
+            both = np.array([[[p[m] for p in h["eval"]["per_seed"]] for m in ("reward", "cost")]
+                             for h in rec["history"]])
+            # a run whose every evaluation equals an earlier one's would hide under it: dashed on top, and said
+            same = next((m for m, s, v in drawn if np.array_equal(s, steps) and np.array_equal(v, both)), None)
+            drawn.append((rec["method"], steps, both))
+            for i in range(2):
+                vals = both[:, i]
                 mean, sd = vals.mean(1), vals.std(1)
                 ax = axes[i, j]
                 ax.plot(steps, mean, marker=markers[rec["method"]], ms=3.5, lw=1.2, color=colours[rec["method"]],
-                        label=DEEP_METHODS[rec["method"]].label)
+                        label=DEEP_METHODS[rec["method"]].label, ls=(0, (4, 3)) if same else "-",
+                        mfc="none" if same else None, zorder=3 if same else 2)
                 ax.fill_between(steps, mean - sd, mean + sd, alpha=0.12, color=colours[rec["method"]], lw=0)
+            if same:
+                identical.setdefault((DEEP_METHODS[rec["method"]].label, DEEP_METHODS[same].label), []).append(task)
         for i in range(2):
             ax = axes[i, j]
             if last:
@@ -583,7 +593,11 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
                frameon=False, title="method", title_fontsize=8)
     fig.suptitle(f"Evaluation during training (profile {profile}; mean ± sd over seeds; every evaluation "
                  f"marked; grey: the last quarter)", fontsize=10)
-    fig.tight_layout()
+    if identical:
+        said = "; ".join(f"{a} = {b} ({', '.join(ts)})" for (a, b), ts in identical.items())
+        fig.text(0.01, 0.005, f"dashed: identical to another run at every evaluation: {said}", fontsize=7,
+                 va="bottom", wrap=True)
+    fig.tight_layout(rect=(0, 0.03 if identical else 0, 1, 1))
     return save(fig, out_dir, "fig6") + write_flatness(records, out_dir, profile)
 
 
