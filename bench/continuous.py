@@ -72,17 +72,18 @@ PROFILES = {
     "paper": Profile("paper", 1_000_000, 25_000, 10, 5,
                      expected="1M updates x 5 seeds: about 10 h per (task, method) on 2 CPU cores; use a GPU"),
     # Issue 13: the paper's network size, batch and Table 4 values, its 5 seeds, 10 evaluation episodes every N/20
-    # updates. N = 20k: what fits the whole Table 2 (8 methods x 4 tasks x 5 seeds) in 12 h on 2 CPU cores at the
-    # measured rates (9.5-17 stacked steps/s of 5 seeds on an AMD EPYC core, ~10 s per evaluation); the warm-up and
+    # updates. N = 20k: what was estimated to fit the whole Table 2 (8 methods x 4 tasks x 5 seeds) in 12 h on 2 CPU
+    # cores from the first rates (9.5-17 stacked steps/s of 5 seeds on an AMD EPYC core, ~10 s per evaluation;
+    # measured over the runs: ~13-14 h with two workers, README); the warm-up and
     # the buffer refresh keep their share of training (1/10, 1/20) as in the quick profile. Whether the curves are
     # flat over the last quarter is measured (``flatness``, paper/README.md), not assumed.
     "standard": Profile("standard", 20_000, 1_000, 10, 5, (("hidden", (256, 256)), ("batch_size", 256),
                                                           ("warmup_steps", 2_000), ("refresh_every", 1_000),
                                                           ("total_steps", 20_000)),
-                        expected="20k updates x 5 seeds, 2x256 networks: about 9 h for all of Table 2 on 2 cores"),
+                        expected="20k updates x 5 seeds, 2x256 networks: ~14 h for all of Table 2 on 2 cores"),
     "quick": Profile("quick", 20_000, 5_000, 5, 3, (("hidden", (64, 64)), ("warmup_steps", 2_000),
                                                      ("refresh_every", 1_000), ("total_steps", 20_000)),
-                     expected="20k updates x 3 seeds, 2x64 networks: about 2 h for all of Table 2 on 2 cores"),
+                     expected="20k updates x 3 seeds, 2x64 networks: ~1.3 h for all of Table 2 on 2 cores"),
     "smoke": Profile("smoke", 40, 20, 1, 1, (("hidden", (16, 16)), ("batch_size", 32), ("warmup_steps", 20),
                                              ("refresh_every", 10), ("candidates", 64), ("violation_k", 16),
                                              ("buffer_size", 64), ("total_steps", 40)),

@@ -289,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.set_defaults(fn=cmd_info)
 
     s = sub.add_parser(
-        "ship", help="copy made, checked files into datasets/mujoco (a git-ignored store that outlives the cache)"
+        "ship", help="copy made, checked files into datasets/mujoco (the committed data) and update its manifest"
     )
     common(s)
     s.add_argument("--kind", default="suboptimal", help="expert, suboptimal or all (default suboptimal)")

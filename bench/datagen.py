@@ -62,7 +62,8 @@ class ExpertSpec:
 
 
 # The first expert (Blocked Half-Cheetah) uses 2x256 networks; it was planned for 300k steps and stopped at 110k,
-# where its mean-action episodes had cost 0 (100 of 100 rollouts kept) with return ~1435: the data and the
+# where its mean-action episodes had cost 0 (100 of 100 rollouts kept) with return ~1435 (the data shipped, rolled
+# out again: 1443 ± 43): the data and the
 # Table 2 runs were made from that policy. The other three use 2x128 networks and 150k steps:
 # one update then costs ~1/4 of the FLOPs (66 against 30 updates/s on one core here), so each expert fits in
 # about 45 minutes of one core (paper/DEVIATIONS.md row 26).

@@ -311,6 +311,15 @@ FIGURES = [
     ("fig5", "Figure 5: new settings for evaluation (transfer)"),
     ("fig8", "Figure 8: probability of reaching the reward state vs expert data"),
     ("fig9", "Figure 9: probability of violating the constraint vs expert data"),
+    ("fig6", "Figure 6: MuJoCo reward and cost during training (the committed profile)"),
+    ("fig7", "Figure 7: IDVE's learned cost against x position beside IQ-Learn's recovered reward"),
+]
+TABLES = [   # (name, what it shows, the files linked beside its .md where they exist)
+    ("table1", "transfer", (("csv", "table1.csv"), ("tex", "table1.tex"),
+                            ("aggregate statistics", "table1_stats.csv"))),
+    ("table6", "training setting", (("csv", "table6.csv"), ("tex", "table6.tex"))),
+    ("table2", "MuJoCo", (("csv", "table2.csv"), ("tex", "table2.tex"), ("flatness of the curves", "flatness.md"))),
+    ("table5", "MuJoCo datasets", (("csv", "table5.csv"), ("tex", "table5.tex"))),
 ]
 
 
@@ -350,18 +359,15 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     for (where, claim), verdicts in variant_verdicts(rows, CONT_VARIANTS).items():
         if where.startswith("Table 2"):
             lines.append(f"| {where} | {claim} | " + " | ".join(verdicts.get(v, "-") for v in CONT_VARIANTS) + " |")
-    lines += [
-        "",
-        "## Tables",
-        "",
-        "- [Table 1](table1.md) (transfer; [csv](table1.csv), [tex](table1.tex), "
-        "[aggregate statistics](table1_stats.csv))",
-        "- [Table 6](table6.md) (training setting; [csv](table6.csv), [tex](table6.tex))",
-        "- [Table 2](table2.md) (MuJoCo; present once `python -m bench.run table2` has run)",
-        "",
-        "## Figures",
-        "",
-    ]
+    lines += ["", "## Tables", ""]
+    for name, what, beside in TABLES:
+        title = f"Table {name.removeprefix('table')}"
+        if not (Path(out_dir) / f"{name}.md").exists():
+            lines.append(f"- {title} ({what}): not made yet, `python -m bench.run {name}`")
+            continue
+        links = ", ".join(f"[{label}]({file})" for label, file in beside if (Path(out_dir) / file).exists())
+        lines.append(f"- [{title}]({name}.md) ({what}{'; ' + links if links else ''})")
+    lines += ["", "## Figures", ""]
     for name, caption in FIGURES:
         if not (Path(out_dir) / f"{name}.png").exists():
             lines += [f"### {caption}", "", f"Not made yet: `python -m bench.run {name}`.", ""]

@@ -204,3 +204,16 @@ def test_a_report_of_another_profile_goes_to_its_own_folder_and_says_which_profi
         assert "profile `standard`" in line and "canonical;" not in line
     finally:
         outputs.end()
+
+
+def test_the_report_links_each_table_and_figure_that_exists_and_names_the_command_of_each_missing_one(tmp_path):
+    from bench.report import write_report
+
+    for name in ("table2.md", "table2.csv", "table5.md", "fig6.png", "fig6.pdf"):
+        (tmp_path / name).write_text("x")
+    text = Path(write_report({}, tmp_path, argparse.Namespace())["report"]).read_text()
+    assert "- [Table 2](table2.md) (MuJoCo; [csv](table2.csv))" in text     # only the files that exist are linked
+    assert "- [Table 5](table5.md) (MuJoCo datasets)" in text
+    assert "- Table 1 (transfer): not made yet, `python -m bench.run table1`" in text
+    assert "![fig6](fig6.png)" in text and "Not made yet: `python -m bench.run fig7`." in text
+    assert "present once" not in text
