@@ -126,10 +126,17 @@ class SACConfig:
     # step, actor gradients by autograd.grad (``StackedSAC``); "plain": one network at a time (``SAC``). Same
     # maths; not the same floats, so a buffer is reproduced by the implementation that made it
     implementation: str = "plain"
+    # "bf16": the stacked critics' matrix products in bfloat16 (autocast; weights, optimiser states, targets and
+    # losses stay fp32). Fast only where the CPU has bf16 matrix units (AMX) or on a GPU: benchmarks/sac_speed.py
+    precision: str = "fp32"
 
     def __post_init__(self):
         if self.implementation not in ("plain", "stacked"):
             raise ValueError(f"implementation={self.implementation!r}: use 'plain' or 'stacked'")
+        if self.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision={self.precision!r}: use 'fp32' or 'bf16'")
+        if self.precision == "bf16" and self.implementation != "stacked":
+            raise ValueError("precision='bf16' needs implementation='stacked' (the plain SAC is the fp32 reference)")
         if self.lagrange_max is not None and not self.lagrange_max > 0:
             raise ValueError(f"lagrange_max={self.lagrange_max!r}: use a number > 0 or None (unbounded)")
 
@@ -468,6 +475,10 @@ class StackedSAC(SAC):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr, **fused)
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=self.cfg.critic_lr, **fused)
 
+    def _autocast(self):
+        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
+                              enabled=self.cfg.precision == "bf16")
+
     def update(self, b: dict) -> dict:
         """One gradient step on every loss of :meth:`SAC.update` (same objectives), then the Polyak targets."""
         cfg = self.cfg
@@ -475,21 +486,24 @@ class StackedSAC(SAC):
         obs, act = b["observations"], b["actions"]
         with torch.no_grad():
             a2, logp2 = self.actor(b["next_observations"])
-            q_next = self.critics_targ(b["next_observations"], a2)
+            with self._autocast():
+                q_next = self.critics_targ(b["next_observations"], a2).float()
             not_done = 1.0 - b["terminals"].float()
             y = b["rewards"] + cfg.gamma * not_done * (torch.min(q_next[0], q_next[1]) - alpha * logp2)
             targets = [y, y]
             if cfg.lagrangian:
                 targets.append(b["costs"] + cfg.gamma * not_done * q_next[2])
             targets = torch.stack(targets)
-        q = self.critics(obs, act)
+        with self._autocast():
+            q = self.critics(obs, act).float()      # the loss in fp32 whatever the products ran in
         per_critic = (q - targets).pow(2).mean(-1)
         lq = per_critic.sum()
         self.critic_opt.zero_grad(set_to_none=True)
         lq.backward()
         self.critic_opt.step()
         a, logp = self.actor(obs)
-        q_pi = self.critics(obs, a)
+        with self._autocast():
+            q_pi = self.critics(obs, a).float()
         la = alpha * logp - torch.min(q_pi[0], q_pi[1])
         lagrange = F.softplus(self.nu.detach()) if cfg.lagrangian else None
         if cfg.lagrangian:

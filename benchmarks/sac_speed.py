@@ -1,11 +1,13 @@
 """SAC data-generation speed: env steps per second (one gradient step per env step) of the stacked SAC
-(``SACConfig(implementation="stacked")``) beside the plain one-network-at-a-time SAC, same sizes, same task,
-measured in one run and interleaved (plain, stacked, plain, stacked, ...) so that a busy machine slows both.
+(``SACConfig(implementation="stacked")``, and with ``--bf16`` also its bf16 critics) beside the plain
+one-network-at-a-time SAC, same sizes, same task, measured in one run and interleaved (plain, stacked, ...)
+so that a busy machine slows all alike.
 
     python benchmarks/sac_speed.py                      # Blocked Half-Cheetah, 2x256, 1 thread
     python benchmarks/sac_speed.py --hidden 128,128 --steps 1500 --rounds 3 --json
+    python benchmarks/sac_speed.py --bf16               # worth it where the CPU has AMX (or on a GPU)
 
-Prints the median rate of each and their ratio (stacked / plain).
+Prints the median rate of each and their ratios to the plain one (``speedup``: stacked / plain).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=3, help="interleaved measurements of each")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--lagrangian", action="store_true", help="SAC-Lagrangian (the experts' trainer)")
+    p.add_argument("--bf16", action="store_true", help="also the stacked SAC with bf16 critics (precision='bf16')")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
 
@@ -53,20 +56,25 @@ def main(argv=None) -> int:
         print(f"--hidden {a.hidden!r}: give comma-separated integers, e.g. 256,256", file=sys.stderr)
         return 2
     base = SACConfig(hidden=hidden, start_steps=256, update_after=256, lagrangian=a.lagrangian, device="cpu")
-    runs = {"plain": [], "stacked": []}
+    variants = {"plain": replace(base, implementation="plain"), "stacked": replace(base, implementation="stacked")}
+    if a.bf16:
+        variants["stacked_bf16"] = replace(base, implementation="stacked", precision="bf16")
+    runs = {name: [] for name in variants}
     for r in range(a.rounds):
-        for impl in runs:
-            runs[impl].append(rate(a.env, replace(base, implementation=impl), a.steps, seed=r))
-            print(f"[sac_speed] round {r + 1}/{a.rounds} {impl}: {runs[impl][-1]:.1f} env steps/s",
+        for name, cfg in variants.items():
+            runs[name].append(rate(a.env, cfg, a.steps, seed=r))
+            print(f"[sac_speed] round {r + 1}/{a.rounds} {name}: {runs[name][-1]:.1f} env steps/s",
                   file=sys.stderr, flush=True)
     med = {k: statistics.median(v) for k, v in runs.items()}
+    over_plain = {k: v / med["plain"] for k, v in med.items() if k != "plain"}
     out = {"env": a.env, "hidden": list(hidden), "threads": a.threads, "lagrangian": a.lagrangian,
            "steps_per_measurement": a.steps, "rounds": a.rounds, "steps_per_s": runs,
-           "median_steps_per_s": med, "speedup": med["stacked"] / med["plain"]}
+           "median_steps_per_s": med, "speedup": over_plain["stacked"], "over_plain": over_plain}
     if a.json:
         print(json.dumps(out, indent=1))
     else:
-        print(f"plain {med['plain']:.1f} env steps/s, stacked {med['stacked']:.1f}: x{out['speedup']:.2f}")
+        print(f"plain {med['plain']:.1f} env steps/s; " + ", ".join(
+            f"{k} {med[k]:.1f}: x{v:.2f}" for k, v in over_plain.items()))
     return 0
 
 

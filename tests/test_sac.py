@@ -240,3 +240,43 @@ def test_stacked_sac_resumes_bit_for_bit(tmp_path):
         assert torch.equal(pa, pb)
     with pytest.raises(ValueError, match="implementation='fast': use 'plain' or 'stacked'"):
         SACConfig(implementation="fast")
+
+
+def test_bf16_stacked_sac_stays_near_the_fp32_update_and_keeps_fp32_weights():
+    """bf16 runs the critics' products in bfloat16 only: one update from the same weights gives losses within
+    bf16 rounding of the fp32 stacked update, and the weights and optimiser states stay fp32."""
+    plain = SAC(5, 2, -np.ones(2), np.ones(2), SMALL, seed=0)
+    fp32 = _stacked_from_plain(plain, replace(SMALL, implementation="stacked"))
+    bf16 = _stacked_from_plain(plain, replace(SMALL, implementation="stacked", precision="bf16"))
+    fp32.measured_cost = bf16.measured_cost = 3.0
+    b = batch()
+    torch.manual_seed(11)
+    out32 = fp32.update(b)
+    torch.manual_seed(11)
+    out16 = bf16.update(b)
+    for key in ("critic_loss", "cost_critic_loss", "actor_loss"):
+        assert out16[key] == pytest.approx(out32[key], rel=5e-2, abs=5e-3), key
+    assert out16["critic_loss"] != out32["critic_loss"]      # the products did run in bf16
+    assert all(p.dtype == torch.float32 for p in bf16.critics.parameters())
+    with pytest.raises(ValueError, match="precision='bf16' needs implementation='stacked'"):
+        SACConfig(precision="bf16")
+    with pytest.raises(ValueError, match="precision='fp16': use 'fp32' or 'bf16'"):
+        SACConfig(precision="fp16", implementation="stacked")
+
+
+def test_the_sac_speed_benchmark_measures_each_variant_beside_the_plain_one(capsys):
+    """benchmarks/sac_speed.py (issue 12 item 4): one run, every variant's rate and its ratio to the plain SAC."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "sac_speed.py"
+    spec = importlib.util.spec_from_file_location("sac_speed", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--hidden", "8,8", "--steps", "10", "--rounds", "1", "--bf16", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["median_steps_per_s"]) == {"plain", "stacked", "stacked_bf16"}
+    med = out["median_steps_per_s"]
+    assert out["over_plain"]["stacked_bf16"] == pytest.approx(med["stacked_bf16"] / med["plain"])
+    assert out["speedup"] == out["over_plain"]["stacked"] and all(v > 0 for v in med.values())
