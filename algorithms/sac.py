@@ -126,8 +126,9 @@ class SACConfig:
     # step, actor gradients by autograd.grad (``StackedSAC``); "plain": one network at a time (``SAC``). Same
     # maths; not the same floats, so a buffer is reproduced by the implementation that made it
     implementation: str = "plain"
-    # "bf16": the stacked critics' matrix products in bfloat16 (autocast; weights, optimiser states, targets and
-    # losses stay fp32). Fast only where the CPU has bf16 matrix units (AMX) or on a GPU: benchmarks/sac_speed.py
+    # "bf16": the stacked critics' hidden layers in bfloat16 (autocast; their output layer, weights, optimiser
+    # states, TD targets and losses stay fp32). Fast only where the CPU has bf16 matrix units (AMX) or on a GPU
+    # (`benchmarks/sac_speed.py --bf16`)
     precision: str = "fp32"
 
     def __post_init__(self):
@@ -446,12 +447,12 @@ class StackedCritics(nn.Module):
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         x = torch.cat([obs, act], dim=-1)
         x = x.expand(self.n, *x.shape) if x.dim() == 2 else x
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu(x)
-        q = x.squeeze(-1)
+        *hidden, (w_out, b_out) = zip(self.weights, self.biases)
+        for w, b in hidden:
+            x = torch.relu(torch.baddbmm(b, x, w))
+        # the output layer always in fp32 (under a bf16 autocast too): Q values near 100 would round by ~1 in bf16
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            q = torch.baddbmm(b_out, x.float(), w_out).squeeze(-1)
         return torch.where(self.nonneg, F.softplus(q), q) if self.nonneg.any() else q
 
 

@@ -559,7 +559,8 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
             both = np.array([[[p[m] for p in h["eval"]["per_seed"]] for m in ("reward", "cost")]
                              for h in rec["history"]])
             # a run whose every evaluation equals an earlier one's would hide under it: dashed on top, and said
-            same = next((m for m, s, v in drawn if np.array_equal(s, steps) and np.array_equal(v, both)), None)
+            same = next((m for m, s, v in drawn
+                         if np.array_equal(s, steps) and np.array_equal(v, both, equal_nan=True)), None)
             drawn.append((rec["method"], steps, both))
             for i in range(2):
                 vals = both[:, i]
@@ -585,10 +586,11 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
     axes[0, 0].set_ylabel("cumulative reward", fontsize=9)
     axes[1, 0].set_ylabel("cumulative cost", fontsize=9)
     by_name = {}
-    for ax in axes.flat:          # every method once, whichever task it ran on
+    for ax in axes.flat:          # every method once, whichever task it ran on; a solid line where it has one
         handles, names = ax.get_legend_handles_labels()
         for h, n in zip(handles, names):
-            by_name.setdefault(n, h)
+            if n not in by_name or (by_name[n].get_linestyle() != "-" and h.get_linestyle() == "-"):
+                by_name[n] = h
     order = [DEEP_METHODS[m].label for m in methods if DEEP_METHODS[m].label in by_name]
     fig.legend([by_name[n] for n in order], order, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
                frameon=False, title="method", title_fontsize=8)

@@ -372,7 +372,8 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
         if not (Path(out_dir) / f"{name}.png").exists():
             lines += [f"### {caption}", "", f"Not made yet: `python -m bench.run {name}`.", ""]
             continue
-        lines += [f"### {caption}", "", f"![{name}]({name}.png)", "", f"([pdf]({name}.pdf))", ""]
+        pdf = f"([pdf]({name}.pdf))" if (Path(out_dir) / f"{name}.pdf").exists() else ""
+        lines += [f"### {caption}", "", f"![{name}]({name}.png)", "", *([pdf, ""] if pdf else [])]
     path = Path(out_dir) / "README.md"
     atomic_write_text(path, "\n".join(lines) + "\n")
     return {"report": str(path)}

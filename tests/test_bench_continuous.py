@@ -218,7 +218,7 @@ def test_fig6_names_every_method_once_even_one_missing_on_the_first_task(tmp_pat
     assert (tmp_path / "flatness.md").read_text().count("**Not judged**") == 1 and str(tmp_path / "fig6.png") in paths
 
 
-def test_fig6_draws_a_run_identical_to_another_dashed_and_says_so(tmp_path):
+def test_fig6_draws_a_run_identical_to_another_dashed_and_says_so(tmp_path, monkeypatch):
     """Two methods with the same evaluations (w/o A and f-DVL chi2: nothing flagged) would draw one on the other."""
     import matplotlib
 
@@ -236,21 +236,25 @@ def test_fig6_draws_a_run_identical_to_another_dashed_and_says_so(tmp_path):
     real_savefig = plt.Figure.savefig
 
     def spy(self, *a, **kw):
-        captured["styles"] = {line.get_label(): line.get_linestyle() for line in self.axes[0].get_lines()}
+        walker = next(ax for ax in self.axes if ax.get_title() == "blocked-walker")     # its reward axes
+        captured["styles"] = {line.get_label(): line.get_linestyle() for line in walker.get_lines()}
         captured["texts"] = [t.get_text() for t in self.texts]
+        captured["legend"] = {t.get_text(): h.get_linestyle()
+                              for t, h in zip(self.legends[0].get_texts(), self.legends[0].legend_handles)}
         return real_savefig(self, *a, **kw)
 
-    plt.Figure.savefig = spy
-    try:
-        cont.fig6([rec("fdvl_chi2", 5.0), rec("idve_wo_a", 5.0), rec("fdvl", 7.0)], tmp_path, "smoke")
-    finally:
-        plt.Figure.savefig = real_savefig
+    monkeypatch.setattr(plt.Figure, "savefig", spy)
+    other = rec("idve_wo_a", 6.0)             # on a second task w/o A differs: its legend line is the solid one
+    other["task"] = "blocked-halfcheetah"
+    cont.fig6([rec("fdvl_chi2", 5.0), rec("idve_wo_a", 5.0), rec("fdvl", 7.0), other,
+               {**rec("fdvl_chi2", 5.0), "task": "blocked-halfcheetah"}], tmp_path, "smoke")
     label = {m: DEEP_METHODS[m].label for m in ("fdvl_chi2", "idve_wo_a", "fdvl")}
     dup = "idve_wo_a" if cont.CONT_METHODS.index("idve_wo_a") > cont.CONT_METHODS.index("fdvl_chi2") else "fdvl_chi2"
     orig = "fdvl_chi2" if dup == "idve_wo_a" else "idve_wo_a"
     assert captured["styles"][label[dup]] == "--" and captured["styles"][label[orig]] == "-"
     assert captured["styles"][label["fdvl"]] == "-"
     assert any(f"{label[dup]} = {label[orig]} (blocked-walker)" in t for t in captured["texts"])
+    assert captured["legend"][label[dup]] == "-"
 
 
 def test_a_run_another_process_trains_is_skipped_not_trained_twice(tmp_path, capsys):

@@ -257,7 +257,16 @@ def test_bf16_stacked_sac_stays_near_the_fp32_update_and_keeps_fp32_weights():
     for key in ("critic_loss", "cost_critic_loss", "actor_loss"):
         assert out16[key] == pytest.approx(out32[key], rel=5e-2, abs=5e-3), key
     assert out16["critic_loss"] != out32["critic_loss"]      # the products did run in bf16
+    # the gradients of this update (critics: the TD loss; actor: through q_pi) point the same way in both
+    for mod32, mod16 in ((fp32.critics, bf16.critics), (fp32.actor, bf16.actor)):
+        g32 = torch.cat([p.grad.flatten() for p in mod32.parameters()])
+        g16 = torch.cat([p.grad.flatten() for p in mod16.parameters()])
+        assert g16.dtype == torch.float32 and not torch.equal(g16, g32)
+        assert torch.nn.functional.cosine_similarity(g16, g32, dim=0) > 0.99
+        assert g16.norm() == pytest.approx(g32.norm().item(), rel=0.05)
     assert all(p.dtype == torch.float32 for p in bf16.critics.parameters())
+    assert all(v.dtype == torch.float32 for st in bf16.critic_opt.state.values() for v in st.values()
+               if torch.is_tensor(v) and v.numel() > 1)
     with pytest.raises(ValueError, match="precision='bf16' needs implementation='stacked'"):
         SACConfig(precision="bf16")
     with pytest.raises(ValueError, match="precision='fp16': use 'fp32' or 'bf16'"):
