@@ -48,6 +48,8 @@ class DataConfig:
     # "plain" (every shipped buffer so far) or "stacked" (the same SAC, stacked critics: benchmarks/sac_speed.py);
     # the same maths but not the same floats, so a shipped file is reproduced by the one that made it
     sac_implementation: str = "plain"
+    # "fp32" or "bf16" (with sac_implementation="stacked": the critics' hidden layers in bf16, for AMX CPUs / GPUs)
+    sac_precision: str = "fp32"
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
     t = mujoco_task(task)
     sac_cfg = SACConfig(start_steps=config.random_steps, update_after=config.random_steps,
                         buffer_size=config.buffer_size or config.suboptimal_steps,
-                        implementation=config.sac_implementation)
+                        implementation=config.sac_implementation, precision=config.sac_precision)
     kw = dict(config.task_kwargs)
     if config.episode_steps:
         kw["max_episode_steps"] = config.episode_steps

@@ -333,3 +333,14 @@ def test_an_interrupted_suboptimal_run_resumes_to_the_same_buffer(tmp_path, monk
     # a checkpoint of another generator config is discarded, not resumed
     other, _ = md.make_suboptimal(TASK, replace(cfg, suboptimal_steps=320), work_dir=work, checkpoint_every=350)
     assert len(other["rewards"]) == 320
+
+
+def test_the_sac_implementation_and_precision_of_the_data_reach_the_sac_and_the_metadata():
+    cfg = md.DataConfig(suboptimal_steps=260, random_steps=250, episode_steps=40, sac_implementation="stacked",
+                        sac_precision="bf16")
+    data, meta = md.make_suboptimal(TASK, cfg)
+    sac = meta["generator"]["sac"]
+    assert (sac["implementation"], sac["precision"]) == ("stacked", "bf16") and len(data["rewards"]) == 260
+    assert meta["generator"]["data"]["sac_precision"] == "bf16"
+    with pytest.raises(ValueError, match="precision='bf16' needs implementation='stacked'"):
+        md.make_suboptimal(TASK, replace(cfg, sac_implementation="plain"))
