@@ -428,10 +428,12 @@ class SAC:
 class StackedCritics(nn.Module):
     """n critics Q_i(s, a) as one stack of MLP layers, ``W[n, in, out]``: one batched matrix product per layer
     for all of them ([n, B] out). Initialised as ``nn.Linear`` would each; ``nonneg``: the indices whose output
-    is a softplus (the cost critic)."""
+    is a softplus (the cost critic). ``bf16``: the hidden layers under bfloat16 autocast, the output layer in fp32
+    (Q values near 100 would round by ~1 in bf16)."""
 
-    def __init__(self, n: int, n_in: int, hidden: tuple, nonneg: tuple = ()):
+    def __init__(self, n: int, n_in: int, hidden: tuple, nonneg: tuple = (), bf16: bool = False):
         super().__init__()
+        self.bf16 = bf16
         sizes = [n_in, *hidden, 1]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -448,11 +450,10 @@ class StackedCritics(nn.Module):
         x = torch.cat([obs, act], dim=-1)
         x = x.expand(self.n, *x.shape) if x.dim() == 2 else x
         *hidden, (w_out, b_out) = zip(self.weights, self.biases)
-        for w, b in hidden:
-            x = torch.relu(torch.baddbmm(b, x, w))
-        # the output layer always in fp32 (under a bf16 autocast too): Q values near 100 would round by ~1 in bf16
-        with torch.autocast(device_type=x.device.type, enabled=False):
-            q = torch.baddbmm(b_out, x.float(), w_out).squeeze(-1)
+        with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            for w, b in hidden:
+                x = torch.relu(torch.baddbmm(b, x, w))
+        q = torch.baddbmm(b_out, x.float(), w_out).squeeze(-1)
         return torch.where(self.nonneg, F.softplus(q), q) if self.nonneg.any() else q
 
 
@@ -468,17 +469,14 @@ class StackedSAC(SAC):
 
     def _build_critics(self, obs_dim: int, act_dim: int, h: tuple) -> None:
         n, nonneg = (3, (2,)) if self.cfg.lagrangian else (2, ())
-        self.critics = StackedCritics(n, obs_dim + act_dim, h, nonneg).to(self.device)
-        self.critics_targ = StackedCritics(n, obs_dim + act_dim, h, nonneg).to(self.device)
+        bf16 = self.cfg.precision == "bf16"
+        self.critics = StackedCritics(n, obs_dim + act_dim, h, nonneg, bf16).to(self.device)
+        self.critics_targ = StackedCritics(n, obs_dim + act_dim, h, nonneg, bf16).to(self.device)
         self.critics_targ.load_state_dict(self.critics.state_dict())
         self.critics_targ.requires_grad_(False)
         fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {"foreach": True}
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr, **fused)
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=self.cfg.critic_lr, **fused)
-
-    def _autocast(self):
-        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
-                              enabled=self.cfg.precision == "bf16")
 
     def update(self, b: dict) -> dict:
         """One gradient step on every loss of :meth:`SAC.update` (same objectives), then the Polyak targets."""
@@ -487,24 +485,21 @@ class StackedSAC(SAC):
         obs, act = b["observations"], b["actions"]
         with torch.no_grad():
             a2, logp2 = self.actor(b["next_observations"])
-            with self._autocast():
-                q_next = self.critics_targ(b["next_observations"], a2).float()
+            q_next = self.critics_targ(b["next_observations"], a2)
             not_done = 1.0 - b["terminals"].float()
             y = b["rewards"] + cfg.gamma * not_done * (torch.min(q_next[0], q_next[1]) - alpha * logp2)
             targets = [y, y]
             if cfg.lagrangian:
                 targets.append(b["costs"] + cfg.gamma * not_done * q_next[2])
             targets = torch.stack(targets)
-        with self._autocast():
-            q = self.critics(obs, act).float()      # the loss in fp32 whatever the products ran in
+        q = self.critics(obs, act)
         per_critic = (q - targets).pow(2).mean(-1)
         lq = per_critic.sum()
         self.critic_opt.zero_grad(set_to_none=True)
         lq.backward()
         self.critic_opt.step()
         a, logp = self.actor(obs)
-        with self._autocast():
-            q_pi = self.critics(obs, a).float()
+        q_pi = self.critics(obs, a)
         la = alpha * logp - torch.min(q_pi[0], q_pi[1])
         lagrange = F.softplus(self.nu.detach()) if cfg.lagrangian else None
         if cfg.lagrangian:

@@ -309,10 +309,10 @@ FIGURES = [
     ("fig3", "Figure 3: recovered constraints in the four settings"),
     ("fig4", "Figure 4: effect of λ and α on V^c"),
     ("fig5", "Figure 5: new settings for evaluation (transfer)"),
-    ("fig8", "Figure 8: probability of reaching the reward state vs expert data"),
-    ("fig9", "Figure 9: probability of violating the constraint vs expert data"),
     ("fig6", "Figure 6: MuJoCo reward and cost during training (the committed profile)"),
     ("fig7", "Figure 7: IDVE's learned cost against x position beside IQ-Learn's recovered reward"),
+    ("fig8", "Figure 8: probability of reaching the reward state vs expert data"),
+    ("fig9", "Figure 9: probability of violating the constraint vs expert data"),
 ]
 TABLES = [   # (name, what it shows, the files linked beside its .md where they exist)
     ("table1", "transfer", (("csv", "table1.csv"), ("tex", "table1.tex"),
