@@ -6,6 +6,7 @@
     python -m bench.data ship --task NAME|all [--kind K]        (promote made files into datasets/mujoco)
     python -m bench.data train-expert --task NAME [--steps N] [--seed S]     (resumes from experts/NAME/)
     python -m bench.data eval-expert --task NAME|all [--episodes 10] [--json]
+    python -m bench.data export --format minari --task NAME|all [--kind K] [--out DIR] [--force]
 
 Progress and ETA go to stderr. Bad input: one line on stderr, exit code 2.
 """
@@ -255,6 +256,37 @@ def cmd_eval_expert(args) -> int:
     return 0
 
 
+def minari_root(out: str | None) -> Path:
+    """Where ``export --format minari`` writes: ``--out``, else where ``minari.load_dataset`` looks
+    (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``)."""
+    import os
+
+    return Path(out or os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets").expanduser()
+
+
+def cmd_export(args) -> int:
+    """The shipped datasets as Minari datasets ``idve-bench/<task>/<kind>-v0`` (``offline_data.minari_export``).
+    Every dataset is read and every target checked before anything is written."""
+    from offline_data.minari_export import dataset_id, export_minari
+    from offline_data.mujoco import load_dataset
+
+    root = minari_root(args.out)
+    pairs = [(t, k) for t in _tasks(args.task) for k in _kinds(args.kind)]
+    taken = [root / dataset_id(t, k) for t, k in pairs if (root / dataset_id(t, k)).exists()]
+    if taken and not args.force:
+        raise ValueError(f"{taken[0]} already exists ({len(taken)} of {len(pairs)} targets); pass --force to "
+                         "replace them")
+    data = [load_dataset(t, k, Path(args.data_dir) if args.data_dir else None) for t, k in pairs]
+    for i, ds in enumerate(data, 1):
+        t0 = time.perf_counter()
+        path = export_minari(ds, root, force=args.force)
+        print(f"[export] {i}/{len(data)} {dataset_id(ds.metadata['task'], ds.metadata['kind'])}: {len(ds)} "
+              f"transitions -> {path} ({time.perf_counter() - t0:.1f}s)", file=sys.stderr)
+    print(f"load with: MINARI_DATASETS_PATH={root} python -c \"import envs, minari; "
+          f"d = minari.load_dataset('{dataset_id(*pairs[0])}')\"", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     names = ", ".join(MUJOCO_TASKS)
     p = cli.OneLineParser(prog="python -m bench.data", description="MuJoCo offline datasets (paper Table 5).")
@@ -321,6 +353,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print the rows as JSON")
     e.add_argument("--record", action="store_true", help="append the result to experts/TASK/evals.jsonl")
     e.set_defaults(fn=cmd_eval_expert)
+
+    x = sub.add_parser("export", help="write the shipped datasets in another library's format (Minari)")
+    x.add_argument("--format", required=True, choices=["minari"], help="minari: idve-bench/<task>/<kind>-v0")
+    x.add_argument("--task", default="all", help=f"one of {names} or all (default all)")
+    x.add_argument("--kind", default="all", help="expert, suboptimal or all")
+    x.add_argument("--out", default=None,
+                   help="datasets root (default $MINARI_DATASETS_PATH, else ~/.minari/datasets: where "
+                        "minari.load_dataset looks)")
+    x.add_argument("--data-dir", default=None, help="read made files from here instead of the shipped ones")
+    x.add_argument("--force", action="store_true", help="replace exports that exist")
+    x.set_defaults(fn=cmd_export)
     return p
 
 
