@@ -6,7 +6,7 @@
     python -m bench.data ship --task NAME|all [--kind K]        (promote made files into datasets/mujoco)
     python -m bench.data train-expert --task NAME [--steps N] [--seed S]     (resumes from experts/NAME/)
     python -m bench.data eval-expert --task NAME|all [--episodes 10] [--json]
-    python -m bench.data export --format minari --task NAME|all [--kind K] [--out DIR] [--force]
+    python -m bench.data export --format minari --task NAME|all [--kind K] [--out DIR] [--data-dir D] [--force]
 
 Progress and ETA go to stderr. Bad input: one line on stderr, exit code 2.
 """
@@ -261,28 +261,38 @@ def minari_root(out: str | None) -> Path:
     (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``)."""
     import os
 
-    return Path(out or os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets").expanduser()
+    if out:
+        return Path(out).expanduser()
+    return Path(os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets")
 
 
 def cmd_export(args) -> int:
     """The shipped datasets as Minari datasets ``idve-bench/<task>/<kind>-v0`` (``offline_data.minari_export``).
     Every dataset is read and every target checked before anything is written."""
-    from offline_data.minari_export import dataset_id, export_minari
+    from offline_data.minari_export import dataset_id, episode_slices, export_minari, require_minari
     from offline_data.mujoco import load_dataset
 
+    require_minari()
     root = minari_root(args.out)
     pairs = [(t, k) for t in _tasks(args.task) for k in _kinds(args.kind)]
     taken = [root / dataset_id(t, k) for t, k in pairs if (root / dataset_id(t, k)).exists()]
     if taken and not args.force:
         raise ValueError(f"{taken[0]} already exists ({len(taken)} of {len(pairs)} targets); pass --force to "
                          "replace them")
+    cli.check_output_dir(root, create=False)
     data = [load_dataset(t, k, Path(args.data_dir) if args.data_dir else None) for t, k in pairs]
+    for (t, k), ds in zip(pairs, data):
+        try:
+            episode_slices(ds.arrays)
+        except ValueError as exc:
+            raise ValueError(f"{dataset_id(t, k)}: {exc}") from None
     for i, ds in enumerate(data, 1):
         t0 = time.perf_counter()
-        path = export_minari(ds, root, force=args.force)
+        with cli.writing(root):
+            path = export_minari(ds, root, force=args.force)
         print(f"[export] {i}/{len(data)} {dataset_id(ds.metadata['task'], ds.metadata['kind'])}: {len(ds)} "
               f"transitions -> {path} ({time.perf_counter() - t0:.1f}s)", file=sys.stderr)
-    print(f"load with: MINARI_DATASETS_PATH={root} python -c \"import envs, minari; "
+    print(f"load with: MINARI_DATASETS_PATH={root.resolve()} python -c \"import minari; "
           f"d = minari.load_dataset('{dataset_id(*pairs[0])}')\"", file=sys.stderr)
     return 0
 

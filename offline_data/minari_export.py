@@ -10,8 +10,8 @@ Per episode, Minari holds ``T + 1`` observations (the last one the final next ob
 rewards, terminations and truncations, and ``T + 1`` infos, the first being the reset's. So the cost of step
 ``t`` is ``infos["cost"][t + 1]``, and ``infos["cost"][0]`` is the 0.0 that the tasks' ``reset`` reports. The
 observations keep the stored float32 (the observation space says so). The environment spec is the task's
-registered gymnasium id with the dataset's task parameters, so ``dataset.recover_environment()`` gives the task
-(``import envs`` first: importing it registers the ids).
+registered gymnasium id (entry point ``envs.mujoco_tasks:...``) with the dataset's task parameters, so
+``dataset.recover_environment()`` gives the task wherever this package is installed.
 """
 
 from __future__ import annotations
@@ -30,6 +30,15 @@ from envs import mujoco_task
 NAMESPACE = "idve-bench"
 VERSION = 0
 INSTALL_HINT = "pip install minari==0.5.4 h5py==3.16.0 (both are in requirements.txt: make setup installs them)"
+
+
+def require_minari() -> None:
+    """A one-line ValueError naming what to install when Minari or its HDF5 storage (h5py) is missing."""
+    for module in ("minari", "h5py"):
+        try:
+            __import__(module)
+        except ImportError:
+            raise ValueError(f"{module} is not installed: {INSTALL_HINT}") from None
 
 
 def dataset_id(task: str, kind: str) -> str:
@@ -56,12 +65,12 @@ def episode_slices(arrays: dict) -> list[slice]:
     return out
 
 
-def episode_buffers(arrays: dict) -> list:
+def episode_buffers(arrays: dict, slices: list[slice] | None = None) -> list:
     """One ``minari.data_collector.EpisodeBuffer`` per episode (see the module docstring for the layout)."""
     from minari.data_collector import EpisodeBuffer
 
     buffers = []
-    for i, sl in enumerate(episode_slices(arrays)):
+    for i, sl in enumerate(slices if slices is not None else episode_slices(arrays)):
         obs = np.concatenate([arrays["observations"][sl], arrays["next_observations"][sl][-1:]])
         cost = np.concatenate([[0.0], arrays["costs"][sl].astype(np.float64)])   # infos[0] is the reset's
         buffers.append(EpisodeBuffer(
@@ -113,11 +122,9 @@ def export_minari(ds, root: Path, force: bool = False) -> Path:
     """Write ``ds`` (an ``offline_data.mujoco.Dataset``) as the Minari dataset ``dataset_id(task, kind)`` under
     ``root``, and return its folder. It is built in a temporary folder beside it and moved into place, so an
     interrupted export leaves nothing half-written. An existing export is refused unless ``force``."""
-    try:
-        import minari
-    except ImportError:
-        raise ValueError(f"minari is not installed: {INSTALL_HINT}") from None
+    require_minari()
     import gymnasium as gym
+    import minari
 
     meta = ds.metadata
     task, kind = meta["task"], meta["kind"]
@@ -126,6 +133,10 @@ def export_minari(ds, root: Path, force: bool = False) -> Path:
     final = root / did
     if final.exists() and not force:
         raise ValueError(f"{final} already exists; pass --force to replace it")
+    try:
+        slices = episode_slices(ds.arrays)
+    except ValueError as exc:
+        raise ValueError(f"{did}: {exc}") from None
     params = {k: v for k, v in meta.get("task_parameters", {}).items() if k != "max_episode_steps"}
     base = gym.spec(mujoco_task(task).env_id)
     steps = meta.get("task_parameters", {}).get("max_episode_steps", base.max_episode_steps)
@@ -143,7 +154,7 @@ def export_minari(ds, root: Path, force: bool = False) -> Path:
         with _datasets_root(tmp_root), warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=".*author_email.*")
             minari.create_dataset_from_buffers(
-                did, episode_buffers(ds.arrays), env=env, eval_env=spec,
+                did, episode_buffers(ds.arrays, slices), env=env, eval_env=spec,
                 observation_space=obs_space, action_space=act_space,
                 algorithm_name=gen.get("algorithm") or ("SAC-Lagrangian expert, mean action" if kind == "expert"
                                                         else "SAC replay buffer, early-stopped"),
@@ -154,9 +165,16 @@ def export_minari(ds, root: Path, force: bool = False) -> Path:
             (root / NAMESPACE).mkdir(parents=True, exist_ok=True)
             os.replace(namespace_file, root / NAMESPACE / "namespace_metadata.json")
         final.parent.mkdir(parents=True, exist_ok=True)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp_root / did, final)
+        if final.exists():              # the old export is moved aside, not deleted, until the new one is in
+            aside = tmp_root / "replaced"
+            os.replace(final, aside)
+            try:
+                os.replace(tmp_root / did, final)
+            except BaseException:
+                os.replace(aside, final)
+                raise
+        else:
+            os.replace(tmp_root / did, final)
     finally:
         env.close()
         shutil.rmtree(tmp_root, ignore_errors=True)

@@ -1,5 +1,9 @@
 """``bench.data export --format minari``: the datasets as Minari datasets, read back with Minari itself."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -32,14 +36,16 @@ def _two_episodes(obs_dim=18, act_dim=6):
         "episode_ids": np.repeat(ids, lengths).astype(np.int64),
     }
     meta = {"task": "blocked-halfcheetah", "kind": "suboptimal", "checksum": content_checksum(arrays),
-            "task_parameters": {"wall_x": -2.5, "max_episode_steps": 1000}, "git_commit": "abc",
+            "task_parameters": {"wall_x": -2.5, "max_episode_steps": 700}, "git_commit": "abc",
             "generator": {"algorithm": "hand-made"}, "versions": {"gymnasium": "1.4.0"}}
     return Dataset(arrays, meta)
 
 
 def test_minari_reads_back_every_step_with_costs_aligned(tmp_path, monkeypatch):
     ds = _two_episodes()
+    monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
     path = export_minari(ds, tmp_path)
+    assert "MINARI_DATASETS_PATH" not in os.environ            # set while writing only
     assert path == tmp_path / "idve-bench" / "blocked-halfcheetah" / "suboptimal-v0"
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     data = minari.load_dataset(dataset_id("blocked-halfcheetah", "suboptimal"))
@@ -58,9 +64,11 @@ def test_minari_reads_back_every_step_with_costs_aligned(tmp_path, monkeypatch):
     assert first.terminations.tolist() == [False, False, True] and not first.truncations.any()
     assert second.truncations.tolist() == [False, True] and not second.terminations.any()
     assert data.observation_space.dtype == np.float32 and data.observation_space.shape == (18,)
-    env = data.recover_environment()           # the task, with the dataset's parameters
-    assert env.spec.id == "idve/BlockedHalfCheetah-v0" and env.unwrapped.wall_x == -2.5
-    env.close()
+    for eval_env in (False, True):              # the task, with the dataset's parameters
+        env = data.recover_environment(eval_env=eval_env)
+        assert env.spec.id == "idve/BlockedHalfCheetah-v0" and env.unwrapped.wall_x == -2.5
+        assert env.spec.max_episode_steps == 700
+        env.close()
 
 
 def test_episodes_that_cannot_be_written_are_named():
@@ -100,3 +108,27 @@ def test_cli_bad_task_writes_nothing(tmp_path, capsys):
     assert data_main(["export", "--format", "minari", "--task", "nope", "--out", str(out)]) == 2
     assert "unknown task 'nope'" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_a_failed_replacement_keeps_the_old_export(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))
+    out = tmp_path / "minari"
+    args = ["export", "--format", "minari", "--task", "blocked-walker", "--kind", "expert", "--out", str(out)]
+    assert data_main(args) == 0
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+
+    def disk_full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", disk_full)
+    capsys.readouterr()
+    assert data_main([*args, "--force"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: cannot write") and "no space left" in err[0]
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before     # old export whole, no temporary left
+
+
+def test_importing_the_exporter_does_not_import_minari():
+    code = ("import sys, offline_data.minari_export, bench.data; "
+            "assert 'minari' not in sys.modules and 'h5py' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
