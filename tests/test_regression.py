@@ -1,6 +1,7 @@
 """Every method's smoke run reproduces its pinned numbers (tests/regression/pins.json).
 
-Gridworld solvers are exact (SciPy), so their numbers match to 1e-8. The continuous smoke runs train tiny
+Gridworld solvers are exact (SciPy) or compiled full-batch Adam in plain scalar arithmetic (no BLAS, no fused
+multiply-add), so their numbers match to 1e-8. The continuous smoke runs train tiny
 networks for 40 updates; their losses and evaluations match to a relative 1e-3 (room for another CPU's float
 rounding, far below what a change of a loss does)."""
 

@@ -331,11 +331,29 @@ def reward_value_grad(table: TransitionTable, reward_value: np.ndarray, lam: flo
 
 def solve_reward_value_adam(table: TransitionTable, reward_value: np.ndarray, lam: float, mu0: np.ndarray,
                             steps: int, lr: float, mask: np.ndarray | None = None,
-                            shift: np.ndarray | None = None, gamma: float = GAMMA) -> np.ndarray:
-    """``steps`` Adam steps on :func:`reward_value_loss` from ``reward_value`` (terminal values held)."""
-    grad, free = reward_value_grad(table, reward_value, lam, mu0, mask, shift, gamma)
+                            shift: np.ndarray | None = None, gamma: float = GAMMA,
+                            engine: str = "jit") -> np.ndarray:
+    """``steps`` Adam steps on :func:`reward_value_loss` from ``reward_value`` (terminal values held).
+    ``engine``: "jit" (compiled, ``adam_jit``) or "numpy" (:func:`adam` on :func:`reward_value_grad`, the
+    reference the compiled loop is tested against)."""
     out = reward_value.copy()
-    out[free] = adam(grad, reward_value[free], steps, lr)
+    free = ~table.mdp.terminal
+    if engine == "numpy":
+        grad, free = reward_value_grad(table, reward_value, lam, mu0, mask, shift, gamma)
+        out[free] = adam(grad, reward_value[free], steps, lr)
+        return out
+    from algorithms.tabular import adam_jit
+
+    fixed = np.where(free, 0.0, reward_value)
+    base = table.rewards + gamma * fixed[table.next_states] - fixed[table.states]
+    if shift is not None:
+        base = base + shift
+    coef = lam * table.weight * (1.0 if mask is None else mask)
+    out[free] = adam_jit.adam_reward(
+        np.ascontiguousarray(reward_value[free], dtype=float), int(steps), float(lr),
+        adam_jit.free_index(table.next_states, free), adam_jit.free_index(table.states, free), float(gamma),
+        np.ascontiguousarray(1.0 + 0.5 * base, dtype=float), np.ascontiguousarray(coef, dtype=float),
+        np.ascontiguousarray((1.0 - lam) * mu0[free], dtype=float))
     return out
 
 
@@ -376,14 +394,31 @@ def cost_value_grad(table: TransitionTable, delta_r: np.ndarray, alpha: float, o
 def solve_cost_value_adam(table: TransitionTable, delta_r: np.ndarray, alpha: float, steps: int, lr: float,
                           objective: str, expert: np.ndarray, violations: np.ndarray,
                           expert_w: np.ndarray | None = None, violation_w: np.ndarray | None = None,
-                          beta: float = 0.5, gamma: float = GAMMA) -> np.ndarray:
-    """``steps`` Adam steps from V^c = 0 on :func:`cost_value_grad`'s objective (terminals held at 0)."""
+                          beta: float = 0.5, gamma: float = GAMMA, engine: str = "jit") -> np.ndarray:
+    """``steps`` Adam steps from V^c = 0 on :func:`cost_value_grad`'s objective (terminals held at 0);
+    ``engine`` as for :func:`solve_reward_value_adam`."""
     out = np.zeros(table.n_states)
-    if not (expert | violations).any():
+    used = expert | violations
+    if not used.any():
         return out
-    grad, free = cost_value_grad(table, delta_r, alpha, objective, expert, violations, expert_w, violation_w,
-                                 beta, gamma)
-    out[free] = adam(grad, np.zeros(int(free.sum())), steps, lr)
+    if engine == "numpy" or objective not in ("paper", "code"):
+        grad, free = cost_value_grad(table, delta_r, alpha, objective, expert, violations, expert_w, violation_w,
+                                     beta, gamma)
+        out[free] = adam(grad, np.zeros(int(free.sum())), steps, lr)
+        return out
+    from algorithms.tabular import adam_jit
+
+    free = ~table.mdp.terminal
+    n_used = int(used.sum())
+    code = objective == "code"
+    ew = expert_w[used] if code else np.zeros(n_used)
+    sign = np.where(expert[used], 1.0, -1.0)
+    out[free] = adam_jit.adam_cost(
+        np.zeros(int(free.sum())), int(steps), float(lr),
+        adam_jit.free_index(table.next_states[used], free), adam_jit.free_index(table.states[used], free),
+        float(gamma), np.ascontiguousarray(delta_r[used], dtype=float), float(alpha), alpha == -math.inf, code,
+        sign, np.ascontiguousarray(ew, dtype=float), np.ascontiguousarray((10.0 / beta) * ew, dtype=float),
+        np.ascontiguousarray(violation_w[used] if code else np.zeros(n_used), dtype=float))
     return out
 
 

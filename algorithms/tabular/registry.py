@@ -26,14 +26,15 @@ class TabularMethod:
 
 METHODS: dict[str, TabularMethod] = {m.name: m for m in [
     # idve: the paper as written; idve_code: the authors' gridworld code; idve_gap: our expert-gap rule
-    # (paper/DEVIATIONS.md); the ablations are of idve (the paper's objective)
-    TabularMethod("idve", "IDVE", 2, idve.IDVEConfig(), idve.train, private=("objective",)),
-    TabularMethod("idve_code", "IDVE (authors' code)", 1, idve.IDVE_CODE, idve.train,
+    # (paper/DEVIATIONS.md); the ablations are of idve (the paper's objective). The Adam-based four went up one
+    # version with the compiled Adam loops (algorithms/tabular/adam_jit.py): the same maths, other rounding
+    TabularMethod("idve", "IDVE", 3, idve.IDVEConfig(), idve.train, private=("objective",)),
+    TabularMethod("idve_code", "IDVE (authors' code)", 2, idve.IDVE_CODE, idve.train,
                   private=("objective", "initial")),
     TabularMethod("idve_gap", "IDVE (gap rule)", 1, idve.IDVE_GAP, idve.train, private=("objective",)),
-    TabularMethod("idve_wo_s", "IDVE w/o S", 2, idve.IDVE_WO_S, idve.train,
+    TabularMethod("idve_wo_s", "IDVE w/o S", 3, idve.IDVE_WO_S, idve.train,
                   private=("objective", "alpha")),  # w/o S is alpha=-inf
-    TabularMethod("idve_wo_a", "IDVE w/o A", 2, idve.IDVE_WO_A, idve.train, private=("objective",)),
+    TabularMethod("idve_wo_a", "IDVE w/o A", 3, idve.IDVE_WO_A, idve.train, private=("objective",)),
     TabularMethod("fdvl", "Offline RL (f-DVL)", 1, fdvl.FDVLConfig(), fdvl.train),
     TabularMethod("iqlearn", "Offline IL (IQ-Learn)", 1, iqlearn.IQLearnConfig(), iqlearn.train,
                   private=("alpha",)),  # its alpha is the regulariser, not IDVE's clip

@@ -1,0 +1,97 @@
+"""Compiled full-batch Adam loops for tabular IDVE's value phases (``algorithms/tabular/idve.py``).
+
+The same maths as ``idve.adam`` on the gradients of ``idve.reward_value_grad`` / ``idve.cost_value_grad``, one
+compiled loop per phase (numba), so a step costs a few microseconds instead of the ~35 of a dozen small NumPy
+calls. The dense ``d delta / d V`` matrix of the NumPy path has two entries per transition (``gamma`` at the next
+state, ``-1`` at the state), so the kernels gather and scatter over those two indices instead; a free-state
+index of -1 marks a terminal (held, no entry). Sums come in another order than NumPy's BLAS, so results agree
+to rounding (``tests/test_tabular_jit.py``), not bit for bit. Adam's update is written as NumPy evaluates it
+(no fused multiply-add: numba's default ``fastmath=False``).
+
+Imported only where a solver runs (numba compiles on the first call, ~5 s per process). The helpers are inlined
+by hand: as numba functions (even ``inline="always"``) they made a step 8x slower.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit
+def adam_reward(x0, steps, lr, nxt, cur, gamma, half_base, coef, linear, b1=0.9, b2=0.999, eps=1e-8):
+    """Adam on Eq 13's gradient (``idve.reward_value_grad``): A^T (coef * max(0, half_base + A p / 2)) + linear."""
+    x = x0.copy()
+    m = np.zeros_like(x)
+    v = np.zeros_like(x)
+    g = np.empty_like(x)
+    h = np.empty(half_base.shape[0])
+    for step in range(1, steps + 1):
+        for t in range(h.shape[0]):                 # h = coef * max(0, half_base + (gamma p[s'] - p[s]) / 2)
+            a = 0.0
+            if nxt[t] >= 0:
+                a += gamma * x[nxt[t]]
+            if cur[t] >= 0:
+                a -= x[cur[t]]
+            h[t] = max(half_base[t] + 0.5 * a, 0.0) * coef[t]
+        for i in range(g.shape[0]):                 # g = linear + A^T h
+            g[i] = linear[i]
+        for t in range(h.shape[0]):
+            if nxt[t] >= 0:
+                g[nxt[t]] += gamma * h[t]
+            if cur[t] >= 0:
+                g[cur[t]] -= h[t]
+        c1 = lr / (1.0 - b1 ** step)                # Adam, as idve.adam evaluates it
+        c2 = 1.0 - b2 ** step
+        for i in range(x.shape[0]):
+            m[i] = m[i] * b1 + (1.0 - b1) * g[i]
+            v[i] = v[i] * b2 + ((1.0 - b2) * g[i]) * g[i]
+            x[i] -= c1 * m[i] / (np.sqrt(v[i] / c2) + eps)
+    return x
+
+
+@njit
+def adam_cost(x0, steps, lr, nxt, cur, gamma, dr, alpha, no_clip, code, sign, ew, l1, vw,
+              b1=0.9, b2=0.999, eps=1e-8):
+    """Adam on Eq 12's gradient (``code=False``: ``sign`` +1 on T^e, -1 on T^v) or the authors' ``dualV``
+    (``code=True``: weights ``ew``, ``l1``, ``vw``), as ``idve.cost_value_grad``; rows are the used transitions.
+    Kinks take the gradient 1/2 (``idve.kink_grad``: 0.5 + 0.5 sign)."""
+    x = x0.copy()
+    m = np.zeros_like(x)
+    v = np.zeros_like(x)
+    g = np.empty_like(x)
+    coef = np.empty(dr.shape[0])
+    for step in range(1, steps + 1):
+        for t in range(coef.shape[0]):
+            dc = 0.0                                # delta^c = gamma q[s'] - q[s]
+            if nxt[t] >= 0:
+                dc += gamma * x[nxt[t]]
+            if cur[t] >= 0:
+                dc -= x[cur[t]]
+            h = 0.5 + 0.5 * np.sign(dc)
+            clip = 1.0 if no_clip else 0.5 + 0.5 * np.sign(dr[t] - max(dc, 0.0) - alpha)
+            if code:
+                coef[t] = ew[t] * h + l1[t] * np.sign(dc) - vw[t] * h * clip
+            else:
+                coef[t] = sign[t] * h * clip
+        for i in range(g.shape[0]):                 # g = A^T coef
+            g[i] = 0.0
+        for t in range(coef.shape[0]):
+            if nxt[t] >= 0:
+                g[nxt[t]] += gamma * coef[t]
+            if cur[t] >= 0:
+                g[cur[t]] -= coef[t]
+        c1 = lr / (1.0 - b1 ** step)
+        c2 = 1.0 - b2 ** step
+        for i in range(x.shape[0]):
+            m[i] = m[i] * b1 + (1.0 - b1) * g[i]
+            v[i] = v[i] * b2 + ((1.0 - b2) * g[i]) * g[i]
+            x[i] -= c1 * m[i] / (np.sqrt(v[i] / c2) + eps)
+    return x
+
+
+def free_index(states: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Per transition: the position of ``states[t]`` among the free states, -1 where it is a terminal."""
+    pos = np.full(free.shape[0], -1, dtype=np.int64)
+    pos[free] = np.arange(int(free.sum()))
+    return pos[states]
