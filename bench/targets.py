@@ -113,7 +113,7 @@ def _execute(runs: list, args, label: str) -> list[dict]:
 
 # ---------------------------------------------------------------- report
 REPORT_PARTS = ("table1", "table6", "fig3", "fig4", "fig8")
-# the report starts the runs of these; fig8's sweep (1,000 runs of the paper's idve, ~1 h on 2 cores) is started
+# the report starts the runs of these; fig8's sweep (1,000 runs of the paper's idve, ~10 min on one core) is started
 # by `bench.run fig8` only, and the report reads whatever of it is recorded ("not run" otherwise)
 REPORT_RUNS = ("table1", "table6", "fig3", "fig4")
 
@@ -215,7 +215,7 @@ TARGETS: dict[str, Target] = {
             "table1",
             "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 5 methods "
             "(f-DVL, IDVE w/o S, idve, idve_code, idve_gap)",
-            "~10 min (the Adam-solved IDVE variants take ~7 s a run)",
+            "~2 min (an Adam-solved IDVE run takes ~0.6 s, compiled)",
             table1,
             table_runs(TABLE1_METHODS, TABLE1_FRACTIONS),
         ),
@@ -244,7 +244,7 @@ TARGETS: dict[str, Target] = {
         Target(
             "fig4",
             "Figure 4: V^c of idve over a lambda x alpha grid (setting 1)",
-            "~7 min (100 idve runs)",
+            "~1.5 min (100 idve runs)",
             fig4,
             _fig4_runs,
         ),
@@ -252,14 +252,14 @@ TARGETS: dict[str, Target] = {
         Target(
             "fig8",
             "Figure 8: transfer success rate vs expert fraction, one line per alpha",
-            "~1 h (1,000 idve runs)",
+            "~10 min (1,000 idve runs)",
             fig8,
             _fig89_runs,
         ),
         Target(
             "fig9",
             "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
-            "~1 h; ~1 s after fig8",
+            "~10 min; ~2 s after fig8",
             fig9,
             _fig89_runs,
         ),
@@ -296,7 +296,7 @@ TARGETS: dict[str, Target] = {
         Target(
             "report",
             "paper/README.md: every table and figure with a verdict per claim of the paper",
-            "~2 s once the runs exist; ~10 min from scratch (not fig8's sweep)",
+            "~2 s once the runs exist; ~4 min from scratch (not fig8's sweep)",
             report,
             _report_runs,
         ),
@@ -320,7 +320,7 @@ TARGETS: dict[str, Target] = {
             "all",
             "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
             "targets take hours and run on their own)",
-            "~1.3 h from scratch (fig8's sweep most of it); ~15 s once recorded",
+            "~15 min from scratch (fig8's sweep most of it); ~15 s once recorded",
             all_targets,
         ),
     ]
