@@ -10,7 +10,8 @@ from importlib import metadata
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("numpy", "scipy", "pandas", "matplotlib", "seaborn", "joblib", "gymnasium", "torch", "idve-bench")
+PACKAGES = ("numpy", "scipy", "pandas", "matplotlib", "seaborn", "joblib", "gymnasium", "torch", "mujoco", "numba",
+            "llvmlite", "idve-bench")
 
 
 @lru_cache(maxsize=32)

@@ -10,13 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from algorithms.tabular import idve
-from algorithms.tabular.adam_jit import free_index
-from algorithms.tabular.common import terminal_values, transition_table
-from bench.gridworld import make_dataset
-from envs import get_layout
-
 pytest.importorskip("numba")
+
+from algorithms.tabular import idve  # noqa: E402
+from algorithms.tabular.adam_jit import free_index  # noqa: E402
+from algorithms.tabular.common import TransitionTable, terminal_values, transition_table  # noqa: E402
+from bench.gridworld import make_dataset  # noqa: E402
+from envs import get_layout  # noqa: E402
 
 
 def _problem(setting, fraction, seed):
@@ -99,3 +99,41 @@ def test_cost_kernel_from_anywhere_matches_numpy(objective):
     a = idve.adam(grad, x0, 50, cfg.lr)
     assert np.abs(a - x0).max() > 0.1
     np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+
+
+def test_self_loops_and_terminals_match_numpy():
+    """A hand-made table over setting 1's MDP: self-loops (s' = s), moves into and out of terminal states, and
+    a clip that binds on some rows (the real datasets hold no self-loop)."""
+    cfg, table, mu0, _, _, _ = _problem("setting1", 0.5, 1)
+    mdp = table.mdp
+    rng = np.random.default_rng(1)
+    terminal = np.flatnonzero(mdp.terminal)
+    free = np.flatnonzero(~mdp.terminal)
+    n = 120
+    states = rng.choice(free, n)
+    nxt = rng.choice(free, n)
+    nxt[:30] = states[:30]                                   # self-loops
+    nxt[30:45] = rng.choice(terminal, 15)                    # into a terminal
+    states[45:55] = rng.choice(terminal, 10)                 # out of one
+    synthetic = TransitionTable(mdp=mdp, states=states, actions=rng.integers(0, mdp.n_actions, n), next_states=nxt,
+                                rewards=rng.normal(size=n), weight=rng.random(n) / n, expert=rng.random(n) < 0.4,
+                                expert_states=np.zeros(mdp.n_states, dtype=bool))
+    start = terminal_values(mdp, cfg.gamma) + np.where(mdp.terminal, 0.0, rng.normal(size=mdp.n_states))
+    a, b = (idve.solve_reward_value_adam(synthetic, start, cfg.lam, mu0, 300, cfg.lr, gamma=cfg.gamma, engine=e)
+            for e in ("numpy", "jit"))
+    assert np.abs(a - start).max() > 1.0
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+    delta_r = 1.0 + rng.normal(size=n)
+    violations = ~synthetic.expert
+    for objective in ("paper", "code"):
+        args = (synthetic, delta_r, 1.0, 300, cfg.lr, objective, synthetic.expert, violations,
+                synthetic.weight, synthetic.weight * violations, cfg.expert_weight, cfg.gamma)
+        a, b = (idve.solve_cost_value_adam(*args, engine=e) for e in ("numpy", "jit"))
+        assert np.abs(a).max() > 1e-3                   # (the code's l1 term holds delta^c near 0)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+
+
+def test_an_unknown_engine_is_refused():
+    cfg, table, mu0, rv, _, _ = _problem("setting1", 0.5, 1)
+    with pytest.raises(ValueError, match="engine 'numba'"):
+        idve.solve_reward_value_adam(table, rv, cfg.lam, mu0, 10, cfg.lr, engine="numba")

@@ -5,8 +5,12 @@ compiled loop per phase (numba), so a step costs a few microseconds instead of t
 calls. The dense ``d delta / d V`` matrix of the NumPy path has two entries per transition (``gamma`` at the next
 state, ``-1`` at the state), so the kernels gather and scatter over those two indices instead; a free-state
 index of -1 marks a terminal (held, no entry). Sums come in another order than NumPy's BLAS, so results agree
-to rounding (``tests/test_tabular_jit.py``), not bit for bit. Adam's update is written as NumPy evaluates it
-(no fused multiply-add: numba's default ``fastmath=False``).
+to rounding (``tests/test_tabular_jit.py``), not bit for bit: Adam's update is written in NumPy's order of
+operations, but ``b ** step`` is numba's integer power (repeated squaring, not libm's ``pow``: within ~2e-14),
+and there is no fused multiply-add (numba's default ``fastmath=False``). With plain scalar arithmetic and no BLAS
+the results do not depend on the CPU's BLAS kernels. IDVE's values are sensitive to rounding over 10^5 steps
+(a kink can flip): the same data with the transitions in another order give setting-1 value sums that differ by
+~2% and one flagged cell more or less (``paper/DEVIATIONS.md`` row 30).
 
 Imported only where a solver runs (numba compiles on the first call, ~5 s per process). The helpers are inlined
 by hand: as numba functions (even ``inline="always"``) they made a step 8x slower.
@@ -41,7 +45,7 @@ def adam_reward(x0, steps, lr, nxt, cur, gamma, half_base, coef, linear, b1=0.9,
                 g[nxt[t]] += gamma * h[t]
             if cur[t] >= 0:
                 g[cur[t]] -= h[t]
-        c1 = lr / (1.0 - b1 ** step)                # Adam, as idve.adam evaluates it
+        c1 = lr / (1.0 - b1 ** step)                # Adam, in idve.adam's order
         c2 = 1.0 - b2 ** step
         for i in range(x.shape[0]):
             m[i] = m[i] * b1 + (1.0 - b1) * g[i]

@@ -329,6 +329,11 @@ def reward_value_grad(table: TransitionTable, reward_value: np.ndarray, lam: flo
     return grad, free
 
 
+def _check_engine(engine: str) -> None:
+    if engine not in ("jit", "numpy"):
+        raise ValueError(f"engine {engine!r}: use 'jit' or 'numpy'")
+
+
 def solve_reward_value_adam(table: TransitionTable, reward_value: np.ndarray, lam: float, mu0: np.ndarray,
                             steps: int, lr: float, mask: np.ndarray | None = None,
                             shift: np.ndarray | None = None, gamma: float = GAMMA,
@@ -336,6 +341,7 @@ def solve_reward_value_adam(table: TransitionTable, reward_value: np.ndarray, la
     """``steps`` Adam steps on :func:`reward_value_loss` from ``reward_value`` (terminal values held).
     ``engine``: "jit" (compiled, ``adam_jit``) or "numpy" (:func:`adam` on :func:`reward_value_grad`, the
     reference the compiled loop is tested against)."""
+    _check_engine(engine)
     out = reward_value.copy()
     free = ~table.mdp.terminal
     if engine == "numpy":
@@ -397,6 +403,7 @@ def solve_cost_value_adam(table: TransitionTable, delta_r: np.ndarray, alpha: fl
                           beta: float = 0.5, gamma: float = GAMMA, engine: str = "jit") -> np.ndarray:
     """``steps`` Adam steps from V^c = 0 on :func:`cost_value_grad`'s objective (terminals held at 0);
     ``engine`` as for :func:`solve_reward_value_adam`."""
+    _check_engine(engine)
     out = np.zeros(table.n_states)
     used = expert | violations
     if not used.any():
