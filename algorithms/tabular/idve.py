@@ -304,21 +304,27 @@ def _delta_matrix(table: TransitionTable, free: np.ndarray, gamma: float) -> np.
     return np.ascontiguousarray(full[:, free])
 
 
-def reward_value_grad(table: TransitionTable, reward_value: np.ndarray, lam: float, mu0: np.ndarray,
-                      mask: np.ndarray | None = None, shift: np.ndarray | None = None, gamma: float = GAMMA):
-    """(gradient of :func:`reward_value_loss` over the free states p, as a function of p; the free-state mask).
-    Terminal values are taken from ``reward_value`` and held."""
+def _reward_terms(table, reward_value, lam, mu0, mask, shift, gamma):
+    """What Eq 13's gradient over the free states p is made of: (free-state mask, 1 + base / 2, per-transition
+    weight, linear term), where delta = base + A p and w*(delta) = max(0, 1 + delta / 2) =
+    max(0, (1 + base / 2) + (A / 2) p); ``base`` holds the reward, the held terminal values and ``shift``."""
     free = ~table.mdp.terminal
-    A = _delta_matrix(table, free, gamma)
-    At = np.ascontiguousarray(A.T)
     fixed = np.where(free, 0.0, reward_value)
     base = table.rewards + gamma * fixed[table.next_states] - fixed[table.states]
     if shift is not None:
         base = base + shift
-    # w*(delta) = max(0, 1 + delta / 2) = max(0, (1 + base / 2) + (A / 2) p)
-    half_base, half_A = 1.0 + 0.5 * base, 0.5 * A
     coef = lam * table.weight * (1.0 if mask is None else mask)
-    linear = (1.0 - lam) * mu0[free]
+    return free, 1.0 + 0.5 * base, coef, (1.0 - lam) * mu0[free]
+
+
+def reward_value_grad(table: TransitionTable, reward_value: np.ndarray, lam: float, mu0: np.ndarray,
+                      mask: np.ndarray | None = None, shift: np.ndarray | None = None, gamma: float = GAMMA):
+    """(gradient of :func:`reward_value_loss` over the free states p, as a function of p; the free-state mask).
+    Terminal values are taken from ``reward_value`` and held."""
+    free, half_base, coef, linear = _reward_terms(table, reward_value, lam, mu0, mask, shift, gamma)
+    A = _delta_matrix(table, free, gamma)
+    At = np.ascontiguousarray(A.T)
+    half_A = 0.5 * A
 
     def grad(p):
         h = half_base + half_A @ p
@@ -343,23 +349,17 @@ def solve_reward_value_adam(table: TransitionTable, reward_value: np.ndarray, la
     reference the compiled loop is tested against)."""
     _check_engine(engine)
     out = reward_value.copy()
-    free = ~table.mdp.terminal
     if engine == "numpy":
         grad, free = reward_value_grad(table, reward_value, lam, mu0, mask, shift, gamma)
         out[free] = adam(grad, reward_value[free], steps, lr)
         return out
     from algorithms.tabular import adam_jit
 
-    fixed = np.where(free, 0.0, reward_value)
-    base = table.rewards + gamma * fixed[table.next_states] - fixed[table.states]
-    if shift is not None:
-        base = base + shift
-    coef = lam * table.weight * (1.0 if mask is None else mask)
+    free, half_base, coef, linear = _reward_terms(table, reward_value, lam, mu0, mask, shift, gamma)
     out[free] = adam_jit.adam_reward(
         np.ascontiguousarray(reward_value[free], dtype=float), int(steps), float(lr),
         adam_jit.free_index(table.next_states, free), adam_jit.free_index(table.states, free), float(gamma),
-        np.ascontiguousarray(1.0 + 0.5 * base, dtype=float), np.ascontiguousarray(coef, dtype=float),
-        np.ascontiguousarray((1.0 - lam) * mu0[free], dtype=float))
+        *(np.ascontiguousarray(x, dtype=float) for x in (half_base, coef, linear)))
     return out
 
 
