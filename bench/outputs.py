@@ -15,7 +15,7 @@ from pathlib import Path
 from core.io import atomic_write_text, canonical_json, config_hash
 
 PAPER_DIR = "paper"
-COMMITTED_PROFILE = "quick"       # the continuous profile whose records are committed (results/continuous/)
+COMMITTED_PROFILE = "standard"     # the continuous profile whose records are committed (results/continuous/)
 DEFAULT_SEEDS = 5
 CONTINUOUS_TARGETS = ("table2", "fig6", "fig7", "table5")
 REPORT_TARGETS = ("report", "all")   # they judge Table 2 from the records of --profile / --tasks
@@ -66,7 +66,7 @@ def is_canonical(args) -> bool:
 
     Gridworld targets: the default configuration (no ``--config`` / ``--set`` / ``--lam`` / ``--alpha``), every
     default method, setting, expert fraction and the default 5 seeds; the ``gridworld`` target (``--layout``) never
-    is. Continuous targets: the profile whose records are committed (``COMMITTED_PROFILE``, ``quick``), all four
+    is. Continuous targets: the profile whose records are committed (``COMMITTED_PROFILE``, ``standard``), all four
     MuJoCo tasks, every method, no overrides. Anything else writes to ``--out`` or ``RESULTS/outputs/...``."""
     return not deviations(args)
 

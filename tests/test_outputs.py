@@ -22,9 +22,9 @@ def parse(*argv):
     (["table1"], True),
     (["all"], True),
     (["report"], True),
-    (["report", "--profile", "standard"], False),      # it would judge Table 2 from another profile's records
+    (["report", "--profile", "quick"], False),         # it would judge Table 2 from another profile's records
     (["all", "--tasks", "blocked-walker"], False),
-    (["table2"], True),                                # quick profile, all four tasks: the committed records
+    (["table2"], True),                                # standard profile, all four tasks: the committed records
     (["table2", "--tasks", "blocked-walker,blocked-halfcheetah,limited-speed-ant,limit-arm-halfcheetah"], True),
     (["table1", "--seeds", "1"], False),
     (["table1", "--lam", "0.45"], False),
@@ -196,12 +196,12 @@ def test_a_report_of_another_profile_goes_to_its_own_folder_and_says_which_profi
 
     from bench import outputs
 
-    args = argparse.Namespace(target="report", profile="standard", results=str(tmp_path), out=None)
+    args = argparse.Namespace(target="report", profile="quick", results=str(tmp_path), out=None)
     try:
         out = outputs.begin(args)
-        assert out.parent == tmp_path / "outputs" and out.name.startswith("report-standard-")
+        assert out.parent == tmp_path / "outputs" and out.name.startswith("report-quick-")
         line = outputs.stamp_line()
-        assert "profile `standard`" in line and "canonical;" not in line
+        assert "profile `quick`" in line and "canonical;" not in line
     finally:
         outputs.end()
 
