@@ -72,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKENDS, default="joblib", help="joblib (local, default) or dask")
     p.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (with --backend dask)")
     m = p.add_argument_group("MuJoCo targets (table2, table5, fig6, fig7)")
-    m.add_argument("--profile", default=outputs.COMMITTED_PROFILE, help="; ".join(f"{k}: {v.expected}" for k, v in cont.PROFILES.items()))
+    m.add_argument("--profile", default=outputs.COMMITTED_PROFILE,
+                   help="; ".join(f"{k}: {v.expected}" for k, v in cont.PROFILES.items()))
     m.add_argument("--tasks", help=f"comma-separated, from {','.join(cont.TASKS)} (default: the four MuJoCo tasks)")
     m.add_argument("--speed", choices=("auto", "off"), default="auto",
                    help="auto (default): the execution settings measured fastest on this machine (fused Adam or "
