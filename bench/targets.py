@@ -267,7 +267,7 @@ TARGETS: dict[str, Target] = {
             "table2",
             "Table 2: MuJoCo reward / cost / feasible reward / violation rate, 4 tasks x 8 methods "
             "(--profile standard, paper, quick, toy or smoke; --tasks, --methods)",
-            "standard: ~14 h with --jobs 2 (measured share plus estimate: `bench.run status table2 --profile "
+            "standard: ~14.6 h with --jobs 2 (measured: `bench.run status table2 --profile "
             "standard`); quick: ~1.3 h with --jobs 2; "
             "toy / smoke on point-wall: ~20-40 s",
             table2,
