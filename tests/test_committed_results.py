@@ -16,8 +16,7 @@ def test_every_run_of_the_committed_profile_is_recorded_and_current(capsys, monk
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))     # the run keys name the shipped data
     assert main(["status", "table2", "--profile", outputs.COMMITTED_PROFILE, "--json"]) == 0
     counts = json.loads(capsys.readouterr().out)
-    assert counts["total"] == 32
-    assert counts == {**counts, "done": 32, "missing": 0, "failed": 0, "corrupt": 0, "stale": 0}
+    assert counts == {"total": 32, "done": 32, "missing": 0, "failed": 0, "corrupt": 0, "stale": 0}
 
 
 def test_paper_table2_is_rendered_from_the_committed_profile():
