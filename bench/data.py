@@ -1,6 +1,6 @@
 """``python -m bench.data``: make, inspect and check the MuJoCo offline datasets; train their experts.
 
-    python -m bench.data make --task NAME|all [--kind expert|suboptimal|all] [--force]
+    python -m bench.data make --task NAME|all [--kind expert|suboptimal|all] [--force] [--keep-run]
     python -m bench.data info --task NAME|all [--json]
     python -m bench.data verify [--task NAME|all] [--json]      (shipped files against datasets/mujoco/manifest.json)
     python -m bench.data ship --task NAME|all [--kind K]        (promote made files into datasets/mujoco)
@@ -96,7 +96,7 @@ def cmd_make(args) -> int:
                 print(f"[make {i}/{len(jobs)}] {exc}; remaking", file=sys.stderr)
         t0 = time.perf_counter()
         try:
-            meta = make_dataset(task, kind, root=root, config=cfg)
+            meta = make_dataset(task, kind, root=root, config=cfg, keep_run=args.keep_run)
         except DataError as exc:
             failed.append(f"{task}/{kind}")
             print(f"error: {exc}", file=sys.stderr)
@@ -322,6 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="expert rollouts tried before giving up (default 1000)")
     m.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="any DataConfig field (bench/datagen.py), e.g. --set suboptimal_seed=2 (repeatable)")
+    m.add_argument("--keep-run", dest="keep_run", action="store_true",
+                   help="keep the SAC run's checkpoint (suboptimal.run/ beside the file) so that a later make with "
+                        "more --suboptimal-steps continues it")
     m.set_defaults(fn=cmd_make)
 
     i = sub.add_parser("info", help="per task and kind: transitions, episodes, violations, return / cost, checksum")

@@ -116,18 +116,33 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
     kw = dict(config.task_kwargs)
     if config.episode_steps:
         kw["max_episode_steps"] = config.episode_steps
+    def trainer():
+        return Trainer(t.env_id, sac_cfg, seed=config.suboptimal_seed, env_kwargs=kw, checkpoint_dir=work_dir,
+                       save_buffer=True)   # without a checkpoint_dir the Trainer saves nothing
+
     if work_dir is not None:
-        made_for = json.dumps({"task": t.name, "data": asdict(config)}, sort_keys=True, default=str)
+        # the run's identity is every generator field but its length: nothing in a SAC step depends on how many
+        # steps are planned, so a kept run (``make --keep-run``) continues bit for bit to a longer target
+        identity = {k: v for k, v in asdict(config).items() if k != "suboptimal_steps"}
+        identity["buffer_size"] = sac_cfg.buffer_size     # None means "all the steps": then the length counts
+        made_for = json.dumps({"task": t.name, "data": identity}, sort_keys=True, default=str)
         marker = work_dir / "data_config.json"
         if work_dir.exists() and (not marker.exists() or marker.read_text() != made_for):
             shutil.rmtree(work_dir)      # a checkpoint of another generator config: start afresh
         work_dir.mkdir(parents=True, exist_ok=True)
         marker.write_text(made_for)
-    tr = Trainer(t.env_id, sac_cfg, seed=config.suboptimal_seed, env_kwargs=kw, checkpoint_dir=work_dir,
-                 save_buffer=True)   # without a checkpoint_dir the Trainer saves nothing
+    tr = trainer()
     if tr.resume():
-        print(f"[data {t.name} suboptimal] resumed at step {tr.state.step} from {work_dir}", file=sys.stderr,
-              flush=True)
+        if tr.state.step > config.suboptimal_steps:     # a longer run cannot be shortened: start afresh
+            print(f"[data {t.name} suboptimal] the checkpoint in {work_dir} is at step {tr.state.step}, past "
+                  f"{config.suboptimal_steps}: starting afresh", file=sys.stderr, flush=True)
+            shutil.rmtree(work_dir)
+            work_dir.mkdir(parents=True)
+            marker.write_text(made_for)
+            tr = trainer()
+        else:
+            print(f"[data {t.name} suboptimal] resumed at step {tr.state.step} from {work_dir}", file=sys.stderr,
+                  flush=True)
     report = _progress(f"data {t.name} suboptimal")
     t0 = time.perf_counter()
     tr.train(config.suboptimal_steps, checkpoint_every=checkpoint_every, progress_every=1000,
@@ -208,12 +223,14 @@ def make_expert(task: str, config: DataConfig = DataConfig(), actor_path: Path |
 
 
 def make_dataset(task: str, kind: str, root: Path | None = None, config: DataConfig = DataConfig(),
-                 actor_path: Path | None = None) -> dict:
-    """Generate and write one dataset; returns its metadata."""
+                 actor_path: Path | None = None, keep_run: bool = False) -> dict:
+    """Generate and write one dataset; returns its metadata. ``keep_run``: keep the SAC run's last checkpoint
+    (``suboptimal.run/`` beside the file, with its buffer) so that a later ``make`` with more
+    ``suboptimal_steps`` continues it instead of starting again."""
     t = mujoco_task(task)
     path = data_path(t.name, kind, root)
     # the SAC run behind a sub-optimal buffer checkpoints beside the file it makes, so an interrupted ``make``
-    # continues; the folder is removed once the file is written
+    # continues; the folder is removed once the file is written, unless ``keep_run``
     work_dir = path.parent / "suboptimal.run" if kind == "suboptimal" else None
     if work_dir is not None:
         arrays, meta = make_suboptimal(t.name, config, work_dir=work_dir)
@@ -222,7 +239,7 @@ def make_dataset(task: str, kind: str, root: Path | None = None, config: DataCon
     meta.update(task=t.name, env_id=t.env_id, kind=kind, obs_dim=int(arrays["observations"].shape[1]),
                 act_dim=int(arrays["actions"].shape[1]), **provenance())
     out = save_dataset(path, arrays, meta)
-    if work_dir is not None:
+    if work_dir is not None and not keep_run:
         shutil.rmtree(work_dir, ignore_errors=True)
     return out
 

@@ -335,6 +335,24 @@ def test_an_interrupted_suboptimal_run_resumes_to_the_same_buffer(tmp_path, monk
     assert len(other["rewards"]) == 320
 
 
+def test_a_kept_run_continues_to_a_longer_target_as_a_straight_run_would(tmp_path, capsys):
+    cfg = md.DataConfig(suboptimal_steps=420, random_steps=300, episode_steps=40, buffer_size=200)
+    straight, _ = md.make_suboptimal(TASK, cfg)
+    shorter = replace(cfg, suboptimal_steps=350)
+    md.make_dataset(TASK, "suboptimal", root=tmp_path, config=shorter, keep_run=True)
+    work = md.data_path(TASK, "suboptimal", tmp_path).parent / "suboptimal.run"
+    assert work.is_dir()                                   # kept: a longer make continues it
+    capsys.readouterr()
+    meta = md.make_dataset(TASK, "suboptimal", root=tmp_path, config=cfg)
+    assert "resumed at step 350" in capsys.readouterr().err and not work.exists()
+    assert meta["checksum"] == md.content_checksum(straight)
+    # a kept run past the target is not cut short: the shorter buffer is made afresh
+    md.make_dataset(TASK, "suboptimal", root=tmp_path, config=cfg, keep_run=True)
+    meta = md.make_dataset(TASK, "suboptimal", root=tmp_path, config=shorter)
+    assert "past 350: starting afresh" in capsys.readouterr().err
+    assert meta["checksum"] == md.content_checksum(md.make_suboptimal(TASK, shorter)[0])
+
+
 def test_the_sac_implementation_and_precision_of_the_data_reach_the_sac_and_the_metadata():
     cfg = md.DataConfig(suboptimal_steps=260, random_steps=250, episode_steps=40, sac_implementation="stacked",
                         sac_precision="bf16")
