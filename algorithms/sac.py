@@ -682,8 +682,9 @@ class Trainer:
               progress_every: int = 1_000) -> TrainState:
         """Run until ``total_steps`` env steps in all (counting steps done before a resume); save every
         ``checkpoint_every`` steps, call ``progress(step, total, steps_per_s, recent_episodes)`` every
-        ``progress_every``. A run resumed without its buffer starts a new episode and refills the buffer
-        before its next gradient step."""
+        ``progress_every``, ``steps_per_s`` the rate since the last call (so the ETA follows the gradient-step
+        rate, not the fast random-action steps at the start). A run resumed without its buffer starts a new
+        episode and refills the buffer before its next gradient step."""
         cfg = self.cfg
         if self._obs is None:
             self._new_episode()
@@ -719,7 +720,9 @@ class Trainer:
             if checkpoint_every and self.state.step % checkpoint_every == 0:
                 self.save()
             if progress and (self.state.step % progress_every == 0 or self.state.step == total_steps):
-                rate = (self.state.step - s0) / max(time.perf_counter() - t0, 1e-9)
+                now = time.perf_counter()
+                rate = (self.state.step - s0) / max(now - t0, 1e-9)
+                t0, s0 = now, self.state.step
                 progress(self.state.step, total_steps, rate, self.state.episodes[-5:])
         self.save()
         return self.state
