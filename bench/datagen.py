@@ -144,6 +144,7 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
             print(f"[data {t.name} suboptimal] resumed at step {tr.state.step} from {work_dir}", file=sys.stderr,
                   flush=True)
     report = _progress(f"data {t.name} suboptimal")
+    resumed_at = tr.state.step
     t0 = time.perf_counter()
     tr.train(config.suboptimal_steps, checkpoint_every=checkpoint_every, progress_every=1000,
              progress=lambda s, n, rate, rec: report(s, n, f"{rate:.0f} steps/s", rate=rate))
@@ -152,8 +153,9 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
     arrays["timeouts"][-1] = arrays["timeouts"][-1] or not arrays["terminals"][-1]
     meta = {"generator": {"algorithm": "SAC (algorithms/sac.py), unconstrained", "sac": asdict(sac_cfg),
                           "seed": config.suboptimal_seed, "data": asdict(config)},
-            "task_parameters": task_parameters(tr.env), "wall_s": wall,
-            "steps_per_s": config.suboptimal_steps / max(wall, 1e-9)}
+            "task_parameters": task_parameters(tr.env), "wall_s": wall, "resumed_at_step": resumed_at,
+            # this process's rate: wall_s covers the steps after resumed_at_step only
+            "steps_per_s": (config.suboptimal_steps - resumed_at) / max(wall, 1e-9)}
     return arrays, meta
 
 

@@ -346,6 +346,7 @@ def test_a_kept_run_continues_to_a_longer_target_as_a_straight_run_would(tmp_pat
     meta = md.make_dataset(TASK, "suboptimal", root=tmp_path, config=cfg)
     assert "resumed at step 350" in capsys.readouterr().err and not work.exists()
     assert meta["checksum"] == md.content_checksum(straight)
+    assert meta["resumed_at_step"] == 350    # its wall_s and steps_per_s are of the last 70 steps
     # a kept run past the target is not cut short: the shorter buffer is made afresh
     md.make_dataset(TASK, "suboptimal", root=tmp_path, config=cfg, keep_run=True)
     meta = md.make_dataset(TASK, "suboptimal", root=tmp_path, config=shorter)
