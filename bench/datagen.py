@@ -116,6 +116,7 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
     kw = dict(config.task_kwargs)
     if config.episode_steps:
         kw["max_episode_steps"] = config.episode_steps
+
     def trainer():
         return Trainer(t.env_id, sac_cfg, seed=config.suboptimal_seed, env_kwargs=kw, checkpoint_dir=work_dir,
                        save_buffer=True)   # without a checkpoint_dir the Trainer saves nothing
@@ -127,18 +128,20 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
         identity["buffer_size"] = sac_cfg.buffer_size     # None means "all the steps": then the length counts
         made_for = json.dumps({"task": t.name, "data": identity}, sort_keys=True, default=str)
         marker = work_dir / "data_config.json"
-        if work_dir.exists() and (not marker.exists() or marker.read_text() != made_for):
-            shutil.rmtree(work_dir)      # a checkpoint of another generator config: start afresh
-        work_dir.mkdir(parents=True, exist_ok=True)
-        marker.write_text(made_for)
+
+        def start_afresh():
+            shutil.rmtree(work_dir, ignore_errors=True)
+            work_dir.mkdir(parents=True)
+            marker.write_text(made_for)
+
+        if not marker.exists() or marker.read_text() != made_for:
+            start_afresh()               # no run, or a checkpoint of another generator config
     tr = trainer()
     if tr.resume():
         if tr.state.step > config.suboptimal_steps:     # a longer run cannot be shortened: start afresh
             print(f"[data {t.name} suboptimal] the checkpoint in {work_dir} is at step {tr.state.step}, past "
                   f"{config.suboptimal_steps}: starting afresh", file=sys.stderr, flush=True)
-            shutil.rmtree(work_dir)
-            work_dir.mkdir(parents=True)
-            marker.write_text(made_for)
+            start_afresh()
             tr = trainer()
         else:
             print(f"[data {t.name} suboptimal] resumed at step {tr.state.step} from {work_dir}", file=sys.stderr,
