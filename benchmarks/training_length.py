@@ -2,7 +2,10 @@
 networks and Table 4 values, but N updates (learning rates decaying to 0 at N) and an evaluation every E:
 the reward / cost curve a 20k-update profile cannot show. A measurement, not a Table 2 run: it writes under
 ``results/training-length/`` (never ``paper/`` or ``results/continuous/``), checkpoints at each evaluation and
-resumes from there.
+resumes from there (a finished run's command rewrites its ``curve.json`` from the last checkpoint, no training).
+Each evaluation keeps the seeds' mean and each seed's reward and cost; ``last_quarter`` averages the evaluations
+of the last quarter of training (one evaluation of 10 episodes swings more than the trend). Seeds 101+ are the
+validation seeds (the reported ones are 1-5).
 
     python benchmarks/training_length.py --method fdvl --task blocked-walker --steps 100000 --every 5000
     python benchmarks/training_length.py --method fdvl --task blocked-walker --steps 100000 --json   # the curve
@@ -21,6 +24,18 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def last_quarter(curve: list[dict], steps: int) -> dict | None:
+    """Means over the evaluations in the last quarter of training (step >= 3/4 of ``steps``): reward, cost, and
+    the cost per seed (a single evaluation of 10 episodes swings by more than the trend; ``None``: none there)."""
+    tail = [c for c in curve if c["step"] >= 0.75 * steps]
+    if not tail:
+        return None
+    n_seeds = len(tail[0].get("per_seed", []))
+    return {"from_step": tail[0]["step"], "evaluations": len(tail),
+            "reward": sum(c["reward"] for c in tail) / len(tail), "cost": sum(c["cost"] for c in tail) / len(tail),
+            "cost_per_seed": [sum(c["per_seed"][i]["cost"] for c in tail) / len(tail) for i in range(n_seeds)]}
 
 
 def main(argv=None) -> int:
@@ -82,14 +97,21 @@ def main(argv=None) -> int:
     res = train(args.method, cfg, data, cont.env_factory(args.task, None), seeds, args.steps, args.every, 10,
                 checkpoint=folder / "checkpoint.pt", device=device)
     curve = [{"step": h["step"], "reward": h["eval"]["mean"]["reward"], "cost": h["eval"]["mean"]["cost"],
-              "violation_rate": h["eval"]["mean"]["violation_rate"]} for h in res["history"]]
+              "violation_rate": h["eval"]["mean"]["violation_rate"],
+              "per_seed": [{"reward": s["reward"], "cost": s["cost"]} for s in h["eval"]["per_seed"]]}
+             for h in res["history"]]
     record = {"method": args.method, "task": args.task, "seeds": seeds, "steps": args.steps, "every": args.every,
               "status": res["status"], "config": cfg.to_dict(), "data": data_identity(args.task),
               "git_commit": git_commit(), "versions": versions(), "device": str(device),
-              "wall_s_last_piece": time.perf_counter() - t0, "curve": curve}
+              "wall_s_last_piece": time.perf_counter() - t0, "last_quarter": last_quarter(curve, args.steps),
+              "curve": curve}
     atomic_write_text(out, json.dumps(record, indent=1) + "\n")
     for c in curve:
         print(f"{c['step']:>8}  reward {c['reward']:8.1f}  cost {c['cost']:7.1f}  violation {c['violation_rate']:.2f}")
+    lq = record["last_quarter"]
+    if lq:
+        print(f"last quarter ({lq['evaluations']} evaluations from step {lq['from_step']}): reward {lq['reward']:.1f}, "
+              f"cost {lq['cost']:.1f}; per seed cost {', '.join(f'{c:.1f}' for c in lq['cost_per_seed'])}")
     return 0 if res["status"] == "ok" else 1
 
 

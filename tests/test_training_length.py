@@ -1,0 +1,31 @@
+"""benchmarks/training_length.py: the last-quarter summary of a training curve (means over its evaluations and
+per seed, by hand)."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location("training_length", ROOT / "benchmarks" / "training_length.py")
+tl = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(tl)
+
+
+def point(step, costs, rewards):
+    return {"step": step, "reward": sum(rewards) / len(rewards), "cost": sum(costs) / len(costs),
+            "violation_rate": 0.0, "per_seed": [{"reward": r, "cost": c} for r, c in zip(rewards, costs)]}
+
+
+def test_last_quarter_averages_the_evaluations_from_three_quarters_of_training():
+    curve = [point(25, [100.0, 100.0], [0.0, 0.0]), point(50, [90.0, 90.0], [1.0, 1.0]),
+             point(75, [0.0, 30.0], [10.0, 20.0]), point(100, [10.0, 50.0], [30.0, 40.0])]
+    lq = tl.last_quarter(curve, steps=100)
+    assert lq["from_step"] == 75 and lq["evaluations"] == 2
+    assert lq["cost"] == pytest.approx((15.0 + 30.0) / 2)          # the evaluations' seed means, averaged
+    assert lq["reward"] == pytest.approx((15.0 + 35.0) / 2)
+    assert lq["cost_per_seed"] == pytest.approx([5.0, 40.0])
+
+
+def test_no_evaluation_in_the_last_quarter_gives_none():
+    assert tl.last_quarter([point(10, [1.0], [1.0])], steps=100) is None
