@@ -57,9 +57,13 @@ def main(argv=None) -> int:
         return 2
     try:
         cont.check_task(args.task)
-        seeds = [int(s) for s in args.seeds.split(",")]
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        print(f"error: --seeds {args.seeds!r}: give comma-separated whole numbers, e.g. 101,102,103", file=sys.stderr)
         return 2
     if args.steps < 1 or args.every < 1:
         print(f"error: --steps {args.steps} / --every {args.every}: give positive numbers", file=sys.stderr)

@@ -29,3 +29,11 @@ def test_last_quarter_averages_the_evaluations_from_three_quarters_of_training()
 
 def test_no_evaluation_in_the_last_quarter_gives_none():
     assert tl.last_quarter([point(10, [1.0], [1.0])], steps=100) is None
+
+
+@pytest.mark.parametrize("argv, says", [(["--seeds", "1,x"], "--seeds '1,x'"), (["--method", "nope"], "'nope'"),
+                                        (["--steps", "0"], "--steps 0")])
+def test_bad_input_is_one_line_and_exit_2(argv, says, capsys):
+    assert tl.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and "\n" not in err and err.startswith("error:")
