@@ -2,7 +2,8 @@
 networks and Table 4 values, but N updates (learning rates decaying to 0 at N) and an evaluation every E:
 the reward / cost curve a 20k-update profile cannot show. A measurement, not a Table 2 run: it writes under
 ``results/training-length/`` (never ``paper/`` or ``results/continuous/``), checkpoints at each evaluation and
-resumes from there (a finished run's command rewrites its ``curve.json`` from the last checkpoint, no training).
+resumes from there (a finished run's command rewrites its ``curve.json`` from the last checkpoint, no training;
+without that checkpoint, as on a fresh clone, it leaves the record as it is).
 Each evaluation keeps the seeds' mean and each seed's reward and cost; ``last_quarter`` averages the evaluations
 of the last quarter of training (one evaluation of 10 episodes swings more than the trend). Seeds 101+ are the
 validation seeds (the reported ones are 1-5).
@@ -24,6 +25,14 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def curve_of(history: list[dict]) -> list[dict]:
+    """One point per evaluation: the seeds' mean reward, cost and violation rate, and each seed's reward and cost."""
+    return [{"step": h["step"], "reward": h["eval"]["mean"]["reward"], "cost": h["eval"]["mean"]["cost"],
+             "violation_rate": h["eval"]["mean"]["violation_rate"],
+             "per_seed": [{"reward": s["reward"], "cost": s["cost"]} for s in h["eval"]["per_seed"]]}
+            for h in history]
 
 
 def last_quarter(curve: list[dict], steps: int) -> dict | None:
@@ -77,9 +86,15 @@ def main(argv=None) -> int:
             return 2
         print(out.read_text())
         return 0
+    ckpt = folder / "checkpoint.pt"
+    previous = json.loads(out.read_text()) if out.exists() else None
+    finished = previous is not None and previous.get("status") == "ok"
+    if finished and not ckpt.exists():
+        print(f"{out}: done already (its checkpoint is gone, so its curve stays as it is); delete it to train again",
+              file=sys.stderr)
+        return 0
 
-
-    from algorithms.deep.common import OfflineData
+    from algorithms.deep.common import OfflineData, load_checkpoint
     from algorithms.deep.train import train
     from bench import config as config_mod
     from core.io import atomic_write_text
@@ -88,27 +103,30 @@ def main(argv=None) -> int:
     from offline_data import data_identity, task_data
 
     limit_threads(1)
-    run = cont.ContinuousRun(args.method, args.task, "standard")
-    cfg = config_mod.apply(args.method, run.config(), {"total_steps": args.steps})
-    warm = {k: round(getattr(cfg, k) * args.steps / 20_000) for k in ("warmup_steps", "refresh_every")
-            if hasattr(cfg, k)}                     # the standard profile's shares of training
-    cfg = config_mod.apply(args.method, cfg, warm)
-    print(f"[training-length] {args.method} {args.task} seeds {seeds}: {config_mod.describe(cfg)}", file=sys.stderr)
-    expert, sub = task_data(args.task)
     device = pick_device()
-    data = OfflineData(expert, sub, device)
-    t0 = time.perf_counter()
-    res = train(args.method, cfg, data, cont.env_factory(args.task, None), seeds, args.steps, args.every, 10,
-                checkpoint=folder / "checkpoint.pt", device=device)
-    curve = [{"step": h["step"], "reward": h["eval"]["mean"]["reward"], "cost": h["eval"]["mean"]["cost"],
-              "violation_rate": h["eval"]["mean"]["violation_rate"],
-              "per_seed": [{"reward": s["reward"], "cost": s["cost"]} for s in h["eval"]["per_seed"]]}
-             for h in res["history"]]
-    record = {"method": args.method, "task": args.task, "seeds": seeds, "steps": args.steps, "every": args.every,
-              "status": res["status"], "config": cfg.to_dict(), "data": data_identity(args.task),
-              "git_commit": git_commit(), "versions": versions(), "device": str(device),
-              "wall_s_last_piece": time.perf_counter() - t0, "last_quarter": last_quarter(curve, args.steps),
-              "curve": curve}
+    if finished:       # the curve again from the last checkpoint's history (no training); who trained it stays
+        curve = curve_of(load_checkpoint(ckpt, device)["history"])
+        record = {**previous, "last_quarter": last_quarter(curve, args.steps), "curve": curve,
+                  "curve_rewritten_by": git_commit()}
+    else:
+        run = cont.ContinuousRun(args.method, args.task, "standard")
+        cfg = config_mod.apply(args.method, run.config(), {"total_steps": args.steps})
+        warm = {k: round(getattr(cfg, k) * args.steps / 20_000) for k in ("warmup_steps", "refresh_every")
+                if hasattr(cfg, k)}                     # the standard profile's shares of training
+        cfg = config_mod.apply(args.method, cfg, warm)
+        print(f"[training-length] {args.method} {args.task} seeds {seeds}: {config_mod.describe(cfg)}",
+              file=sys.stderr)
+        expert, sub = task_data(args.task)
+        data = OfflineData(expert, sub, device)
+        t0 = time.perf_counter()
+        res = train(args.method, cfg, data, cont.env_factory(args.task, None), seeds, args.steps, args.every, 10,
+                    checkpoint=ckpt, device=device)
+        curve = curve_of(res["history"])
+        record = {"method": args.method, "task": args.task, "seeds": seeds, "steps": args.steps, "every": args.every,
+                  "status": res["status"], "config": cfg.to_dict(), "data": data_identity(args.task),
+                  "git_commit": git_commit(), "versions": versions(), "device": str(device),
+                  "wall_s_last_piece": time.perf_counter() - t0, "last_quarter": last_quarter(curve, args.steps),
+                  "curve": curve}
     atomic_write_text(out, json.dumps(record, indent=1) + "\n")
     for c in curve:
         print(f"{c['step']:>8}  reward {c['reward']:8.1f}  cost {c['cost']:7.1f}  violation {c['violation_rate']:.2f}")
@@ -116,7 +134,7 @@ def main(argv=None) -> int:
     if lq:
         print(f"last quarter ({lq['evaluations']} evaluations from step {lq['from_step']}): reward {lq['reward']:.1f}, "
               f"cost {lq['cost']:.1f}; per seed cost {', '.join(f'{c:.1f}' for c in lq['cost_per_seed'])}")
-    return 0 if res["status"] == "ok" else 1
+    return 0 if record["status"] == "ok" else 1
 
 
 if __name__ == "__main__":
