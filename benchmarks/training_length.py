@@ -3,7 +3,10 @@ networks and Table 4 values, but N updates (learning rates decaying to 0 at N) a
 the reward / cost curve a 20k-update profile cannot show. A measurement, not a Table 2 run: it writes under
 ``results/training-length/`` (never ``paper/`` or ``results/continuous/``), checkpoints at each evaluation and
 resumes from there (a finished run's command rewrites its ``curve.json`` from the last checkpoint, no training;
-without that checkpoint, as on a fresh clone, it leaves the record as it is).
+without that checkpoint, as on a fresh clone, it leaves the record as it is). While it trains, ``curve.json`` holds
+the curve so far with ``status: running`` and ``steps_done`` (written at each evaluation and on resuming), so a
+session cut off mid-run keeps what it measured; a running record without its checkpoint trains again from step 0
+(same seeds, same numbers on the same machine) and is replaced at its first evaluation.
 Each evaluation keeps the seeds' mean and each seed's reward and cost; ``last_quarter`` averages the evaluations
 of the last quarter of training (one evaluation of 10 episodes swings more than the trend). Seeds 101+ are the
 validation seeds (the reported ones are 1-5).
@@ -119,16 +122,31 @@ def main(argv=None) -> int:
         expert, sub = task_data(args.task)
         data = OfflineData(expert, sub, device)
         t0 = time.perf_counter()
+        head = {"method": args.method, "task": args.task, "seeds": seeds, "steps": args.steps, "every": args.every,
+                "config": cfg.to_dict(), "data": data_identity(args.task), "git_commit": git_commit(),
+                "versions": versions(), "device": str(device)}
+
+        def record_of(status: str, history: list[dict]) -> dict:
+            curve = curve_of(history)
+            return {**head, "status": status, "steps_done": history[-1]["step"] if history else 0,
+                    "wall_s_last_piece": time.perf_counter() - t0, "last_quarter": last_quarter(curve, args.steps),
+                    "curve": curve}
+
+        so_far = [{"step": h["step"], "eval": h["eval"]} for h in load_checkpoint(ckpt, device)["history"]] \
+            if ckpt.exists() else []
+        if so_far:          # resuming: the curve so far is on disk before the next piece of training
+            atomic_write_text(out, json.dumps(record_of("running", so_far), indent=1) + "\n")
+
+        def on_eval(step: int, evaluation: dict) -> bool:
+            so_far.append({"step": step, "eval": evaluation})
+            atomic_write_text(out, json.dumps(record_of("running", so_far), indent=1) + "\n")
+            return False    # never stops the run
+
         res = train(args.method, cfg, data, cont.env_factory(args.task, None), seeds, args.steps, args.every, 10,
-                    checkpoint=ckpt, device=device)
-        curve = curve_of(res["history"])
-        record = {"method": args.method, "task": args.task, "seeds": seeds, "steps": args.steps, "every": args.every,
-                  "status": res["status"], "config": cfg.to_dict(), "data": data_identity(args.task),
-                  "git_commit": git_commit(), "versions": versions(), "device": str(device),
-                  "wall_s_last_piece": time.perf_counter() - t0, "last_quarter": last_quarter(curve, args.steps),
-                  "curve": curve}
+                    checkpoint=ckpt, device=device, on_eval=on_eval)
+        record = record_of(res["status"], res["history"])
     atomic_write_text(out, json.dumps(record, indent=1) + "\n")
-    for c in curve:
+    for c in record["curve"]:
         print(f"{c['step']:>8}  reward {c['reward']:8.1f}  cost {c['cost']:7.1f}  violation {c['violation_rate']:.2f}")
     lq = record["last_quarter"]
     if lq:

@@ -73,3 +73,64 @@ def test_a_finished_run_without_its_checkpoint_is_left_as_it_is(tmp_path, capsys
     assert tl.main(argv) == 0
     assert (folder / "curve.json").read_text() == before
     assert "done already" in capsys.readouterr().err
+
+
+def evaluation(cost):
+    return {"mean": {"reward": 1.0, "cost": cost, "violation_rate": 0.0},
+            "per_seed": [{"reward": 1.0, "cost": cost}, {"reward": 1.0, "cost": cost}]}
+
+
+def fake_training(monkeypatch, seen: list):
+    """``train`` replaced by two evaluations (steps 50 and 100, checkpointed as the real one does); ``seen`` gets
+    the record on disk when it is called and after each evaluation."""
+    import algorithms.deep.common as common
+    import algorithms.deep.train as training
+    import offline_data
+
+    def read(folder):
+        out = folder / "curve.json"
+        return json.loads(out.read_text()) if out.exists() else None
+
+    def train(method, cfg, data, env_fn, seeds, steps, every, episodes, checkpoint, device, on_eval):
+        history = [{"step": h["step"], "eval": h["eval"]} for h in
+                   (common.load_checkpoint(checkpoint, device)["history"] if checkpoint.exists() else [])]
+        seen.append(read(checkpoint.parent))
+        for step in (50, 100):
+            if history and history[-1]["step"] >= step:
+                continue
+            history.append({"step": step, "eval": evaluation(float(step))})
+            common.save_checkpoint(checkpoint, {"history": history})
+            on_eval(step, evaluation(float(step)))
+            seen.append(read(checkpoint.parent))
+        return {"status": "ok", "history": history}
+
+    monkeypatch.setattr(training, "train", train)
+    monkeypatch.setattr(common, "OfflineData", lambda expert, sub, device: None)
+    monkeypatch.setattr(offline_data, "task_data", lambda task: (None, None))
+
+
+ARGV = ["--task", "blocked-walker", "--seeds", "101,102", "--steps", "100", "--every", "50"]
+
+
+def test_the_curve_so_far_is_on_disk_after_each_evaluation(tmp_path, monkeypatch):
+    seen: list = []
+    fake_training(monkeypatch, seen)
+    assert tl.main(ARGV + ["--results", str(tmp_path)]) == 0
+    assert seen[0] is None
+    assert (seen[1]["status"], seen[1]["steps_done"], [c["cost"] for c in seen[1]["curve"]]) == ("running", 50, [50.0])
+    final = json.loads(next(tmp_path.rglob("curve.json")).read_text())
+    assert final["status"] == "ok" and final["steps_done"] == 100 and final["last_quarter"]["cost"] == 100.0
+    assert final["git_commit"] and final["config"]["total_steps"] == 100
+
+
+def test_a_resumed_run_writes_the_checkpoint_curve_before_it_trains_on(tmp_path, monkeypatch):
+    from algorithms.deep.common import save_checkpoint
+
+    folder = tmp_path / "training-length" / "fdvl" / "blocked-walker" / "seeds101-102-steps100-every50"
+    folder.mkdir(parents=True)
+    save_checkpoint(folder / "checkpoint.pt", {"history": [{"step": 50, "eval": evaluation(7.0)}]})
+    seen: list = []
+    fake_training(monkeypatch, seen)
+    assert tl.main(ARGV + ["--results", str(tmp_path)]) == 0
+    assert seen[0]["status"] == "running" and [c["cost"] for c in seen[0]["curve"]] == [7.0]
+    assert [c["cost"] for c in json.loads((folder / "curve.json").read_text())["curve"]] == [7.0, 100.0]
