@@ -132,8 +132,7 @@ def main(argv=None) -> int:
                     "wall_s_last_piece": time.perf_counter() - t0, "last_quarter": last_quarter(curve, args.steps),
                     "curve": curve}
 
-        so_far = [{"step": h["step"], "eval": h["eval"]} for h in load_checkpoint(ckpt, device)["history"]] \
-            if ckpt.exists() else []
+        so_far = load_checkpoint(ckpt, device)["history"] if ckpt.exists() else []   # curve_of reads step, eval
         if so_far:          # resuming: the curve so far is on disk before the next piece of training
             atomic_write_text(out, json.dumps(record_of("running", so_far), indent=1) + "\n")
 
