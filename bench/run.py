@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     m = p.add_argument_group("MuJoCo targets (table2, table5, fig6, fig7)")
     m.add_argument("--profile", default=outputs.COMMITTED_PROFILE,
                    help="; ".join(f"{k}: {v.expected}" for k, v in cont.PROFILES.items()))
+    m.add_argument("--last-k", type=cli.positive_int, default=5,
+                   help="report / table2 / fig6: a seed's score is the mean of its last K evaluations (default 5; 1: "
+                        "the last evaluation alone)")
     m.add_argument("--tasks", help=f"comma-separated, from {','.join(cont.TASKS)} (default: the four MuJoCo tasks)")
     m.add_argument("--speed", choices=("auto", "off"), default="auto",
                    help="auto (default): the execution settings measured fastest on this machine (fused Adam or "
@@ -85,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                    f"table2 / fig6 from {','.join(DEEP_METHODS)} (default: all)")
     g.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept, (0, 1]")
     g.add_argument("--json", nargs="?", const="-", help="gridworld: also write the JSON to this file; "
-                   "status: print the counts as JSON")
+                   "report: also write every verdict as JSON to this file; status: print the counts as JSON")
     r = p.add_argument_group("results target")
     r.add_argument("--csv", help="results: write every record as one tidy CSV table to this file")
     r.add_argument("--parquet", help="results: the same table as Parquet (needs pyarrow)")

@@ -12,6 +12,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.tabular.registry import METHODS as GRID_METHODS
@@ -123,29 +124,62 @@ def _report_runs(args):
 
 
 def report(args, records):
+    """Judge every claim from the records (``bench.report``). Into ``paper/`` only with every input recorded: a
+    canonical report with a part missing is refused (one line naming the targets to run first), so that the
+    committed report never reads "not run" for what was merely not run here."""
+    from bench.reference_policies import load as load_references
     from bench.report import write_report
 
-    parts = {}
+    parts, missing = {}, []
     for name in REPORT_PARTS:       # a part is judged only once all its runs are recorded (else "not run")
         runs = TARGETS[name].runs(args)
         recs = load_records(runs)
         parts[name] = recs if len(recs) == len(runs) else []
+        if len(recs) < len(runs):
+            missing.append(f"{name} ({len(runs) - len(recs)} of {len(runs)} runs)")
     parts["table2"], parts["table2_note"] = _table2_part(args)
+    if not parts["table2"]:
+        missing.append("table2")
     fig7_summary = _out(args) / "fig7.json"
     parts["fig7"] = json.loads(fig7_summary.read_text()) if fig7_summary.exists() else None
     import pandas as pd
 
     flat = _out(args) / "flatness.csv"
     parts["flatness"] = pd.read_csv(flat).to_dict("records") if flat.exists() and flat.stat().st_size > 1 else []
+    parts["references"] = load_references(args.profile)
+    parts["last_k"] = args.last_k
+    parts["training_length"] = _training_length_rows(args.results)
+    if missing and _out(args).resolve() == Path(outputs.PAPER_DIR).resolve():
+        raise UsageError(f"report: not written to {_out(args)}/ while inputs are missing: {', '.join(missing)}; run "
+                         f"`python -m bench.run all` (or the targets named) first, or write elsewhere with --out DIR")
     return write_report(parts, _out(args), args)
 
 
-def _table2_part(args) -> tuple[list, str]:
-    """The MuJoCo records for the report's Table 2 verdicts (the report never starts those runs). Where some are
-    missing, the verdicts are read from the ``table2.csv`` already in the output folder (its ``ours`` rows), and the
-    note says why; with neither, the verdicts are ``not run`` and the note says what is missing."""
-    from bench.report import table2_from_csv
+def _training_length_rows(results) -> list[dict]:
+    """The longer f-DVL curves of ``benchmarks/training_length.py``: cost over the first and the last 4
+    evaluations."""
+    from core.io import read_json
 
+    rows = []
+    for path in sorted(Path(results).glob("training-length/fdvl/*/*/curve.json")):
+        try:
+            d = read_json(path, what="training-length curve")
+            curve = [c for c in d["curve"] if "cost" in c]
+            if len(curve) < 8:
+                continue
+            rows.append({"task": d["task"], "seeds": ",".join(map(str, d["seeds"])),
+                         "steps_done": int(curve[-1]["step"]), "steps": int(d["steps"]),
+                         "first": sum(c["cost"] for c in curve[:4]) / 4,
+                         "last": sum(c["cost"] for c in curve[-4:]) / 4})
+        except (ValueError, KeyError, TypeError, OSError):
+            continue
+    return rows
+
+
+def _table2_part(args) -> tuple[list, str]:
+    """The MuJoCo records for the report's Table 2 verdicts (the report never starts those runs); degenerate seeds
+    are judged from each record's history (``bench.cont_scores``). Without every record: none, and the note says
+    what is missing."""
     try:
         runs = _cont_runs(args)
         recs = load_records(runs)
@@ -155,17 +189,8 @@ def _table2_part(args) -> tuple[list, str]:
     except ValueError as exc:
         recs, why = [], f"the {args.profile}-profile runs cannot be keyed here ({exc})"
     if not why:
-        degenerate = [f"{r['task']}/{r['method']}" for r in recs if r.get("degenerate")]
-        kept = [r for r in recs if not r.get("degenerate")]    # a degenerate run is no support for a claim
-        note = (f"Left out of the verdicts as degenerate (an actor that stopped learning or a constraint the "
-                f"expert breaks): {', '.join(degenerate)}." if degenerate else "")
-        return kept, note
-    csv = _out(args) / "table2.csv"
-    from_csv = table2_from_csv(csv, args.profile)
-    if from_csv:
-        return from_csv, f"Table 2 verdicts read from [table2.csv](table2.csv): {why}."
-    return [], (f"Table 2 verdicts not run: {why}, and {csv} has no {args.profile}-profile rows; run "
-                f"`python -m bench.run table2 --profile {args.profile}`.")
+        return recs, ""
+    return [], (f"Table 2 verdicts not run: {why}; run `python -m bench.run table2 --profile {args.profile}`.")
 
 
 def all_targets(args, records):

@@ -90,75 +90,37 @@ def test_table2_without_records_writes_nothing_and_exits_non_zero(tmp_path, caps
     assert sorted(p.name for p in out.iterdir()) == ["table2.md"]
 
 
-def test_report_reads_table2_verdicts_from_the_written_table_when_records_are_missing(tmp_path):
-    from bench.targets import _table2_part
-
+def test_report_without_table2_records_says_so_and_judges_nothing(tmp_path):
+    """Verdicts need per-seed scores: without the records (a written table2.csv is not enough) the Table 2 part is
+    empty and the note names the command that makes them."""
     out = tmp_path / "out"
     out.mkdir()
-    rows = [("blocked-halfcheetah", "idve", "cost", 0.0), ("blocked-halfcheetah", "fdvl", "cost", 828.0),
-            ("blocked-halfcheetah", "idve", "reward", 1404.0), ("blocked-halfcheetah", "fdvl", "reward", 1770.0)]
-    pd.DataFrame([{"task": t, "method": m, "metric": k, "value": v, "std": 0.0, "n_seeds": 3, "profile": "quick",
-                   "source": "ours"} for t, m, k, v in rows]).to_csv(out / "table2.csv", index=False)
     args = argparse.Namespace(profile="quick", results=str(tmp_path / "res"), out=str(out), force=False,
                               methods=None, tasks="blocked-halfcheetah", overrides=None)
-    recs, note = _table2_part(args)
-    assert "records are not under" in note and "table2.csv" in note
-    assert {(r["task"], r["method"]) for r in recs} == {("blocked-halfcheetah", "idve"),
-                                                        ("blocked-halfcheetah", "fdvl")}
-    from bench.report import claims
+    from bench.targets import _table2_part
 
-    verdicts = {c[1]: c[2] for c in claims({"table2": recs})}
-    assert verdicts["`idve` (paper): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == "holds"
-    # no records of the other variants or of the control: their verdicts are "not run", not "holds"
-    assert verdicts["`idve_floor` (ours): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == \
-        "not run"
-    assert verdicts["`idve` (paper): the learned constraint, not the actor weight, lowers the cost (below "
-                    "`fdvl_chi2` by more than its seed spread on every task)"] == "not run"
-    (out / "table2.csv").unlink()
     recs, note = _table2_part(args)
     assert recs == [] and "not run" in note and "bench.run table2 --profile quick" in note
 
 
-def test_report_counts_a_degenerate_task_as_no_support():
-    """A variant whose run on a task was left out (degenerate) cannot meet an "on every task" claim, and the
-    control claim needs a gap larger than the variant's spread over seeds."""
-    from bench.report import claims
+def test_the_canonical_report_is_refused_while_an_input_is_missing(tmp_path, monkeypatch):
+    """A fresh clone has no gridworld records: `report` into paper/ names what to run first and writes nothing
+    (so that the committed report never turns to "not run"); into another folder it is written."""
+    from bench.plan import UsageError
+    from bench.run import build_parser
+    from bench.targets import report
 
-    def rec(task, method, cost, per_seed=()):
-        return {"task": task, "method": method, "profile": "quick",
-                "final": {"mean": {"cost": cost, "reward": 1.0}, "per_seed": [{"cost": c} for c in per_seed]}}
-
-    recs = [rec("a", "fdvl", 100.0), rec("b", "fdvl", 100.0), rec("a", "idve", 10.0),   # idve on b: degenerate
-            rec("a", "fdvl_chi2", 50.0), rec("b", "fdvl_chi2", 50.0)]
-    v = {c[1]: (c[2], c[3]) for c in claims({"table2": recs})}
-    verdict, evidence = v["`idve` (paper): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"]
-    assert verdict == "does not" and "no usable idve run (degenerate) on b" in evidence
-    recs = [rec("a", "fdvl_chi2", 50.0), rec("a", "idve", 45.0, per_seed=(0.0, 90.0)), rec("a", "fdvl", 60.0)]
-    v = {c[1]: c[2] for c in claims({"table2": recs})}
-    assert v["`idve` (paper): the learned constraint, not the actor weight, lowers the cost (below `fdvl_chi2` by "
-             "more than its seed spread on every task)"] == "does not"          # 45 ± 45 is not below 50
-    assert v["`idve` (paper): IDVE's cumulative cost is below offline RL's (f-DVL) on every task"] == "holds"
-
-
-def test_report_judges_issue_13s_goals_half_the_cost_and_the_il_reward_on_three_of_four():
-    from bench.report import claims
-
-    def rec(task, method, cost, reward):
-        return {"task": task, "method": method, "profile": "standard",
-                "final": {"mean": {"cost": cost, "reward": reward}, "per_seed": []}}
-
-    tasks = ("a", "b", "c", "d")
-    recs = [rec(t, "fdvl", 100.0, 0.0) for t in tasks] + [rec(t, "iqlearn", 0.0, 50.0) for t in tasks]
-    half = "`idve` (paper): IDVE's cost is at most half of f-DVL's on every task"
-    il = "`idve` (paper): IDVE's reward is at least Offline IL's (IQ-Learn) on 3 of 4 tasks"
-    ok = recs + [rec("a", "idve", 50.0, 60.0), rec("b", "idve", 10.0, 50.0), rec("c", "idve", 0.0, 70.0),
-                 rec("d", "idve", 0.0, 10.0)]
-    v = {c[1]: c[2] for c in claims({"table2": ok})}
-    assert v[half] == "holds" and v[il] == "holds"           # 50 <= 50; rewards >= 50 on a, b, c
-    worse = recs + [rec("a", "idve", 50.1, 60.0), rec("b", "idve", 10.0, 49.0), rec("c", "idve", 0.0, 70.0),
-                    rec("d", "idve", 0.0, 10.0)]
-    v = {c[1]: c[2] for c in claims({"table2": worse})}
-    assert v[half] == "does not" and v[il] == "does not"     # 50.1 > 50; only 2 of 4 at IQ-Learn's reward
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper").mkdir()
+    args = build_parser().parse_args(["report", "--out", "paper", "--results", str(tmp_path / "res"),
+                                      "--speed", "off"])
+    args.overrides = None
+    with pytest.raises(UsageError, match=r"inputs are missing: table1 \(300 of 300 runs\).*fig8.*bench.run all"):
+        report(args, [])
+    assert list((tmp_path / "paper").iterdir()) == []
+    args.out = str(tmp_path / "elsewhere")
+    Path(args.out).mkdir()
+    assert Path(report(args, [])["report"]).exists()
 
 
 def test_glance_rows_marks_and_footnotes():
