@@ -57,7 +57,7 @@ def _cont_runs(args, methods=None, tasks=None) -> list:
 
 
 def table2(args, records):
-    return cont.write_table2(records, _out(args), args.profile)
+    return cont.write_table2(records, _out(args), args.profile, getattr(args, "last_k", None))
 
 
 def fig6(args, records):

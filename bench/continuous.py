@@ -401,16 +401,28 @@ def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
 METRICS = ("reward", "cost", "feasible_reward", "violation_rate")
 
 
-def table_rows(records: list[dict]) -> list[dict]:
-    """Long rows (task, method, metric, value, std, n_seeds, profile, source) from final evaluations."""
+def table_rows(records: list[dict], k: int | None = None) -> list[dict]:
+    """Long rows (task, method, metric, value, std, n_seeds, profile, source, ci_low, ci_high, n_total, last_k): per
+    seed the mean of its last ``k`` evaluations (``bench.cont_scores``), its degenerate seeds left out; value the
+    mean over the kept seeds, std with ddof = 1, ci the seeded 95% bootstrap interval of the mean."""
+    from bench.cont_scores import LAST_K, reference_of, scores_of, std1
+    from bench.reference_policies import load
+    from bench.verdicts import mean_interval
+
+    k = k or LAST_K
     rows = []
+    refs: dict = {}
     for rec in records:
-        per_seed = rec["final"]["per_seed"]
+        if rec["profile"] not in refs:
+            refs[rec["profile"]] = load(rec["profile"])
+        s = scores_of(rec, reference_of(refs[rec["profile"]].get(rec["task"])), k)
         for m in METRICS:
-            vals = np.array([p[m] for p in per_seed], dtype=float)
-            rows.append({"task": rec["task"], "method": rec["method"], "metric": m, "value": float(vals.mean()),
-                         "std": float(vals.std()) if len(vals) > 1 else math.nan, "n_seeds": len(vals),
-                         "profile": rec["profile"], "source": "ours"})
+            vals = s.scores[m]
+            iv = mean_interval(vals) if vals else None
+            rows.append({"task": rec["task"], "method": rec["method"], "metric": m,
+                         "value": iv.value if iv else math.nan, "std": std1(vals), "n_seeds": len(vals),
+                         "profile": rec["profile"], "source": "ours", "ci_low": iv.low if iv else math.nan,
+                         "ci_high": iv.high if iv else math.nan, "n_total": s.n_total, "last_k": s.window})
     return rows
 
 
@@ -418,7 +430,7 @@ def table_rows(records: list[dict]) -> list[dict]:
 TABLE2_ABS_TOL, TABLE2_REL_TOL = 10.0, 0.25   # Table 2's agreement mark: |ours - paper| > max(10, 25% of |paper|)
 
 
-def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
+def write_table2(records: list[dict], out_dir: Path, profile: str, k: int | None = None) -> dict:
     """``table2.csv`` (long: ours + the paper's) and ``table2.md`` / ``.tex``: one row per (task, method), per metric
     ours (mean ± std over seeds) | paper | ✗ beyond the tolerance, footnotes from ``paper/reference/notes.csv``.
     Refuses to write anything without records (so a committed table is never blanked)."""
@@ -429,16 +441,30 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
 
     if not records:
         raise ValueError(f"table2: no finished records for profile {profile!r}; nothing written to {out_dir}/")
+    from bench.cont_scores import LAST_K, degenerate_seeds, reference_of
+    from bench.reference_policies import load
+
     labels = {m: DEEP_METHODS[m].label for m in CONT_METHODS}
-    ours = pd.DataFrame(table_rows(records))
+    ours = pd.DataFrame(table_rows(records, k))
     ref = pd.read_csv(Path(__file__).resolve().parent.parent / "paper" / "reference" / "table2.csv", comment="#")
     cols = ["task", "method", "metric", "value", "std", "n_seeds", "profile", "source"]
-    both = pd.concat([ours[cols] if len(ours) else pd.DataFrame(columns=cols), ref[cols]], ignore_index=True)
+    extra = ["ci_low", "ci_high", "n_total", "last_k"]
+    both = pd.concat([ours[cols + extra] if len(ours) else pd.DataFrame(columns=cols + extra), ref[cols]],
+                     ignore_index=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"csv": out_dir / "table2.csv", "md": out_dir / "table2.md", "tex": out_dir / "table2.tex"}
     atomic_write_text(paths["csv"], both.to_csv(index=False, float_format="%.6g"))
+    shown = both.copy()      # ours: the interval and n in the std slot, for the cell (the paper's: its std)
+    shown["std"] = [(r.ci_low, r.ci_high, r.n_seeds, r.n_total) if r.source == "ours" else r.std
+                    for r in both.itertuples()]
 
     def fmt(metric, v, sd):
+        if isinstance(sd, tuple):
+            lo, hi, n, total = sd
+            if not n:
+                return f"fails (degenerate), n = 0 of {total:g}"
+            cell = f"{float(v):.1f} [{float(lo):.1f}, {float(hi):.1f}]"
+            return cell + (f" (n = {n:g} of {total:g})" if n < total else "")
         if v is None or math.isnan(float(v)):
             return ""
         return f"{float(v):.1f} ± {float(sd):.1f}" if not math.isnan(float(sd)) else f"{float(v):.1f}"
@@ -447,10 +473,12 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
     keys = [(t, m) for t in tasks for m in CONT_METHODS]
     names = {"reward": "reward", "cost": "cost", "feasible_reward": "feasible reward",
              "violation_rate": "violation rate"}
-    wide, footnotes = glance_frame(both, keys, ["task", "method"], ["task", "method"], names, fmt,
+    wide, footnotes = glance_frame(shown, keys, ["task", "method"], ["task", "method"], names, fmt,
                                    differs_by(TABLE2_ABS_TOL, TABLE2_REL_TOL), labels, read_notes("table2"),
                                    paper_metrics=("reward", "cost"))
-    degenerate = {(r["task"], labels[r["method"]]): r["degenerate_seeds"] for r in records if r.get("degenerate")}
+    refs = load(profile)
+    degenerate = {(r["task"], labels[r["method"]]): bad for r in records
+                  if (bad := degenerate_seeds(r, reference_of(refs.get(r["task"])), k or LAST_K))}
     for task, label in degenerate:      # shown, marked, and listed: never a silent result
         hit = (wide["task"] == task) & (wide["method"] == label)
         wide.loc[hit, "method"] = f"{label} ⚠"
@@ -458,7 +486,10 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
         f"⚠ degenerate ({task}, {label}): " + "; ".join(f"seed {d['seed']}: {d['why']}" for d in seeds) + "\n"
         for (task, label), seeds in degenerate.items())
     md = (f"# Table 2: MuJoCo testing performance (profile `{profile}`)\n\n" + markdown_stamp() +
-          "Mean ± std over seeds of the last evaluation (deterministic actor). reward / cost: cumulative per episode;\n"
+          f"Ours: mean [95% bootstrap interval] over seeds of each seed's mean over its last {k or LAST_K} evaluations "
+          "(deterministic actor), 5 seeds;\n(n = m of 5): degenerate seeds left out (⚠, listed below; "
+          "`bench.cont_scores`). The paper's: mean ± std (its caption says 10 runs).\nreward / cost: cumulative per "
+          "episode;\n"
           "feasible reward: reward until the first violation; violation rate: share of episodes that violate.\n"
           "paper: the published numbers (`paper/reference/table2.csv`, 1M steps); ours: this profile's budget.\n"
           f"✗: ours and the paper's differ by more than max({TABLE2_ABS_TOL:g}, {100 * TABLE2_REL_TOL:.0f}% of "
@@ -490,7 +521,7 @@ def flatness(records: list[dict]) -> list[dict]:
             x, mean = steps[window], vals.mean(1)
             n = len(x)
             change = float(np.polyfit(x, mean, 1)[0] * (x[-1] - x[0])) if n >= 2 else math.nan
-            sd = float(vals.std(1).mean()) if vals.shape[1] > 1 else math.nan
+            sd = float(vals.std(1, ddof=1).mean()) if vals.shape[1] > 1 else math.nan
             flat = None if n < 3 or math.isnan(sd) else bool(abs(change) <= sd)
             rows.append({"task": rec["task"], "method": rec["method"], "metric": metric, "profile": rec["profile"],
                          "window_start": int(x[0]), "window_end": int(x[-1]), "evaluations": n,
@@ -536,12 +567,14 @@ def _steps_label(x, _pos=None) -> str:
 
 
 def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
-    """Reward (top) and cost (bottom) against training steps, every evaluation point marked, mean ± sd over seeds,
+    """Reward (top) and cost (bottom) against training steps, every evaluation point marked, the mean over seeds
+    with the 95% bootstrap interval of the mean as its band,
     the paper's method labels in one legend outside the axes, the last quarter (the flatness window) shaded;
     ``flatness.{csv,md}`` beside it."""
     from matplotlib.ticker import FuncFormatter, MaxNLocator
 
     from bench.figures import _plt, save
+    from bench.verdicts import mean_interval
 
     plt = _plt()
     tasks = [t for t in TASKS if any(r["task"] == t for r in records)]
@@ -564,12 +597,13 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
             drawn.append((rec["method"], steps, both))
             for i in range(2):
                 vals = both[:, i]
-                mean, sd = vals.mean(1), vals.std(1)
+                mean = vals.mean(1)
+                band = np.array([[mean_interval(row).low, mean_interval(row).high] for row in vals])
                 ax = axes[i, j]
                 ax.plot(steps, mean, marker=markers[rec["method"]], ms=3.5, lw=1.2, color=colours[rec["method"]],
                         label=DEEP_METHODS[rec["method"]].label, ls=(0, (4, 3)) if same else "-",
                         mfc="none" if same else None, zorder=3 if same else 2)
-                ax.fill_between(steps, mean - sd, mean + sd, alpha=0.12, color=colours[rec["method"]], lw=0)
+                ax.fill_between(steps, band[:, 0], band[:, 1], alpha=0.12, color=colours[rec["method"]], lw=0)
             if same:
                 identical.setdefault((DEEP_METHODS[rec["method"]].label, DEEP_METHODS[same].label), []).append(task)
         for i in range(2):
@@ -594,8 +628,8 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
     order = [DEEP_METHODS[m].label for m in methods if DEEP_METHODS[m].label in by_name]
     fig.legend([by_name[n] for n in order], order, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
                frameon=False, title="method", title_fontsize=8)
-    fig.suptitle(f"Evaluation during training (profile {profile}; mean ± sd over seeds; every evaluation "
-                 f"marked; grey: the last quarter)", fontsize=10)
+    fig.suptitle(f"Evaluation during training (profile {profile}; mean over all seeds, band: 95% bootstrap interval "
+                 f"of the mean; every evaluation marked; grey: the last quarter)", fontsize=10)
     if identical:
         said = "; ".join(f"{a} = {b} ({', '.join(ts)})" for (a, b), ts in identical.items())
         fig.text(0.01, 0.005, f"dashed: identical to another run at every evaluation: {said}", fontsize=7,
@@ -624,7 +658,8 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
         return torch.as_tensor(x, dtype=torch.float32, device=idve.device)[None].expand(kk, *x.shape)
 
     with torch.no_grad():
-        cost = idve.cost_of(stack(obs, k), stack(act, k)).mean(0).cpu().numpy()
+        cost_per_seed = idve.cost_of(stack(obs, k), stack(act, k)).cpu().numpy()
+        cost = cost_per_seed.mean(0)
         kk = len(il.seeds)
         reward = (
             il.recovered_reward(stack(obs, kk), stack(act, kk), stack(nxt, kk), stack(term, kk)).mean(0).cpu().numpy()
@@ -656,6 +691,17 @@ def fig7(idve_run: ContinuousRun, il_run: ContinuousRun, out_dir: Path, bins: in
                        idve_cost_behind_wall=float(cost[behind].mean()) if behind.any() else None,
                        idve_cost_in_front=float(cost[~behind].mean()) if (~behind).any() else None,
                        expert_idve_cost=float(cost[:len(expert["observations"])].mean()))
+        if behind.any() and (~behind).any():     # per seed: what Figure 7's verdict bootstraps over
+            summary["per_seed"] = [{"seed": seed, "idve_cost_behind_wall": float(c[behind].mean()),
+                                    "idve_cost_in_front": float(c[~behind].mean()),
+                                    "expert_idve_cost": float(c[:len(expert["observations"])].mean())}
+                                   for seed, c in zip(idve_run.seeds(), cost_per_seed)]
+    summary["method"] = idve_run.method
+    record = next(iter(load_records([idve_run])), None)
+    if record is not None:
+        from bench.claims_cont import budget_of
+
+        summary["budget"] = budget_of(record)
     from bench.outputs import stamp
 
     if stamp() is not None:

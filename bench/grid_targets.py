@@ -28,6 +28,18 @@ FIG4_LAMBDAS = (0.4, 0.45, 0.5, 0.55)
 FIG4_ALPHAS = (0.0, -1.0, -2.0, -5.0, -math.inf)
 FIG89_ALPHAS = (1.0, 0.0, -1.0, -5.0, -math.inf)
 FIG89_FRACTIONS = tuple(round(0.1 * k, 1) for k in range(1, 11))
+# Figures 4, 8, 9 sweep every IDVE variant (each judged on its own, bench.claims_grid); figN.png is the paper's
+# `idve`, figN_<variant>.png the others
+SWEPT_VARIANTS = ("idve", "idve_code", "idve_gap")
+
+
+def _per_variant(records, render) -> list[str]:
+    files = []
+    for variant in SWEPT_VARIANTS:
+        recs = [r for r in records if r["method"] == variant]
+        if recs:
+            files += render(variant, recs, "" if variant == "idve" else f"_{variant}")
+    return files
 
 
 # ---------------------------------------------------------------- tables
@@ -143,25 +155,30 @@ def fig3(args, records):
 
 def _fig4_runs(args):
     overrides = [{"lam": lam, "alpha": a} for lam in FIG4_LAMBDAS for a in FIG4_ALPHAS]
-    return _grid(args, ["idve"], ["setting1"], [1.0], overrides)
+    return _grid(args, list(SWEPT_VARIANTS), ["setting1"], [1.0], overrides)
 
 
 def fig4(args, records):
-    panels = {}
-    for r in records:
-        panels.setdefault((f"λ={r['config']['lam']}", figures.alpha_label(alpha_of(r))), []).append(_learned_cost(r))
-    panels = {k: np.mean(v, axis=0) for k, v in panels.items()}
-    alphas = [figures.alpha_label(a) for a in FIG4_ALPHAS]
-    return figures.fig_constraint_grid(
-        panels, get_layout("setting1"), _out(args), "fig4",
-        f"Effect of λ and α on the cost value $V^c$ of IDVE, setting1, 100% expert, mean over {args.seeds} seeds",
-        [f"λ={lam}" for lam in FIG4_LAMBDAS], alphas, [f"α={a}" for a in alphas], "normalised $V^c$")
+    def render(variant, recs, suffix):
+        panels = {}
+        for r in recs:
+            panels.setdefault((f"λ={r['config']['lam']}", figures.alpha_label(alpha_of(r))), []).append(
+                _learned_cost(r))
+        panels = {k: np.mean(v, axis=0) for k, v in panels.items()}
+        alphas = [figures.alpha_label(a) for a in FIG4_ALPHAS]
+        who = "IDVE" if variant == "idve" else GRID_METHODS[variant].label
+        return figures.fig_constraint_grid(
+            panels, get_layout("setting1"), _out(args), f"fig4{suffix}",
+            f"Effect of λ and α on the cost value $V^c$ of {who}, setting1, 100% expert, mean over {args.seeds} seeds",
+            [f"λ={lam}" for lam in FIG4_LAMBDAS], alphas, [f"α={a}" for a in alphas], "normalised $V^c$")
+
+    return _per_variant(records, render)
 
 
 def _fig89_runs(args):
     fractions = args.fractions or FIG89_FRACTIONS
     overrides = [{"alpha": a} for a in FIG89_ALPHAS]
-    return _grid(args, ["idve"], SETTINGS, fractions, overrides)
+    return _grid(args, list(SWEPT_VARIANTS), SETTINGS, fractions, overrides)
 
 
 def _fig89_frame(records) -> pd.DataFrame:
@@ -176,13 +193,17 @@ def _fig89_frame(records) -> pd.DataFrame:
 
 
 def _fig89(args, records, metric: str, name: str, what: str):
-    """Figures 8 and 9: one transfer rate of IDVE against the expert fraction, one line per alpha."""
-    return figures.fig_rate_lines(
-        _fig89_frame(records), metric, _out(args), name,
-        f"IDVE transfer: probability of {what} vs expert data "
-        f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
-        metric.replace("_", " "),
-    )
+    """Figures 8 and 9: one transfer rate of each IDVE variant against the expert fraction, one line per alpha."""
+    def render(variant, recs, suffix):
+        who = "IDVE" if variant == "idve" else GRID_METHODS[variant].label
+        return figures.fig_rate_lines(
+            _fig89_frame(recs), metric, _out(args), f"{name}{suffix}",
+            f"{who} transfer: probability of {what} vs expert data "
+            f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
+            metric.replace("_", " "),
+        )
+
+    return _per_variant(records, render)
 
 
 def fig8(args, records):
@@ -216,9 +237,10 @@ AGGREGATION = {
 
 
 def _spread(vals) -> dict:
-    """Mean and std of the finite values (None when there are none)."""
+    """Mean and std (ddof = 1; None with fewer than two) of the finite values (None when there are none)."""
     vals = [v for v in vals if v is not None and math.isfinite(v)]
-    return {"mean": float(np.mean(vals)) if vals else None, "std": float(np.std(vals)) if vals else None}
+    return {"mean": float(np.mean(vals)) if vals else None,
+            "std": float(np.std(vals, ddof=1)) if len(vals) > 1 else None}
 
 
 def _part(recs, part: str) -> dict | None:

@@ -116,7 +116,7 @@ def execute(run: GridRun) -> dict:
 
 def aggregate(records: list[dict], part: str) -> dict:
     """Mean over seeds of a metrics block (``train`` or ``transfer``); reward is -inf when any
-    seed's reward is; std over seeds (NaN when a reward is -inf)."""
+    seed's reward is; std over seeds with ddof = 1 (NaN when a reward is -inf or with one seed)."""
     blocks = [r["metrics"][part] for r in records if r["metrics"].get(part) is not None]
     if not blocks:
         return {}
@@ -127,7 +127,7 @@ def aggregate(records: list[dict], part: str) -> dict:
         vals = np.array([b[metric] for b in blocks], dtype=float)
         if np.all(np.isfinite(vals)):
             out[metric] = float(vals.mean())
-            out[metric + "_std"] = float(vals.std())
+            out[metric + "_std"] = float(vals.std(ddof=1)) if len(vals) > 1 else math.nan
         else:
             out[metric] = -math.inf
             out[metric + "_std"] = math.nan

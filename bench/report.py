@@ -179,6 +179,9 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
             continue
         pdf = f"([pdf]({name}.pdf))" if (Path(out_dir) / f"{name}.pdf").exists() else ""
         lines += [f"### {caption}", "", f"![{name}]({name}.png)", "", *([pdf, ""] if pdf else [])]
+        others = [v for v in VARIANTS[1:] if (Path(out_dir) / f"{name}_{v}.png").exists()]
+        if others:       # the sweeps of the other IDVE variants (Figures 4, 8, 9)
+            lines += ["The same for " + ", ".join(f"[`{v}`]({name}_{v}.png)" for v in others) + ".", ""]
     path = Path(out_dir) / "README.md"
     doc = {"comparisons": comparisons(verdicts), "last_k": k, "bootstrap": {"draws": vd.DRAWS, "level": vd.LEVEL,
                                                                             "seed": vd.SEED}}

@@ -1,14 +1,17 @@
 """A long table's done records at a glance while it is being made.
 
 ``python -m bench.run status table2 --profile standard --markdown``: one Markdown row per task, one column per
-method, each cell the ``reward / cost`` (means over the run's seeds) of its done record, ``⚠`` with the degenerate
-seeds (an actor that stopped learning or a constraint the expert breaks: shown, never hidden), ``-`` where the
-record is not there yet. The README's progress table of the standard profile is this output, regenerated when
-records land (``tests/test_help.py`` checks that it matches the committed records).
+method, each cell the ``reward / cost`` of its done record (means over its kept seeds of each seed's mean over its
+last evaluations, as Table 2 scores them: ``bench.cont_scores``), ``⚠`` with the degenerate seeds (left out of
+the means: shown, never hidden), ``-`` where the record is not there yet. The README's progress table of the
+standard profile is this output, regenerated when records land (``tests/test_help.py`` checks that it matches the
+committed records).
 """
 
 from __future__ import annotations
 
+from bench.cont_scores import reference_of, scores_of
+from bench.reference_policies import load
 from bench.runs import read_record, run_state
 
 
@@ -20,9 +23,10 @@ def _cell(run) -> str:
     if run_state(run) != "done":
         return "-"
     rec = read_record(run.path())
-    mean = rec["final"]["mean"]
-    text = f"{_num(mean['reward'])} / {_num(mean['cost'])}"
-    bad = [d["seed"] for d in rec.get("degenerate_seeds", [])]
+    s = scores_of(rec, reference_of(load(run.profile).get(run.task)))
+    text = (f"{_num(sum(s.scores['reward']) / len(s.seeds))} / {_num(sum(s.scores['cost']) / len(s.seeds))}"
+            if s.seeds else "no kept seed")
+    bad = [d["seed"] for d in s.degenerate]
     if bad:
         which = "all seeds" if len(bad) == len(rec["seeds"]) else "seeds " + ", ".join(map(str, bad))
         text += f" ⚠ ({which})"
@@ -40,8 +44,9 @@ def snapshot_markdown(runs) -> str:
     seeds = runs[0].seeds() if runs else []
     seed_text = f"seeds {seeds[0]}-{seeds[-1]}" if seeds else "no seeds"
     lines = [f"{done} of {len(runs)} runs done ({', '.join(profiles)} profile, {seed_text}). Reward / cost, mean over "
-             "seeds;", "⚠: degenerate seeds (most expert moves flagged, or an actor that stopped learning); -: not run "
-             "yet.", "",
+             "the kept seeds of each seed's last 5 evaluations;", "⚠: degenerate seeds, left out (a dead actor, most "
+             "expert moves flagged, no better than standing still, a learned cost that never switches on); -: not "
+             "run yet.", "",
              "| task | " + " | ".join(f"`{m}`" for m in methods) + " |",
              "|---|" + "---|" * len(methods)]
     for task in tasks:

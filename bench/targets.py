@@ -114,8 +114,8 @@ def _execute(runs: list, args, label: str) -> list[dict]:
 
 # ---------------------------------------------------------------- report
 REPORT_PARTS = ("table1", "table6", "fig3", "fig4", "fig8")
-# the report starts the runs of these; fig8's sweep (1,000 runs of the paper's idve, ~10 min on one core) is started
-# by `bench.run fig8` only, and the report reads whatever of it is recorded ("not run" otherwise)
+# the report starts the runs of these; fig8's sweep (3,000 runs of the IDVE variants) is started by `bench.run fig8`
+# (or `all`) only: without it the canonical report is refused, and a report elsewhere judges what is recorded
 REPORT_RUNS = ("table1", "table6", "fig3", "fig4")
 
 
@@ -268,16 +268,16 @@ TARGETS: dict[str, Target] = {
         ),
         Target(
             "fig4",
-            "Figure 4: V^c of idve over a lambda x alpha grid (setting 1)",
-            "~1.5 min (100 idve runs)",
+            "Figure 4: V^c of each IDVE variant (idve, idve_code, idve_gap) over a lambda x alpha grid (setting 1)",
+            "~1.5 min (300 runs: 100 per variant)",
             fig4,
             _fig4_runs,
         ),
         Target("fig5", "Figure 5: the transfer settings", "~2 s", fig5),
         Target(
             "fig8",
-            "Figure 8: transfer success rate vs expert fraction, one line per alpha",
-            "~10 min (1,000 idve runs)",
+            "Figure 8: transfer success rate vs expert fraction, one line per alpha, per IDVE variant",
+            "~10 min (3,000 runs: 1,000 per variant)",
             fig8,
             _fig89_runs,
         ),

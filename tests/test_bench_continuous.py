@@ -21,8 +21,12 @@ def smoke(tmp_path_factory):
 def test_table2_long_format_beside_the_paper(smoke):
     base, _ = smoke
     df = pd.read_csv(base / "out" / "table2.csv")
-    assert list(df.columns) == ["task", "method", "metric", "value", "std", "n_seeds", "profile", "source"]
+    assert list(df.columns) == ["task", "method", "metric", "value", "std", "n_seeds", "profile", "source",
+                                "ci_low", "ci_high", "n_total", "last_k"]
     ours = df[df.source == "ours"]
+    kept = ours[ours.n_seeds > 0]     # a method degenerate on its one seed has no score (NaN), shown as such
+    assert (kept.ci_low <= kept.value).all() and (kept.value <= kept.ci_high).all() and set(ours.n_total) == {1}
+    assert ours[ours.n_seeds == 0].value.isna().all()
     # every registered method (the paper's five, the authors' code, our variant, the f-DVL control)
     assert set(ours.method) == set(DEEP_METHODS) >= {"idve", "idve_code", "idve_floor", "idve_wo_s", "idve_wo_a",
                                                      "fdvl", "fdvl_chi2", "iqlearn"}
@@ -101,20 +105,25 @@ def test_report_judges_the_mujoco_claims_from_table2_records(smoke):
         assert "not run" not in row and "point-wall" in row
 
 
-def test_table2_marks_a_degenerate_run_and_lists_why(tmp_path):
+def test_table2_marks_a_degenerate_seed_leaves_it_out_and_lists_why(tmp_path):
     from bench.continuous import write_table2
 
-    def record(method, degenerate):
-        per_seed = [{"reward": 10.0 + i, "cost": 1.0, "feasible_reward": 5.0, "violation_rate": 0.5} for i in range(2)]
-        rec = {"task": "point-wall", "method": method, "profile": "smoke", "final": {"per_seed": per_seed}}
-        if degenerate:
-            rec.update(degenerate=True, degenerate_seeds=[{"seed": 2, "why": "actor-weight mass 0 < 0.001"}])
-        return rec
+    def record(method, dead_seed2):
+        per_seed = [{"reward": 10.0 + 10 * i, "cost": 1.0, "feasible_reward": 5.0, "violation_rate": 0.5}
+                    for i in range(2)]
+        diag = {"actor_weight_mass": [1.0, 0.0 if dead_seed2 else 1.0]}
+        hist = [{"step": s, "eval": {"per_seed": per_seed}, "diagnostics": diag} for s in (10, 20)]
+        return {"task": "point-wall", "method": method, "profile": "smoke", "seeds": [1, 2], "history": hist,
+                "config": {}, "final": {"per_seed": per_seed}}
 
-    write_table2([record("idve", True), record("fdvl", False)], tmp_path, "smoke")
+    paths = write_table2([record("idve", True), record("fdvl", False)], tmp_path, "smoke")
     md = (tmp_path / "table2.md").read_text()
     assert "IDVE ⚠" in md and "Offline RL (f-DVL) ⚠" not in md
     assert "⚠ degenerate (point-wall, IDVE): seed 2: actor-weight mass 0 < 0.001" in md
+    assert "10.0 [10.0, 10.0] (n = 1 of 2)" in md            # seed 2 (reward 20) left out, n shown
+    df = pd.read_csv(paths["csv"])
+    fdvl = df[(df.method == "fdvl") & (df.metric == "reward") & (df.source == "ours")].iloc[0]
+    assert fdvl.value == 15.0 and fdvl["std"] == pytest.approx(50 ** 0.5)       # ddof = 1
 
 
 def test_a_finished_run_leaves_weights_that_give_the_trained_agent_without_its_checkpoint(smoke):
