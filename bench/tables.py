@@ -75,7 +75,8 @@ def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[s
     wide = wide[["expert", "setting", "method", *wide.columns[3:]]]
     md = (f"# {title}\n\n" + markdown_stamp() +
           "One row per expert fraction, setting and method. Per metric: **ours** (this package's runs, mean ± std\n"
-          "over seeds), **paper** (the published numbers, typed in under `paper/reference/`) and ✗ where they\n"
+          "over its seeds, the sample std with ddof = 1; `n_seeds` in the csv, 5 by default), **paper** (the\n"
+          "published numbers, typed in under `paper/reference/`) and ✗ where they\n"
           f"differ by more than the tolerance: {REWARD_TOL:g} in reward, {100 * RATE_TOL:.0f} points in success or "
           "cost.\n"
           "Reward: minus the steps to the goal, -inf when a run never reaches it; Success: share of runs reaching\n"
