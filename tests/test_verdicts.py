@@ -26,7 +26,8 @@ def test_difference_interval_matches_a_hand_computed_bootstrap():
     assert iv.value == pytest.approx(-8.0) and (iv.low, iv.high) == pytest.approx((lo, hi))
     assert iv.poi == 0.0 and iv.n == (3, 2)
     assert vd.difference([0.0, 1.0], [0.0, 1.0]).poi == 0.5           # ties count half
-    assert vd.difference([4.0], [10.0], scale=0.5).value == pytest.approx(-1.0)
+    half = vd.difference([4.0, 4.0], [10.0, 10.0], scale=0.5)
+    assert half.value == pytest.approx(-1.0) and (half.low, half.high) == pytest.approx((-1.0, -1.0))
 
 
 def test_judge_gives_each_outcome_from_where_the_interval_lies():
@@ -109,10 +110,10 @@ def test_a_method_degenerate_on_most_seeds_fails_there_and_a_minority_is_left_ou
 
 
 def test_the_stand_still_detector_compares_with_the_zero_action_return():
-    rec = _record("limit-arm-halfcheetah", "idve_floor", [0, 0], [-1.8, 3000.0])
+    rec = _record("limit-arm-halfcheetah", "idve_floor", [0, 0, 0], [-1.8, 3000.0, 150.0])
     ref = Reference(zero_action=-0.1, expert=4028.0)
-    bad = degenerate_seeds(rec, ref)
-    assert [d["seed"] for d in bad] == [1] and "stands still" in bad[0]["why"]
+    bad = degenerate_seeds(rec, ref)        # 150 is above standing still but below 5% of the way to the expert
+    assert [d["seed"] for d in bad] == [1, 3] and "stands still" in bad[0]["why"]
     assert degenerate_seeds(rec, None) == []
     # where the expert is not clearly better than standing still (Limited Speed Ant), nothing is judged
     assert degenerate_seeds(rec, Reference(zero_action=995.0, expert=910.0)) == []
