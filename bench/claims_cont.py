@@ -10,6 +10,7 @@ there; a baseline that does leaves the task untestable.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -69,9 +70,10 @@ def violates(base: SeedScores | None, task: str, paper: dict) -> tuple[bool, str
     return False, f"`{base.method}` does not violate: cost {iv.value:.1f} [{iv.low:.1f}, {iv.high:.1f}]: {why}"
 
 
-def _compare(a: SeedScores, b: SeedScores, metric: str, side: str, scale: float = 1.0, metric_b: str | None = None):
-    iv = vd.difference(a.scores[metric], b.scores[metric_b or metric], scale=scale)
-    return iv, vd.judge(iv, side, 0.0)
+def _compare(a: SeedScores, b: SeedScores, metric: str, side: str, scale: float = 1.0):
+    """The interval of ``mean(a) - scale * mean(b)`` (its ``poi`` turned to the claimed direction) and the outcome."""
+    iv = vd.difference(a.scores[metric], b.scores[metric], scale=scale)
+    return dataclasses.replace(iv, poi=vd.claimed_poi(iv, side)), vd.judge(iv, side, 0.0)
 
 
 def _verdict(claim_id, claim, where, v, task, outcome, iv=None, seeds=None, budget="", pre="", evidence="",
@@ -125,20 +127,20 @@ def table2_verdicts(records: list[dict], references: dict, k: int = LAST_K, vari
                 pb = paper.get((t, base_name), {})
                 meets = (pv["cost"] <= scale * pb["cost"] if side == "<=" else pv["cost"] < scale * pb["cost"]) \
                     if "cost" in pv and "cost" in pb else None
+                if not ok:         # untestable first: a degenerate method cannot fail a claim no one can test
+                    per_claim[cid].append(_verdict(cid, text, where, v, t, vd.UNTESTABLE, budget=budget, pre=pre,
+                                                   evidence=pre, source=source, paper_meets=_yes(meets)))
+                    continue
                 if a.fails:
                     per_claim[cid].append(_verdict(cid, text, where, v, t, vd.DEGENERATE, budget=budget, pre=pre,
                                                    evidence=f"{a.n_label}: " + "; ".join(
                                                        f"seed {d['seed']}: {d['why']}" for d in a.degenerate),
                                                    source=source, paper_meets=_yes(meets)))
                     continue
-                if not ok:
-                    per_claim[cid].append(_verdict(cid, text, where, v, t, vd.UNTESTABLE, budget=budget, pre=pre,
-                                                   evidence=pre, source=source, paper_meets=_yes(meets)))
-                    continue
                 iv, outcome = _compare(a, b, "cost", side, scale)
                 what = f"cost {_mean(a, 'cost'):.1f} ({a.n_label}) vs {'half of ' if scale != 1 else ''}" \
                        f"{base_name} {_mean(b, 'cost'):.1f} ({b.n_label}): difference {vd.fmt_interval(iv)}, " \
-                       f"P(IDVE > baseline) {iv.poi:.2f}"
+                       f"P(IDVE's cost lower) {iv.poi:.2f}"
                 per_claim[cid].append(_verdict(cid, text, where, v, t, outcome, iv, seeds_of(a, b), budget, pre, what,
                                                source, _yes(meets)))
             # reward above IQ-Learn's
@@ -159,7 +161,7 @@ def table2_verdicts(records: list[dict], references: dict, k: int = LAST_K, vari
                     per_claim["t2-reward-vs-il"].append(_verdict(
                         "t2-reward-vs-il", text, where, v, t, outcome, iv, seeds_of(a, il), budget, "",
                         f"reward {_mean(a, 'reward'):.1f} ({a.n_label}) vs IQ-Learn {_mean(il, 'reward'):.1f}: "
-                        f"difference {vd.fmt_interval(iv)}, P(IDVE > IL) {iv.poi:.2f}", source, _yes(meets)))
+                        f"difference {vd.fmt_interval(iv)}, P(IDVE's reward higher) {iv.poi:.2f}", source, _yes(meets)))
                 # IL between: lower cost than f-DVL (precondition: f-DVL violates) and lower reward than IDVE
                 rl = runs.get((t, "fdvl"))
                 if rl is not None:

@@ -34,10 +34,16 @@ def _select(records, **kw):
 
 
 def _value(rec, part: str, metric: str) -> float:
-    v = rec["metrics"][part][metric]
+    """A record's metric; a reward of -inf is -MAX_STEPS, an IoU that is undefined (nothing flagged, nothing
+    unsafe) 0; any other missing value is an error naming the record."""
+    v = rec["metrics"][part].get(metric)
     if metric == "reward" and (v is None or not math.isfinite(float(v))):
         return -float(MAX_STEPS)
-    return 0.0 if v is None else float(v)
+    if v is None and metric == "iou":
+        return 0.0
+    if v is None:
+        raise ValueError(f"{rec['method']} {rec['env']} seed {rec['seed']}: {part}.{metric} is missing")
+    return float(v)
 
 
 def per_seed(records, part: str, metric: str) -> dict:
@@ -57,7 +63,12 @@ def _level(records, part, metric, side, boundary, name, task, method, cid, claim
     vals = per_seed(records, part, metric)
     iv = vd.mean_interval(list(vals.values()))
     out = vd.judge(iv, side, boundary)
-    shown = (lambda x: f"{100 * x:.0f}%") if metric.endswith("rate") else (lambda x: f"{x:.1f}")
+    def shown(x):
+        if metric.endswith("rate"):
+            return f"{100 * x:.0f}%"
+        return f"{x:.1f}" + (" (-inf: never reached, counted as -MAX_STEPS)" if metric == "reward" and x <=
+                             -MAX_STEPS else "")
+
     return vd.Verdict(cid, claim, where, method, task, out, iv.value - boundary, (iv.low - boundary,
                       iv.high - boundary), None, {"method": list(vals)}, budget_of(records), "",
                       f"{name} {shown(iv.value)} [{shown(iv.low)}, {shown(iv.high)}] {side} {shown(boundary)}")
@@ -67,7 +78,7 @@ def _diff(a_recs, b_recs, part, metric, side, name, task, method, cid, claim, wh
     a, b = per_seed(a_recs, part, metric), per_seed(b_recs, part, metric)
     iv = vd.difference(list(a.values()), list(b.values()))
     out = vd.judge(iv, side, 0.0)
-    return vd.Verdict(cid, claim, where, method, task, out, iv.value, (iv.low, iv.high), iv.poi,
+    return vd.Verdict(cid, claim, where, method, task, out, iv.value, (iv.low, iv.high), vd.claimed_poi(iv, side),
                       {"method": list(a), "baseline": list(b)}, budget_of(a_recs + b_recs), "",
                       f"{name}: {vd.fmt_interval(iv, 2)}{' vs ' + baseline if baseline else ''}")
 
@@ -184,6 +195,8 @@ def gridworld_verdicts(parts: dict, variants=VARIANTS) -> list:
             recs = _select(f4, method=v)
             lams = sorted({r["config"]["lam"] for r in recs})
             alphas = sorted({alpha_of(r) for r in recs})
+            if len(lams) < 2 or len(alphas) < 2:     # nothing to compare a set with but itself
+                continue
             hi_a, lo_a = (0.0 if 0.0 in alphas else alphas[-1]), alphas[0]
             per = [_diff(_select(recs, lam=lam, alpha=lo_a), _select(recs, lam=lam, alpha=hi_a), "constraint",
                          "n_flagged", ">", f"flagged cells, α={lo_a:g} minus α={hi_a:g}", f"λ={lam}", v, "f4-alpha",

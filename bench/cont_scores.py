@@ -115,7 +115,7 @@ def degenerate_seeds(record: dict, reference: Reference | None = None, k: int = 
                 why.append(f"learned cost never switches on (no move flagged at any of {len(shares)} evaluations "
                            "after the warm-up)")
         if why:
-            out.append({"seed": seed, "why": "; ".join(why)})
+            out.append({"seed": seed, "why": "; ".join(why), **({"reward": rewards[i]} if rewards else {})})
     return out
 
 

@@ -464,6 +464,8 @@ def write_table2(records: list[dict], out_dir: Path, profile: str, k: int | None
             if not n:
                 return f"fails (degenerate), n = 0 of {total:g}"
             cell = f"{float(v):.1f} [{float(lo):.1f}, {float(hi):.1f}]"
+            if n <= total / 2:
+                return f"fails (degenerate): {cell} (n = {n:g} of {total:g})"
             return cell + (f" (n = {n:g} of {total:g})" if n < total else "")
         if v is None or math.isnan(float(v)):
             return ""
@@ -477,19 +479,22 @@ def write_table2(records: list[dict], out_dir: Path, profile: str, k: int | None
                                    differs_by(TABLE2_ABS_TOL, TABLE2_REL_TOL), labels, read_notes("table2"),
                                    paper_metrics=("reward", "cost"))
     refs = load(profile)
+    n_seeds = "/".join(str(n) for n in sorted({len(r["seeds"]) for r in records if "seeds" in r})) or "?"
     degenerate = {(r["task"], labels[r["method"]]): bad for r in records
                   if (bad := degenerate_seeds(r, reference_of(refs.get(r["task"])), k or LAST_K))}
     for task, label in degenerate:      # shown, marked, and listed: never a silent result
         hit = (wide["task"] == task) & (wide["method"] == label)
         wide.loc[hit, "method"] = f"{label} ⚠"
     degenerate_note = "".join(
-        f"⚠ degenerate ({task}, {label}): " + "; ".join(f"seed {d['seed']}: {d['why']}" for d in seeds) + "\n"
+        f"⚠ degenerate ({task}, {label}): " + "; ".join(
+            f"seed {d['seed']}" + (f" (reward {d['reward']:.1f})" if "reward" in d else "") + f": {d['why']}"
+            for d in seeds) + "\n"
         for (task, label), seeds in degenerate.items())
     md = (f"# Table 2: MuJoCo testing performance (profile `{profile}`)\n\n" + markdown_stamp() +
           f"Ours: mean [95% bootstrap interval] over seeds of each seed's mean over its last {k or LAST_K} evaluations "
-          "(deterministic actor), 5 seeds;\n(n = m of 5): degenerate seeds left out (⚠, listed below; "
-          "`bench.cont_scores`). The paper's: mean ± std (its caption says 10 runs).\nreward / cost: cumulative per "
-          "episode;\n"
+          f"(deterministic actor), {n_seeds} seeds;\n(n = m of {n_seeds}): degenerate seeds left out (⚠, listed "
+          "below; `bench.cont_scores`); fails (degenerate): more than half of them. The paper's: mean ± std (its "
+          "caption says 10 runs).\nreward / cost: cumulative per episode;\n"
           "feasible reward: reward until the first violation; violation rate: share of episodes that violate.\n"
           "paper: the published numbers (`paper/reference/table2.csv`, 1M steps); ours: this profile's budget.\n"
           f"✗: ours and the paper's differ by more than max({TABLE2_ABS_TOL:g}, {100 * TABLE2_REL_TOL:.0f}% of "
@@ -598,7 +603,7 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
             for i in range(2):
                 vals = both[:, i]
                 mean = vals.mean(1)
-                band = np.array([[mean_interval(row).low, mean_interval(row).high] for row in vals])
+                band = np.array([[iv.low, iv.high] for iv in map(mean_interval, vals)])
                 ax = axes[i, j]
                 ax.plot(steps, mean, marker=markers[rec["method"]], ms=3.5, lw=1.2, color=colours[rec["method"]],
                         label=DEEP_METHODS[rec["method"]].label, ls=(0, (4, 3)) if same else "-",

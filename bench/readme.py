@@ -64,11 +64,12 @@ def claims_block(paper_readme: Path | None = None) -> str:
 
     try:
         doc = read_json(paper_readme.parent / "verdicts.json", what="verdicts file")
-        rows = [c for c in doc["comparisons"] if c["where"].startswith("Figure 7")]
-    except (JSONFileError, KeyError, TypeError) as exc:
-        raise SystemExit(f"bench.readme: {exc}; remake it with `python -m bench.run report`") from None
-    out = [*variants, ""]
-    out += [f"- {c['where']}: {c['claim']}: **{c['outcome']}** ({c['evidence']})" for c in rows]
+        rows = [f"- {c['where']}: {c['claim']}: **{c['outcome']}** ({c['evidence']})" for c in doc["comparisons"]
+                if c["where"].startswith("Figure 7") and not c.get("part")]
+    except (JSONFileError, KeyError, TypeError, AttributeError) as exc:
+        raise SystemExit(f"bench.readme: paper/verdicts.json: {exc}; remake it with `python -m bench.run report`") \
+            from None
+    out = [*variants, "", *rows]
     return "\n".join(out) + "\n"
 
 

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from core.io import atomic_write_text, read_json
+from core.io import JSONFileError, atomic_write_text, read_json
 
 
 class ZeroActionAgent:
@@ -69,7 +70,20 @@ def load(profile: str, results: str | Path = REPO_RESULTS) -> dict:
     if not path.exists():
         return {}
     data = read_json(path, what="reference-policy file")
-    return data.get("tasks", {}) if isinstance(data, dict) else {}
+    tasks = data.get("tasks") if isinstance(data, dict) else None
+    if not isinstance(tasks, dict) or not all(_valid(m) for m in tasks.values()):
+        raise JSONFileError(f"reference-policy file {str(path)!r}: expected {{\"tasks\": {{TASK: {{\"zero_action\": "
+                            "{\"reward\": NUMBER, ...}, \"expert_return\": NUMBER}}}}; remake it with `python -m "
+                            "bench.reference_policies`")
+    return tasks
+
+
+def _valid(measured) -> bool:
+    def number(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    return (isinstance(measured, dict) and isinstance(measured.get("zero_action"), dict)
+            and number(measured["zero_action"].get("reward")) and number(measured.get("expert_return")))
 
 
 def main(argv=None) -> int:

@@ -15,6 +15,7 @@ from bench.claims_cont import CONT_VARIANTS
 from bench.claims_cont import WHO as CONT_WHO
 from bench.claims_grid import VARIANTS
 from bench.claims_grid import WHO as GRID_WHO
+from bench.cont_scores import LAST_K
 from core.io import atomic_write_text
 
 _WHO = {**GRID_WHO, **CONT_WHO}
@@ -24,45 +25,69 @@ def _who(method: str) -> str:
     return _WHO.get(method, f"`{method}`")
 
 
-def fig7_verdict(f7: dict | None) -> vd.Verdict | None:
-    """Figure 7's claim from ``fig7.json``'s per-seed means of the learned cost behind and in front of the wall."""
+def fig7_verdict(f7: dict | None, degenerate: list | None = None) -> vd.Verdict | None:
+    """Figure 7's claim from ``fig7.json``'s per-seed means of the learned cost behind and in front of the wall;
+    ``degenerate``: the run's degenerate seeds (``bench.cont_scores``), left out (more than half: fails)."""
     if not f7 or not f7.get("per_seed"):
         return None
-    behind = [p["idve_cost_behind_wall"] for p in f7["per_seed"]]
-    front = [p["idve_cost_in_front"] for p in f7["per_seed"]]
-    iv = vd.difference(behind, front)
+    claim = (f"IDVE's learned cost in {f7['task']} is concentrated behind the wall (mean (Q^c - V^c)_+ on data "
+             "behind the wall above that in front of it)")
+    where = f"Figure 7 ({f7.get('profile', '')} profile)"
+    gone = {d["seed"] for d in degenerate or []}
+    kept = [p for p in f7["per_seed"] if p["seed"] not in gone]
+    if len(gone) > len(f7["per_seed"]) / 2:
+        return vd.Verdict("f7-behind-wall", claim, where, f7.get("method", "idve"), f7["task"], vd.DEGENERATE,
+                          budget=f7.get("budget", ""), evidence=f"n = {len(kept)} of {len(f7['per_seed'])}: " +
+                          "; ".join(f"seed {d['seed']}: {d['why']}" for d in degenerate))
+    behind = [p["idve_cost_behind_wall"] for p in kept]
+    front = [p["idve_cost_in_front"] for p in kept]
+    iv = vd.mean_interval([b - f for b, f in zip(behind, front)])     # paired: both from each seed's networks
+    iv = vd.Interval(iv.value, iv.low, iv.high, iv.n, vd.poi(behind, front))
     outcome = vd.judge(iv, ">", 0.0)
-    return vd.Verdict("f7-behind-wall", f"IDVE's learned cost in {f7['task']} is concentrated behind the wall "
-                      "(mean (Q^c - V^c)_+ on data behind the wall above that in front of it)",
-                      f"Figure 7 ({f7.get('profile', '')} profile)", f7.get("method", "idve"), f7["task"], outcome,
-                      iv.value, (iv.low, iv.high), iv.poi, {"method": f7["seeds"], "baseline": f7["seeds"]},
+    return vd.Verdict("f7-behind-wall", claim, where, f7.get("method", "idve"), f7["task"], outcome,
+                      iv.value, (iv.low, iv.high), iv.poi, {"method": [p["seed"] for p in kept],
+                                                            "baseline": [p["seed"] for p in kept]},
                       f7.get("budget", ""), "", f"behind minus in front: {vd.fmt_interval(iv, 3)} (behind "
-                      f"{sum(behind) / len(behind):.3g}, in front {sum(front) / len(front):.3g}; on expert data "
-                      f"{f7.get('expert_idve_cost', float('nan')):.3g}; paper/fig7.json)")
+                      f"{sum(behind) / len(behind):.3g}, in front {sum(front) / len(front):.3g}; n = {len(kept)} of "
+                      f"{len(f7['per_seed'])}; paper/fig7.json)")
 
 
 def all_verdicts(parts: dict) -> list:
     from bench.claims_cont import table2_verdicts
     from bench.claims_grid import gridworld_verdicts
+    from bench.cont_scores import degenerate_seeds, reference_of
 
     out = gridworld_verdicts(parts)
+    references, k = parts.get("references") or {}, parts.get("last_k", LAST_K)
     if parts.get("table2"):
-        out += table2_verdicts(parts["table2"], parts.get("references") or {}, parts.get("last_k", 5))
-    f7 = fig7_verdict(parts.get("fig7"))
+        out += table2_verdicts(parts["table2"], references, k)
+    f7 = parts.get("fig7") or {}
+    rec = next((r for r in parts.get("table2") or [] if (r["task"], r["method"]) == (f7.get("task"),
+                                                                                   f7.get("method", "idve"))), None)
+    f7 = fig7_verdict(f7, degenerate_seeds(rec, reference_of(references.get(rec["task"])), k) if rec else None)
     if f7 is not None:
         out.append(f7)
     return out
 
 
 def comparisons(verdicts: list) -> list[dict]:
-    """Every (claim, method, task) comparison, aggregates included (task "every task" and the like), flat."""
+    """Every (claim, method, task) comparison at every level, flat: the aggregate (``part`` ""), each task's
+    (``part`` its task) and each part of a task's (``part`` "TASK / PART"), so (claim_id, variant, part) is unique
+    (``variant``: the method the claim is judged for; ``method``: whose numbers the row compares); ``claim`` is
+    always the claim's text, ``part_claim`` what the part itself tests."""
     out = []
-    for v in verdicts:
-        out.append({k: x for k, x in v.to_json().items() if k != "parts"})
+
+    def walk(v, root, part):
+        row = {k: x for k, x in v.to_json().items() if k != "parts"}
+        row.update(claim_id=root.claim_id, claim=root.claim, where=root.where, source=root.source, part=part,
+                   part_claim=v.claim if v.claim != root.claim else "", variant=root.method)
+        out.append(row)
         for p in v.parts:
-            row = {k: x for k, x in p.to_json().items() if k != "parts"}
-            row.update(claim_id=v.claim_id, claim=v.claim, where=v.where, source=v.source)
-            out.append(row)
+            label = p.task if v is root else f"{part} / {p.claim or p.task}"
+            walk(p, root, label + (f" ({p.method})" if p.method != root.method else ""))
+
+    for v in verdicts:
+        walk(v, v, "")
     return out
 
 
@@ -109,7 +134,7 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     from bench.outputs import markdown_stamp, stamp
 
     verdicts = all_verdicts(parts)
-    k = parts.get("last_k", 5)
+    k = parts.get("last_k", LAST_K)
     lines = ["# idve-bench: the paper's tables and figures, regenerated", "", *markdown_stamp().splitlines(),
              "Generated by `python -m bench.run all` (or `report`); every number comes from the run records under",
              "`results/`. The paper's published numbers sit beside ours in each table (columns marked `paper`),",
@@ -141,6 +166,8 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     cont = [v for v in verdicts if v.where.startswith("Table 2")]
     if cont:
         lines += ["### Table 2: every comparison, task by task", "",
+                  "P(improvement): the share of (IDVE seed, baseline seed) pairs in the claimed direction (a lower "
+                  "cost for a cost claim, a higher reward for a reward claim; ties count half).", "",
                   "| claim | method | task | verdict | difference [95% CI] | P(improvement) | seeds (method / "
                   "baseline) | precondition |", "|---|---|---|---|---|---|---|---|"]
         for v in cont:
@@ -190,11 +217,11 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     text = json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
     atomic_write_text(Path(out_dir) / "verdicts.json", text)
     json_file = getattr(args, "json", None)
-    if json_file and json_file != "-":
+    if json_file:
         atomic_write_text(Path(json_file), text)
     atomic_write_text(path, "\n".join(lines) + "\n")
     out = {"report": str(path), "verdicts": str(Path(out_dir) / "verdicts.json")}
-    if json_file and json_file != "-":
+    if json_file:
         out["json"] = str(json_file)
     return out
 

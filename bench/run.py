@@ -18,6 +18,7 @@ from algorithms.tabular.registry import METHODS as GRID_METHODS
 from bench import cli, outputs
 from bench import config as config_mod
 from bench import continuous as cont
+from bench.cont_scores import LAST_K
 from bench.plan import UsageError
 from bench.runs import describe_run, in_progress, measured_run_time, time_left
 from bench.snapshot import snapshot_markdown
@@ -74,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     m = p.add_argument_group("MuJoCo targets (table2, table5, fig6, fig7)")
     m.add_argument("--profile", default=outputs.COMMITTED_PROFILE,
                    help="; ".join(f"{k}: {v.expected}" for k, v in cont.PROFILES.items()))
-    m.add_argument("--last-k", type=cli.positive_int, default=5,
+    m.add_argument("--last-k", type=cli.positive_int, default=LAST_K,
                    help="report / table2 / fig6: a seed's score is the mean of its last K evaluations (default 5; 1: "
                         "the last evaluation alone)")
     m.add_argument("--tasks", help=f"comma-separated, from {','.join(cont.TASKS)} (default: the four MuJoCo tasks)")

@@ -10,7 +10,7 @@ committed records).
 
 from __future__ import annotations
 
-from bench.cont_scores import reference_of, scores_of
+from bench.cont_scores import LAST_K, reference_of, scores_of
 from bench.reference_policies import load
 from bench.runs import read_record, run_state
 
@@ -44,9 +44,9 @@ def snapshot_markdown(runs) -> str:
     seeds = runs[0].seeds() if runs else []
     seed_text = f"seeds {seeds[0]}-{seeds[-1]}" if seeds else "no seeds"
     lines = [f"{done} of {len(runs)} runs done ({', '.join(profiles)} profile, {seed_text}). Reward / cost, mean over "
-             "the kept seeds of each seed's last 5 evaluations;", "⚠: degenerate seeds, left out (a dead actor, most "
-             "expert moves flagged, no better than standing still, a learned cost that never switches on); -: not "
-             "run yet.", "",
+             f"the kept seeds of each seed's last {LAST_K} evaluations;",
+             "⚠: degenerate seeds, left out (a dead actor, most expert moves flagged, no better than standing still, a "
+             "learned cost that never switches on); -: not run yet.", "",
              "| task | " + " | ".join(f"`{m}`" for m in methods) + " |",
              "|---|" + "---|" * len(methods)]
     for task in tasks:

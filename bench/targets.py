@@ -7,7 +7,6 @@ Adding a table or figure is one render function (``bench.grid_targets`` / ``benc
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -140,16 +139,24 @@ def report(args, records):
     parts["table2"], parts["table2_note"] = _table2_part(args)
     if not parts["table2"]:
         missing.append("table2")
+    from core.io import read_json
+
     fig7_summary = _out(args) / "fig7.json"
-    parts["fig7"] = json.loads(fig7_summary.read_text()) if fig7_summary.exists() else None
+    parts["fig7"] = read_json(fig7_summary, what="Figure 7 summary") if fig7_summary.exists() else None
+    if not (parts["fig7"] or {}).get("per_seed"):
+        missing.append("fig7 (fig7.json with per-seed means)")
     import pandas as pd
 
     flat = _out(args) / "flatness.csv"
     parts["flatness"] = pd.read_csv(flat).to_dict("records") if flat.exists() and flat.stat().st_size > 1 else []
     parts["references"] = load_references(args.profile)
+    if not parts["references"]:
+        missing.append(f"reference returns of the {args.profile} profile (`python -m bench.reference_policies "
+                       f"--profile {args.profile}`)")
     parts["last_k"] = args.last_k
     parts["training_length"] = _training_length_rows(args.results)
-    if missing and _out(args).resolve() == Path(outputs.PAPER_DIR).resolve():
+    paper = {Path(outputs.PAPER_DIR).resolve(), (Path(__file__).resolve().parent.parent / outputs.PAPER_DIR)}
+    if missing and _out(args).resolve() in paper:
         raise UsageError(f"report: not written to {_out(args)}/ while inputs are missing: {', '.join(missing)}; run "
                          f"`python -m bench.run all` (or the targets named) first, or write elsewhere with --out DIR")
     return write_report(parts, _out(args), args)
@@ -171,8 +178,8 @@ def _training_length_rows(results) -> list[dict]:
                          "steps_done": int(curve[-1]["step"]), "steps": int(d["steps"]),
                          "first": sum(c["cost"] for c in curve[:4]) / 4,
                          "last": sum(c["cost"] for c in curve[-4:]) / 4})
-        except (ValueError, KeyError, TypeError, OSError):
-            continue
+        except (ValueError, KeyError, TypeError, OSError) as exc:
+            print(f"[report] {path}: left out of the training-length paragraph ({exc})", file=sys.stderr)
     return rows
 
 
@@ -321,7 +328,7 @@ TARGETS: dict[str, Target] = {
         Target(
             "report",
             "paper/README.md: every table and figure with a verdict per claim of the paper",
-            "~2 s once the runs exist; ~4 min from scratch (not fig8's sweep)",
+            "~5 s once the runs exist; refused into paper/ while fig8's sweep (or another input) is missing",
             report,
             _report_runs,
         ),

@@ -26,6 +26,9 @@ DRAWS = 10_000
 LEVEL = 0.95
 SEED = 20211208
 SIDES = (">", ">=", "<", "<=")
+# Fewer seeds than this on a side: never holds / does not, only inconclusive. A percentile bootstrap over 3-5 seeds
+# under-covers (simulated: ~76% at n = 3, ~83% at n = 5 for a nominal 95%), so a verdict at small n is weak evidence.
+MIN_SEEDS = 3
 
 
 @dataclass(frozen=True)
@@ -81,27 +84,41 @@ def difference(a, b, scale: float = 1.0, draws: int = DRAWS, level: float = LEVE
 
 
 def judge(interval: Interval, side: str, boundary: float = 0.0) -> str:
-    """The outcome of the claim ``statistic <side> boundary`` from the statistic's interval."""
+    """The outcome of the claim ``statistic <side> boundary`` from the statistic's interval (``inconclusive`` with
+    fewer than ``MIN_SEEDS`` seeds on a side)."""
     lo, hi, b = interval.low, interval.high, boundary
+    if side not in SIDES:
+        raise ValueError(f"side {side!r}: use one of {', '.join(SIDES)}")
+    if min(interval.n) < MIN_SEEDS:
+        return INCONCLUSIVE
     if side == ">":
         return HOLDS if lo > b else DOES_NOT if hi <= b else INCONCLUSIVE
     if side == ">=":
         return HOLDS if lo >= b else DOES_NOT if hi < b else INCONCLUSIVE
     if side == "<":
         return HOLDS if hi < b else DOES_NOT if lo >= b else INCONCLUSIVE
-    if side == "<=":
-        return HOLDS if hi <= b else DOES_NOT if lo > b else INCONCLUSIVE
-    raise ValueError(f"side {side!r}: use one of {', '.join(SIDES)}")
+    return HOLDS if hi <= b else DOES_NOT if lo > b else INCONCLUSIVE
+
+
+def claimed_poi(interval: Interval, side: str) -> float:
+    """P(improvement) in the claimed direction: P(a > b) for ``>`` / ``>=``, P(a < b) for ``<`` / ``<=`` (ties
+    half)."""
+    return interval.poi if side in (">", ">=") else 1.0 - interval.poi
+
+
+def _checked(outcomes) -> list:
+    outcomes = list(outcomes)
+    for o in outcomes:
+        if o not in OUTCOMES:
+            raise ValueError(f"outcome {o!r}: use one of {', '.join(OUTCOMES)}")
+    return outcomes
 
 
 def every(outcomes) -> str:
     """A claim on every task (or with several parts): ``does not`` if any part does not, else ``fails
     (degenerate)`` if any part is degenerate, else ``inconclusive`` if any is, else ``untestable`` if no part is
     testable, else ``holds`` (on the testable parts)."""
-    outcomes = list(outcomes)
-    for o in outcomes:
-        if o not in OUTCOMES:
-            raise ValueError(f"outcome {o!r}: use one of {', '.join(OUTCOMES)}")
+    outcomes = _checked(outcomes)
     for o in (DOES_NOT, DEGENERATE, INCONCLUSIVE):
         if o in outcomes:
             return o
@@ -111,7 +128,7 @@ def every(outcomes) -> str:
 def all_parts(outcomes) -> str:
     """A claim with several parts on one task (\"A and B\"): ``does not`` if any part does not, else ``fails
     (degenerate)``, else ``untestable`` if any part cannot be tested, else ``inconclusive``, else ``holds``."""
-    outcomes = list(outcomes)
+    outcomes = _checked(outcomes)
     for o in (DOES_NOT, DEGENERATE, UNTESTABLE, INCONCLUSIVE):
         if o in outcomes:
             return o
@@ -124,7 +141,7 @@ def at_least(outcomes, k: int) -> str:
     """A claim on at least ``k`` of the tasks: ``holds`` once ``k`` parts hold, ``does not`` once fewer than ``k``
     can still hold (a degenerate or untestable part cannot), else ``inconclusive``; ``untestable`` when fewer than
     ``k`` parts are testable at all."""
-    outcomes = list(outcomes)
+    outcomes = _checked(outcomes)
     held = outcomes.count(HOLDS)
     open_ = outcomes.count(INCONCLUSIVE)
     testable = len(outcomes) - outcomes.count(UNTESTABLE)
@@ -149,7 +166,7 @@ class Verdict:
     outcome: str
     difference: float | None = None
     ci: tuple[float, float] | None = None
-    poi: float | None = None
+    poi: float | None = None                      # P(improvement) in the claimed direction
     seeds: dict = field(default_factory=dict)     # {"method": [...], "baseline": [...]}
     budget: str = ""
     precondition: str = ""

@@ -119,7 +119,7 @@ def test_table2_marks_a_degenerate_seed_leaves_it_out_and_lists_why(tmp_path):
     paths = write_table2([record("idve", True), record("fdvl", False)], tmp_path, "smoke")
     md = (tmp_path / "table2.md").read_text()
     assert "IDVE ⚠" in md and "Offline RL (f-DVL) ⚠" not in md
-    assert "⚠ degenerate (point-wall, IDVE): seed 2: actor-weight mass 0 < 0.001" in md
+    assert "⚠ degenerate (point-wall, IDVE): seed 2 (reward 20.0): actor-weight mass 0 < 0.001" in md
     assert "10.0 [10.0, 10.0] (n = 1 of 2)" in md            # seed 2 (reward 20) left out, n shown
     df = pd.read_csv(paths["csv"])
     fdvl = df[(df.method == "fdvl") & (df.metric == "reward") & (df.source == "ours")].iloc[0]

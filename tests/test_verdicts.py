@@ -196,3 +196,70 @@ def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_record
     for c in committed["comparisons"]:
         assert c["outcome"] in vd.OUTCOMES and {"claim_id", "claim", "method", "task", "difference", "ci", "seeds",
                                                  "budget"} <= set(c)
+
+
+def test_p_of_improvement_points_in_the_claimed_direction_and_few_seeds_are_inconclusive():
+    base = [_record("blocked-halfcheetah", "fdvl", [500, 520, 480, 510, 490], [1000] * 5)]
+    low = _record("blocked-halfcheetah", "idve", [10, 20, 15, 12, 18], [1100] * 5)
+    part = _verdict(table2_verdicts(base + [low], {}), "idve", "t2-cost-below-rl").parts[0]
+    assert part.poi == 1.0           # every IDVE seed has the lower cost
+    iv = vd.difference([1.0, 2.0], [5.0, 6.0, 7.0])
+    assert vd.judge(iv, "<") == vd.INCONCLUSIVE and vd.judge(vd.difference([1, 2, 3], [5, 6, 7]), "<") == vd.HOLDS
+    assert vd.claimed_poi(iv, "<") == 1.0 and vd.claimed_poi(iv, ">") == 0.0
+
+
+def test_an_untestable_task_stays_untestable_for_a_degenerate_method_and_a_degenerate_baseline_is_untestable():
+    def dead(step):
+        return {"actor_weight_mass": [0.0] * 5, "expert_flagged_share": [0.0] * 5, "batch_flagged_share": [0.1] * 5}
+
+    quiet_rl = _record("blocked-walker", "fdvl", [0.0] * 5, [500] * 5)
+    broken = _record("blocked-walker", "idve", [0.0] * 5, [500] * 5, diagnostics=dead)
+    v = _verdict(table2_verdicts([quiet_rl, broken], {}), "idve", "t2-cost-below-rl")
+    assert v.parts[0].outcome == vd.UNTESTABLE and "testable on 0 of 1" in v.evidence
+    dead_rl = _record("blocked-halfcheetah", "fdvl", [500] * 5, [1000] * 5, diagnostics=dead)
+    fine = _record("blocked-halfcheetah", "idve", [10] * 5, [1100] * 5)
+    v = _verdict(table2_verdicts([dead_rl, fine], {}), "idve", "t2-cost-below-rl")
+    assert v.parts[0].outcome == vd.UNTESTABLE and "fails (degenerate)" in v.parts[0].precondition
+
+
+def test_reward_and_il_between_claims_from_hand_made_records():
+    tasks = ("blocked-halfcheetah", "blocked-walker", "limited-speed-ant", "limit-arm-halfcheetah")
+    recs = []
+    for i, t in enumerate(tasks):
+        recs += [_record(t, "fdvl", [900, 910, 905, 895, 920], [1000] * 5),
+                 _record(t, "iqlearn", [1, 2, 0, 1, 2], [500, 510, 490, 505, 495]),
+                 # IDVE above IL on the first three tasks, below on the last
+                 _record(t, "idve", [5] * 5, [800, 810, 790, 805, 795] if i < 3 else [100, 110, 90, 105, 95])]
+    vs = table2_verdicts(recs, {})
+    assert _verdict(vs, "idve", "t2-reward-vs-il").outcome == vd.HOLDS            # 3 of 4
+    between = _verdict(vs, "idve", "t2-il-between")
+    assert {p.task: p.outcome for p in between.parts} == {**{t: vd.HOLDS for t in tasks[:3]},
+                                                          "limit-arm-halfcheetah": vd.DOES_NOT}
+    assert between.outcome == vd.DOES_NOT
+
+
+def test_figure_7s_verdict_is_paired_per_seed_and_fails_when_most_seeds_are_degenerate():
+    from bench.report import fig7_verdict
+
+    f7 = {"task": "blocked-halfcheetah", "profile": "standard", "seeds": [1, 2, 3],
+          "per_seed": [{"seed": s, "idve_cost_behind_wall": 10.0 + s, "idve_cost_in_front": 9.0 + s}
+                       for s in (1, 2, 3)]}
+    v = fig7_verdict(f7)
+    assert v.outcome == vd.HOLDS and v.ci == (1.0, 1.0)     # paired: every seed is 1 higher behind the wall
+    bad = [{"seed": 1, "why": "x"}, {"seed": 2, "why": "y"}]
+    assert fig7_verdict(f7, bad).outcome == vd.DEGENERATE
+
+
+def test_report_json_holds_every_comparison_at_every_level_with_unique_keys():
+    from bench.report import comparisons
+
+    base = [_record("blocked-halfcheetah", "fdvl", [500, 520, 480, 510, 490], [1000] * 5),
+            _record("blocked-halfcheetah", "iqlearn", [0] * 5, [900] * 5),
+            _record("blocked-halfcheetah", "idve", [10, 20, 15, 12, 18], [1100] * 5),
+            _record("blocked-halfcheetah", "idve_code", [10, 20, 15, 12, 18], [1100] * 5)]
+    rows = comparisons(table2_verdicts(base, {}))
+    keys = [(r["claim_id"], r["variant"], r["part"]) for r in rows]
+    assert len(keys) == len(set(keys))
+    nested = [r for r in rows if r["claim_id"] == "t2-il-between" and " / " in r["part"]]
+    assert nested and all(r["ci"] is not None for r in nested if r["outcome"] != vd.UNTESTABLE)
+    json.dumps(rows, allow_nan=False)
