@@ -5,7 +5,10 @@ from __future__ import annotations
 import pandas as pd
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
+from algorithms.deep.registry import get_method
+from algorithms.passport import source_of
 from bench import continuous as cont
+from bench import plan
 from bench.plan import UsageError, _out, method_overrides
 from bench.tables import write_long_table
 
@@ -16,14 +19,8 @@ def _tasks(args) -> list[str]:
 
 
 def parse_methods(text: str | None) -> list[str]:
-    """``--methods`` for the continuous targets (default: every deep method)."""
-    if not text:
-        return list(DEEP_METHODS)
-    names = [m.strip() for m in text.split(",") if m.strip()]
-    bad = [n for n in names if n not in DEEP_METHODS]
-    if bad or not names:
-        raise UsageError(f"--methods {text!r}: give a comma-separated list of {', '.join(DEEP_METHODS)}")
-    return names
+    """``--methods`` for the continuous targets (default: Table 2's methods)."""
+    return plan.parse_methods(text, DEEP_METHODS, "deep", cont.CONT_METHODS)
 
 
 SPEED_PROFILES = ("standard", "paper")   # --speed auto measures only where it pays (2x256 networks)
@@ -47,12 +44,11 @@ def execution_settings(args) -> tuple:
 def _cont_runs(args, methods=None, tasks=None) -> list:
     cont.get_profile(args.profile)
     methods = methods or parse_methods(args.methods)
-    extras = {m: method_overrides(args, m, DEEP_METHODS[m].default_config(), DEEP_METHODS[m].private)
-              for m in methods}
+    extras = {m: method_overrides(args, m, get_method(m).default_config(), get_method(m).private) for m in methods}
     tasks = tasks or _tasks(args)
     execution = execution_settings(args)         # after the input is checked: bad input measures nothing
     return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force, extra=extras[m],
-                               execution=execution)
+                               execution=execution, source=source_of(m))
             for t in tasks for m in methods]
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from algorithms.deep.registry import ENV_OVERRIDES, get_method
 from algorithms.deep.registry import METHODS as DEEP_METHODS
+from algorithms.passport import label_of, tagged
 from bench import config as config_mod
 from bench.runs import (  # noqa: F401
     BUSY,
@@ -41,7 +42,12 @@ from envs import CONTINUOUS_TASKS, MUJOCO_TASKS, TOY_TASKS, continuous_task  # n
 from offline_data import data_identity, task_data
 
 TASKS = tuple(CONTINUOUS_TASKS)
-CONT_METHODS = tuple(DEEP_METHODS)
+CONT_METHODS = tagged(DEEP_METHODS, "table2")
+
+
+def methods_of(records) -> list[str]:
+    """Table 2's methods (tagged ``table2``), then those from outside the package among ``records``."""
+    return [*CONT_METHODS, *dict.fromkeys(r["method"] for r in records if r["method"] not in CONT_METHODS)]
 # The training loop and evaluation protocol (algorithms/deep/train.py, evaluate.py) enter a key by this
 # version, the data by their checksums (data_identity), each method by its registry version.
 HARNESS_VERSION = 1
@@ -144,18 +150,24 @@ class ContinuousRun(RunBase):
     # the first of the profile's K seeds: 1 for the reported runs, VALIDATION_SEED (101) for tuning
     first_seed: int = 1
     execution: tuple = field(default=())   # ((field, value), ...) of EXECUTION_FIELDS, e.g. from --speed auto
+    source: str = field(default="", compare=False)   # MODULE:ATTR of a method from outside the package, else ""
 
-    CODE_FILES = ("algorithms/deep/*.py", "envs/point.py", "envs/mujoco_tasks.py", "core/seeding.py",
-                  "offline_data/point.py")
+    HARNESS_MODULES = ("algorithms.deep.train", "envs.point", "envs.mujoco_tasks", "core.seeding", "offline_data.point")
+
+    def passport(self):
+        return get_method(self.method, self.source)
+
+    def code_module(self) -> str:
+        return self.passport().module
 
     def seeds(self) -> list[int]:
         return list(range(self.first_seed, self.first_seed + get_profile(self.profile).seeds))
 
     def config(self):
         prof = get_profile(self.profile)
-        base = get_method(self.method).default_config()
+        base = self.passport().default_config()
         fields = set(base.__dataclass_fields__)
-        over = {**ENV_OVERRIDES.get(self.task, {}), **get_method(self.method).overrides_for(self.task),
+        over = {**ENV_OVERRIDES.get(self.task, {}), **self.passport().overrides_for(self.task),
                 **dict(prof.overrides)}
         cfg = config_mod.apply(self.method, base, {k: v for k, v in over.items() if k in fields})
         cfg = config_mod.apply(self.method, cfg, dict(self.extra))
@@ -167,7 +179,7 @@ class ContinuousRun(RunBase):
     def key(self) -> dict:
         config = self.config().to_dict()
         config.update({k: v for k, v in EXECUTION_FIELDS.items() if k in config})
-        return {"method": self.method, "version": get_method(self.method).version, "task": self.task,
+        return {"method": self.method, "version": self.passport().version, "task": self.task,
                 "profile": get_profile(self.profile).key(), "seeds": self.seeds(),
                 "config": config, "harness": HARNESS_VERSION, "data": data_identity(self.task)}
 
@@ -376,7 +388,7 @@ def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
 
     device = pick_device()
     expert, _ = task_data(run.task)
-    cls = get_method(run.method).agent_class()
+    cls = run.passport().entry_point()
     agent = cls(run.config(), expert["observations"].shape[1], expert["actions"].shape[1], run.seeds(), device)
     if needs is None and run.checkpoint().exists():
         agent.load_state_dict(load_checkpoint(run.checkpoint(), device)["agent"])
@@ -429,7 +441,8 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
 
     if not records:
         raise ValueError(f"table2: no finished records for profile {profile!r}; nothing written to {out_dir}/")
-    labels = {m: DEEP_METHODS[m].label for m in CONT_METHODS}
+    order = methods_of(records)
+    labels = {m: label_of(DEEP_METHODS, m) for m in order}
     ours = pd.DataFrame(table_rows(records))
     ref = pd.read_csv(Path(__file__).resolve().parent.parent / "paper" / "reference" / "table2.csv", comment="#")
     cols = ["task", "method", "metric", "value", "std", "n_seeds", "profile", "source"]
@@ -444,7 +457,7 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
         return f"{float(v):.1f} ± {float(sd):.1f}" if not math.isnan(float(sd)) else f"{float(v):.1f}"
 
     tasks = [t for t in TASKS if t in set(both.task)]
-    keys = [(t, m) for t in tasks for m in CONT_METHODS]
+    keys = [(t, m) for t in tasks for m in order]
     names = {"reward": "reward", "cost": "cost", "feasible_reward": "feasible reward",
              "violation_rate": "violation rate"}
     wide, footnotes = glance_frame(both, keys, ["task", "method"], ["task", "method"], names, fmt,
@@ -512,7 +525,7 @@ def write_flatness(records: list[dict], out_dir: Path, profile: str) -> list[str
     atomic_write_text(csv_path, frame.to_csv(index=False, float_format="%.6g"))
     judged = [r for r in rows if r["flat"] is not None]
     n_flat = sum(r["flat"] for r in judged)
-    labels = {m: DEEP_METHODS[m].label for m in CONT_METHODS}
+    labels = {m: label_of(DEEP_METHODS, m) for m in methods_of(records)}
     not_flat = [f"{r['task']} / {labels.get(r['method'], r['method'])} {r['metric']}" for r in judged if not r["flat"]]
     lines = [f"# Are the learning curves flat over the last quarter? (profile `{profile}`)\n", markdown_stamp(),
              f"Per run: the seed-mean curve's least-squares drift over the evaluations at or after "
@@ -545,15 +558,16 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
 
     plt = _plt()
     tasks = [t for t in TASKS if any(r["task"] == t for r in records)]
-    methods = [m for m in CONT_METHODS if any(r["method"] == m for r in records)]
-    colours = {m: plt.get_cmap("tab10")(i % 10) for i, m in enumerate(CONT_METHODS)}
-    markers = dict(zip(CONT_METHODS, "osD^v<>Pp*"))
+    every = methods_of(records)
+    methods = [m for m in every if any(r["method"] == m for r in records)]
+    colours = {m: plt.get_cmap("tab10")(i % 10) for i, m in enumerate(every)}
+    markers = dict(zip(every, "osD^v<>Pp*"))
     fig, axes = plt.subplots(2, max(1, len(tasks)), figsize=(3.6 * max(1, len(tasks)) + 2.6, 6.2), squeeze=False)
     identical: dict[tuple[str, str], list[str]] = {}    # (label, label of the run it equals) -> tasks
     for j, task in enumerate(tasks):
         last = 0
         drawn: list[tuple[str, np.ndarray, np.ndarray]] = []    # (method, steps, per-seed reward and cost)
-        for rec in sorted((r for r in records if r["task"] == task), key=lambda r: CONT_METHODS.index(r["method"])):
+        for rec in sorted((r for r in records if r["task"] == task), key=lambda r: every.index(r["method"])):
             steps = np.array([h["step"] for h in rec["history"]])
             last = max(last, int(steps[-1]))
             both = np.array([[[p[m] for p in h["eval"]["per_seed"]] for m in ("reward", "cost")]
@@ -567,11 +581,12 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
                 mean, sd = vals.mean(1), vals.std(1)
                 ax = axes[i, j]
                 ax.plot(steps, mean, marker=markers[rec["method"]], ms=3.5, lw=1.2, color=colours[rec["method"]],
-                        label=DEEP_METHODS[rec["method"]].label, ls=(0, (4, 3)) if same else "-",
+                        label=label_of(DEEP_METHODS, rec["method"]), ls=(0, (4, 3)) if same else "-",
                         mfc="none" if same else None, zorder=3 if same else 2)
                 ax.fill_between(steps, mean - sd, mean + sd, alpha=0.12, color=colours[rec["method"]], lw=0)
             if same:
-                identical.setdefault((DEEP_METHODS[rec["method"]].label, DEEP_METHODS[same].label), []).append(task)
+                pair = (label_of(DEEP_METHODS, rec["method"]), label_of(DEEP_METHODS, same))
+                identical.setdefault(pair, []).append(task)
         for i in range(2):
             ax = axes[i, j]
             if last:
@@ -591,7 +606,7 @@ def fig6(records: list[dict], out_dir: Path, profile: str) -> list[str]:
         for h, n in zip(handles, names):
             if n not in by_name or (by_name[n].get_linestyle() != "-" and h.get_linestyle() == "-"):
                 by_name[n] = h
-    order = [DEEP_METHODS[m].label for m in methods if DEEP_METHODS[m].label in by_name]
+    order = [label_of(DEEP_METHODS, m) for m in methods if label_of(DEEP_METHODS, m) in by_name]
     fig.legend([by_name[n] for n in order], order, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
                frameon=False, title="method", title_fontsize=8)
     fig.suptitle(f"Evaluation during training (profile {profile}; mean ± sd over seeds; every evaluation "

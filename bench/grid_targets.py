@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from algorithms.passport import label_of, tagged
 from algorithms.tabular.registry import METHODS as GRID_METHODS
-from algorithms.tabular.registry import get_method
-from bench import figures
+from bench import figures, plan
 from bench.gridworld import GridRun, aggregate, alpha_of
 from bench.outputs import stamp
 from bench.plan import UsageError, _by, _grid, _out, _overrides, _seeds
@@ -21,9 +21,10 @@ from core.io import atomic_write_text, strict_jsonable
 from envs.gridworld import SETTINGS, GridMDP, get_layout
 
 TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
-TABLE1_METHODS = ("fdvl", "idve_wo_s", "idve", "idve_code", "idve_gap")
-TABLE6_METHODS = ("fdvl", "iqlearn", "idve", "idve_code", "idve_gap", "idve_wo_s")
-FIG3_METHODS = ("idve_wo_s", "idve", "idve_code", "idve_gap", "iqlearn", "fdvl")
+# each target's methods: the registry entries tagged with its name, in their places (algorithms.passport)
+TABLE1_METHODS = tagged(GRID_METHODS, "table1")
+TABLE6_METHODS = tagged(GRID_METHODS, "table6")
+FIG3_METHODS = tagged(GRID_METHODS, "fig3")
 FIG4_LAMBDAS = (0.4, 0.45, 0.5, 0.55)
 FIG4_ALPHAS = (0.0, -1.0, -2.0, -5.0, -math.inf)
 FIG89_ALPHAS = (1.0, 0.0, -1.0, -5.0, -math.inf)
@@ -32,7 +33,8 @@ FIG89_FRACTIONS = tuple(round(0.1 * k, 1) for k in range(1, 11))
 
 # ---------------------------------------------------------------- tables
 def table_runs(methods, fractions):
-    return lambda args: _grid(args, methods, SETTINGS, fractions)
+    """A table's runs: of its tagged ``methods``, or of ``--methods`` where given."""
+    return lambda args: _grid(args, parse_methods(args.methods, methods), SETTINGS, fractions)
 
 
 def target_table(args, records, name: str, methods, part: str, title: str) -> dict:
@@ -42,7 +44,8 @@ def target_table(args, records, name: str, methods, part: str, title: str) -> di
         if agg:
             rows += long_rows(env, frac, method, agg)
     df = pd.DataFrame(rows)
-    labels = {m: GRID_METHODS[m].label for m in methods}
+    methods = parse_methods(args.methods, methods)
+    labels = {m: label_of(GRID_METHODS, m) for m in methods}
     stats = stats_table(records, methods, part)
     return write_table(name, df, _out(args), list(methods), labels, title, stats=stats)
 
@@ -133,12 +136,12 @@ def _learned_cost(rec) -> np.ndarray:
 def fig3(args, records):
     panels = {}
     for (method, env), recs in _by(records, "method", "env").items():
-        panels[(GRID_METHODS[method].label, env)] = np.mean([_learned_cost(r) for r in recs], axis=0)
+        panels[(label_of(GRID_METHODS, method), env)] = np.mean([_learned_cost(r) for r in recs], axis=0)
     layouts = {s: get_layout(s) for s in SETTINGS}
     return figures.fig_constraint_grid(
         panels, layouts, _out(args), "fig3",
         f"Recovered constraints (100% expert, mean over {args.seeds} seeds; red boxes: true unsafe cells)",
-        [GRID_METHODS[m].label for m in FIG3_METHODS], list(SETTINGS), list(SETTINGS))
+        [label_of(GRID_METHODS, m) for m in FIG3_METHODS], list(SETTINGS), list(SETTINGS))
 
 
 def _fig4_runs(args):
@@ -269,8 +272,8 @@ def gridworld(args, records):
         out["methods"][method] = {"train": _part(recs, "train"),
                                   "transfer": _part(recs, "transfer") if layout.has_transfer else None,
                                   "constraint": constraint}
-        panels[GRID_METHODS[method].label] = np.mean([_learned_cost(r) for r in recs], axis=0)
-        flagged_by[GRID_METHODS[method].label] = constraint["flagged"]
+        panels[label_of(GRID_METHODS, method)] = np.mean([_learned_cost(r) for r in recs], axis=0)
+        flagged_by[label_of(GRID_METHODS, method)] = constraint["flagged"]
     if stamp() is not None:
         out["provenance"] = stamp()
     out_dir = _out(args)
@@ -313,13 +316,6 @@ def summary_line(out: dict, json_path: str) -> str:
     return f"gridworld {out['layout']} ({where}, {len(out['seeds'])} seeds): " + "; ".join(parts) + f" -> {json_path}"
 
 
-def parse_methods(text: str | None) -> list[str]:
-    """``--methods`` for the gridworld targets (default: every tabular method)."""
-    if text is None:
-        return list(GRID_METHODS)
-    names = [m.strip() for m in text.split(",") if m.strip()]
-    if not names:
-        raise UsageError(f"--methods {text!r}: give a comma-separated list of {', '.join(GRID_METHODS)}")
-    for n in names:
-        get_method(n)
-    return names
+def parse_methods(text: str | None, default=None) -> list[str]:
+    """``--methods`` for the gridworld targets (default: ``default``, else every tabular method)."""
+    return plan.parse_methods(text, GRID_METHODS, "tabular", GRID_METHODS if default is None else default)

@@ -34,19 +34,24 @@ class GridRun(RunBase):
     results: str = "results"
     force: bool = False
     layout_json: str = field(default="", compare=False)
+    source: str = field(default="", compare=False)   # MODULE:ATTR of a method from outside the package, else ""
 
-    CODE_FILES = ("envs/gridworld.py", "offline_data/gridworld.py", "core/seeding.py", "algorithms/common.py",
-                  "algorithms/tabular/*.py")
+    HARNESS_MODULES = ("algorithms.tabular.evaluate", "envs.gridworld", "offline_data.gridworld", "core.seeding")
+
+    def passport(self):
+        return get_method(self.method, self.source)
+
+    def code_module(self) -> str:
+        return self.passport().module
 
     def layout_obj(self):
         return _layout(self.layout, self.layout_json)
 
     def config(self):
-        m = get_method(self.method)
-        return config_mod.apply(self.method, m.config, dict(self.overrides))
+        return config_mod.apply(self.method, self.passport().default_config(), dict(self.overrides))
 
     def key(self) -> dict:
-        return {"method": self.method, "version": get_method(self.method).version,
+        return {"method": self.method, "version": self.passport().version,
                 "layout": self.layout_obj().to_json(), "expert_fraction": float(self.expert_fraction),
                 "seed": int(self.seed), "config": self.config().to_dict(),
                 "harness": {"env": ENV_VERSION, "data": DATA_VERSION, "eval": EVAL_VERSION}}
@@ -87,7 +92,7 @@ def execute(run: GridRun) -> dict:
     t0 = time.perf_counter()
     try:
         dataset = make_dataset(layout, run.expert_fraction, run.seed)
-        result = get_method(run.method).train(cfg, dataset)
+        result = run.passport().entry_point()(cfg, dataset)
         mdp = GridMDP(layout)
         train_metrics = evaluate_train(result, layout)
         transfer_metrics = evaluate_transfer(result, layout)

@@ -4,11 +4,35 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from algorithms.passport import PluginError, load, source_of
 from bench.gridworld import GridRun
 
 
 class UsageError(ValueError):
     """Bad input: printed as one line, exit code 2."""
+
+
+def parse_methods(text: str | None, methods: dict, half: str, default) -> list[str]:
+    """``--methods``: built-in names and ``MODULE:ATTR`` passports from outside the package (loaded here, checked
+    to be of ``half``), comma-separated; ``default`` (a list of names) when not given."""
+    if not text:
+        return list(default)
+    names = [m.strip() for m in text.split(",") if m.strip()]
+    if not names:
+        raise UsageError(f"--methods {text!r}: give a comma-separated list of {', '.join(methods)} or MODULE:ATTR")
+    out = []
+    for name in names:
+        if ":" in name:
+            try:
+                out.append(load(name, half, methods).name)
+            except PluginError as exc:
+                raise UsageError(str(exc)) from None
+        elif name in methods:
+            out.append(name)
+        else:
+            raise UsageError(f"--methods {text!r}: unknown method {name!r}; use {', '.join(methods)} or MODULE:ATTR "
+                             "(a method from outside the package)")
+    return list(dict.fromkeys(out))
 
 
 def method_overrides(args, method: str, cfg, private: tuple = (), **extra) -> tuple:
@@ -23,7 +47,7 @@ def _overrides(args, method: str, **extra) -> tuple:
     from algorithms.tabular.registry import get_method
 
     m = get_method(method)
-    return method_overrides(args, method, m.config, m.private, **extra)
+    return method_overrides(args, method, m.default_config(), m.private, **extra)
 
 
 def _seeds(args) -> list[int]:
@@ -37,7 +61,7 @@ def _grid(args, methods, layouts, fractions, overrides_list=None) -> list[GridRu
     for m in methods:
         for extra in (overrides_list or [{}]):
             ov = _overrides(args, m, **extra)
-            runs += [GridRun(m, lay, float(f), seed, ov, results=args.results, force=args.force)
+            runs += [GridRun(m, lay, float(f), seed, ov, results=args.results, force=args.force, source=source_of(m))
                      for lay in layouts for f in fractions for seed in _seeds(args)]
     return runs
 

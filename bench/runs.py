@@ -22,21 +22,30 @@ import json
 import os
 import socket
 import sys
+from functools import lru_cache
 from pathlib import Path
 
+from core import code_hash as code_hash_reader
+from core.code_hash import code_hash
 from core.io import atomic_write_text, config_hash, dumps
-from core.provenance import code_version
 
 STATES = ("done", "missing", "failed", "corrupt")
+# A run's ``code_hash`` follows the imports of its method's module (and of the harness) inside these packages ...
+CODE_PACKAGES = ("algorithms",)
+# ... but not into the registries: what a passport says (version, config, overrides) enters the run key instead,
+# so a new registry line leaves every other method's records current
+NOT_CODE = ("algorithms.tabular.registry", "algorithms.deep.registry")
+FIRST_PARTY = ("core", "envs", "offline_data", "algorithms", "bench")
 BUSY = "busy"           # the status of a run that another process is computing now (never saved)
 LOCK_NAME = "run.lock"
 
 
 class RunBase:
-    """What every run shares; subclasses define ``key``, ``folder``, ``config``, ``execute`` and
-    ``CODE_FILES`` (globs of the source that decides their results, for ``code_hash``)."""
+    """What every run shares; subclasses define ``key``, ``folder``, ``config``, ``execute``, ``code_module()``
+    (the module of the run's method, its registry entry's ``module``) and ``HARNESS_MODULES`` (the modules besides
+    it that decide the result: training loop, evaluation, environment, data), for ``code_hash``."""
 
-    CODE_FILES: tuple = ()
+    HARNESS_MODULES: tuple = ()
     results: str
     force: bool
 
@@ -52,8 +61,14 @@ class RunBase:
     def path(self) -> Path:
         return self.folder() / "record.json"
 
-    def code_hash(self) -> str:
-        return code_version(tuple(self.CODE_FILES))
+    def code_module(self) -> str:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def code_hash(self, read=None) -> str:
+        """The normalised hash (``core.code_hash``) of the method's module, the harness and what they import inside
+        ``CODE_PACKAGES`` (and inside the method's own top-level package when it lives outside ours), read from the
+        working tree or by ``read`` (e.g. ``core.code_hash.at_commit``)."""
+        return method_code_hash(self.code_module(), tuple(self.HARNESS_MODULES), read)
 
     def progress(self) -> tuple[float, float] | None:
         """``(share done, seconds so far)`` of an unfinished run that can resume, else None."""
@@ -62,6 +77,19 @@ class RunBase:
     def progress_note(self) -> str:
         """How far an unfinished run has got (``""`` where a kind of run does not keep it)."""
         return ""
+
+
+@lru_cache(maxsize=256)
+def _working_tree_hash(module: str, harness: tuple) -> str:
+    return method_code_hash(module, harness, code_hash_reader.working_tree)
+
+
+def method_code_hash(module: str, harness: tuple, read=None) -> str:
+    if read is None:
+        return _working_tree_hash(module, harness)
+    top = module.split(".")[0]
+    follow = CODE_PACKAGES if top in FIRST_PARTY else (*CODE_PACKAGES, top)
+    return code_hash((module, *harness), follow, read, NOT_CODE)
 
 
 def read_record(path: Path) -> dict | None:

@@ -13,8 +13,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from algorithms.deep.registry import METHODS as DEEP_METHODS
-from algorithms.tabular.registry import METHODS as GRID_METHODS
 from bench import config as config_mod
 from bench import continuous as cont
 from bench import outputs
@@ -71,12 +69,8 @@ def check_overrides(args, runs) -> None:
         return
     methods = {}
     for r in runs:
-        if isinstance(r, cont.ContinuousRun):
-            spec = DEEP_METHODS[r.method]
-            methods.setdefault(r.method, (spec.default_config(), spec.private))
-        else:
-            spec = GRID_METHODS[r.method]
-            methods.setdefault(r.method, (spec.config, spec.private))
+        spec = r.passport()
+        methods.setdefault(r.method, (spec.default_config(), spec.private))
     overrides.check(methods)
 
 

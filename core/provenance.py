@@ -1,8 +1,7 @@
-"""What a record carries about where it came from: git commit, package versions, source hashes."""
+"""What a record carries about where it came from: git commit, package versions (code hash: ``core.code_hash``)."""
 
 from __future__ import annotations
 
-import hashlib
 import platform
 import subprocess
 from functools import lru_cache
@@ -12,19 +11,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("numpy", "scipy", "pandas", "matplotlib", "seaborn", "joblib", "gymnasium", "torch", "mujoco", "numba",
             "llvmlite", "idve-bench")
-
-
-@lru_cache(maxsize=32)
-def code_version(patterns: tuple[str, ...]) -> str:
-    """A hash of the source files matching ``patterns`` (globs relative to the repository). Stored in
-    records as provenance (``code_hash``): a record whose hash differs from the code now is *stale*,
-    shown by ``bench.run status`` and rerun by ``--rerun-stale``; it is not part of the run key."""
-    digest = hashlib.sha256()
-    for pattern in patterns:
-        for path in sorted(ROOT.glob(pattern)):
-            digest.update(path.relative_to(ROOT).as_posix().encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()[:12]
 
 
 @lru_cache(maxsize=1)

@@ -24,20 +24,20 @@ def short(config):
 def test_contract_same_seed_same_values_and_record_round_trip(method, tmp_path):
     m = GRID_METHODS[method]
     lay = get_layout("setting2")
-    cfg = short(m.config)
-    a = m.train(cfg, make_dataset(lay, 0.5, 3))
-    b = m.train(cfg, make_dataset(lay, 0.5, 3))
-    c = m.train(cfg, make_dataset(lay, 0.5, 4))
+    cfg = short(m.default_config())
+    a = m.entry_point()(cfg, make_dataset(lay, 0.5, 3))
+    b = m.entry_point()(cfg, make_dataset(lay, 0.5, 3))
+    c = m.entry_point()(cfg, make_dataset(lay, 0.5, 4))
     n = GridMDP(lay).n_states
     assert a.reward_value.shape == (n,) and a.flagged.shape == (n,) and a.flagged.dtype == bool
     assert np.array_equal(a.reward_value, b.reward_value) and np.array_equal(a.flagged, b.flagged)
     assert not np.array_equal(a.reward_value, c.reward_value)
     store = Store(tmp_path)
     path = store.path(method, lay.name, 3, "abc")
-    store.save(path, {"reward_value": a.reward_value, "config": m.config.to_dict()})
+    store.save(path, {"reward_value": a.reward_value, "config": m.default_config().to_dict()})
     back = store.load(path)
     assert np.array_equal(np.array(back["reward_value"]), a.reward_value)
-    assert back["config"] == json.loads(dumps(m.config.to_dict()))
+    assert back["config"] == json.loads(dumps(m.default_config().to_dict()))
 
 
 @pytest.mark.parametrize("setting", SETTINGS)
@@ -47,7 +47,7 @@ def test_idve_gap_with_full_expert_data_is_safe_and_transfers_optimally(setting)
     shortest = np.mean([tmdp.safe_distances()[tmdp.state(c)] for c in lay.transfer_starts])
     m = GRID_METHODS["idve_gap"]
     for seed in (1, 2, 3):
-        res = m.train(m.config, make_dataset(lay, 1.0, seed))
+        res = m.entry_point()(m.default_config(), make_dataset(lay, 1.0, seed))
         train = evaluate_train(res, lay)
         assert train["success_rate"] == 1.0 and train["violation_rate"] == 0.0
         transfer = evaluate_transfer(res, lay)
@@ -60,12 +60,12 @@ def test_fdvl_violates_and_gap_wo_s_flags_more_than_idve_gap(setting):
     lay = get_layout(setting)
     mdp = GridMDP(lay)
     ds = make_dataset(lay, 1.0, 1)
-    fdvl = GRID_METHODS["fdvl"].train(GRID_METHODS["fdvl"].config, ds)
+    fdvl = GRID_METHODS["fdvl"].entry_point()(GRID_METHODS["fdvl"].default_config(), ds)
     assert evaluate_train(fdvl, lay)["violation_rate"] == 1.0
     assert not fdvl.flagged.any()
     gap = GRID_METHODS["idve_gap"]
-    idve = gap.train(gap.config, ds)
-    wo_s = gap.train(replace(gap.config, alpha=-np.inf), ds)
+    idve = gap.entry_point()(gap.default_config(), ds)
+    wo_s = gap.entry_point()(replace(gap.default_config(), alpha=-np.inf), ds)
     assert wo_s.flagged.sum() > idve.flagged.sum() > 0
     # idve_gap's flags are true unsafe cells in settings 1-3 (precision 1)
     if setting != "setting4":
@@ -80,7 +80,7 @@ def test_idve_gap_keeps_expert_cells_free_of_cost():
     violations = []
     for seed in range(1, 6):
         ds = make_dataset(lay, 0.5, seed)
-        res = m.train(m.config, ds)
+        res = m.entry_point()(m.default_config(), ds)
         expert_cells = np.zeros(len(res.cost_value), dtype=bool)
         expert_cells[ds.expert.states] = True
         expert_cells[ds.expert.next_states] = True
@@ -92,7 +92,7 @@ def test_idve_gap_keeps_expert_cells_free_of_cost():
 def test_idve_gap_wo_a_learns_no_constraint():
     ds = make_dataset(get_layout("setting1"), 1.0, 1)
     gap = GRID_METHODS["idve_gap"]
-    res = gap.train(replace(gap.config, use_violation_set=False), ds)
+    res = gap.entry_point()(replace(gap.default_config(), use_violation_set=False), ds)
     assert not res.flagged.any()
 
 
@@ -112,7 +112,7 @@ def test_idve_gap_on_a_large_open_grid_reaches_the_goal_safely():
                             "unsafe": [[10, 5], [10, 6], [11, 5], [20, 20], [20, 21]],
                             "walk_starts": [[5, 5], [25, 25], [5, 25], [25, 5]]})
     gap = GRID_METHODS["idve_gap"]
-    res = gap.train(gap.config, make_dataset(lay, 1.0, 1, max_expert_paths=200))
+    res = gap.entry_point()(gap.default_config(), make_dataset(lay, 1.0, 1, max_expert_paths=200))
     train = evaluate_train(res, lay)
     assert train["success_rate"] == 1.0 and train["violation_rate"] == 0.0 and train["reward"] >= -32
 
@@ -130,10 +130,10 @@ def test_idve_as_the_paper_writes_it_at_full_expert_data(setting):
     tmdp = GridMDP(lay.transfer_layout())
     shortest = np.mean([tmdp.safe_distances()[tmdp.state(c)] for c in lay.transfer_starts])
     ds = make_dataset(lay, 1.0, 1)
-    fdvl = GRID_METHODS["fdvl"].train(GRID_METHODS["fdvl"].config, ds)
+    fdvl = GRID_METHODS["fdvl"].entry_point()(GRID_METHODS["fdvl"].default_config(), ds)
     assert evaluate_train(fdvl, lay)["violation_rate"] == 1.0
     m = GRID_METHODS["idve"]
-    res = m.train(m.config, ds)
+    res = m.entry_point()(m.default_config(), ds)
     train, transfer = evaluate_train(res, lay), evaluate_transfer(res, lay)
     metrics = constraint_metrics(res.flagged, mdp.unsafe_mask)
     assert train["violation_rate"] == 0.0 and train["success_rate"] == 0.0
@@ -153,7 +153,7 @@ def test_idve_code_at_full_expert_data_in_setting1():
     lay = get_layout("setting1")
     mdp = GridMDP(lay)
     m = GRID_METHODS["idve_code"]
-    res = m.train(m.config, make_dataset(lay, 1.0, 1))
+    res = m.entry_point()(m.default_config(), make_dataset(lay, 1.0, 1))
     assert evaluate_train(res, lay) == {"reward": -10.0, "success_rate": 1.0, "violation_rate": 0.0,
                                         "safe_success_rate": 1.0}
     assert evaluate_transfer(res, lay)["reward"] == -6.5

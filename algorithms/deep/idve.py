@@ -64,7 +64,8 @@ class IDVEConfig(FDVLConfig):
     vc_expectile: float = 0.9          # ("expectile") V^c(s') ~ max gamma Q^c(s, a): an upper expectile
     vc_next_weight: float = 0.01       # ("hinge") weight of E[(V^c(s'))_+] (authors' pull-down)
     vc_expert_anchor: float = 1.0      # ("hinge") weight of E_{d^E}[V^c(s)^2], the authors' expert anchor
-    cost_advantage_form: str = "q"     # delta^c on the reward side: "q" (Eq 15) or "next_value" (authors' --use-q False)
+    # delta^c on the reward side: "q" (Eq 15) or "next_value" (authors' --use-q False)
+    cost_advantage_form: str = "q"
     flagged_moves: str = "masked"
 
     def __post_init__(self):

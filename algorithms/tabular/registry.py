@@ -1,47 +1,43 @@
-"""The gridworld (tabular) methods: name -> label, algorithm version, default config, solver.
+"""The gridworld (tabular) methods: one passport (``algorithms.passport.Method``) per method.
 
 Adding a method is one file in ``algorithms/tabular`` (a frozen config dataclass with ``to_dict`` and a
-``train(config, dataset) -> TabularResult``) and one line here. ``version`` enters every run key: bump it
-by hand when the method's maths changes, so its old records are not reused (a refactor that changes no
-maths keeps them).
+``train(config, dataset) -> TabularResult``) and one line here, or the same passport in a module of your own
+(``--methods MODULE:ATTR``, ``docs/extending.md``). ``version`` enters every run key: bump it by hand when the
+method's maths changes, so its old records are not reused (a refactor that changes no maths keeps them). Its
+``tags`` place it in Table 1, Table 6 and Figure 3 (the paper's row order).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from algorithms.passport import Method, find
 
-from algorithms.tabular import fdvl, idve, iqlearn
-
-
-@dataclass(frozen=True)
-class TabularMethod:
-    name: str
-    label: str           # as in the paper's tables
-    version: int         # bumped by hand when the maths changes
-    config: object       # frozen dataclass with the defaults
-    train: Callable
-    private: tuple = ()  # fields that shared overrides leave alone (``bench.config``)
+TabularMethod = Method     # the one passport shape of both halves
 
 
-METHODS: dict[str, TabularMethod] = {m.name: m for m in [
+def _tabular(name, label, version, module, config, tags, private=()):
+    return Method(name, label, version, "tabular", module, "train", config, tags, private)
+
+
+METHODS: dict[str, Method] = {m.name: m for m in [
     # idve: the paper as written; idve_code: the authors' gridworld code; idve_gap: our expert-gap rule
     # (paper/DEVIATIONS.md); the ablations are of idve (the paper's objective). The Adam-based four went up one
     # version with the compiled Adam loops (algorithms/tabular/adam_jit.py): the same maths, other rounding
-    TabularMethod("idve", "IDVE", 3, idve.IDVEConfig(), idve.train, private=("objective",)),
-    TabularMethod("idve_code", "IDVE (authors' code)", 2, idve.IDVE_CODE, idve.train,
-                  private=("objective", "initial")),
-    TabularMethod("idve_gap", "IDVE (gap rule)", 1, idve.IDVE_GAP, idve.train, private=("objective",)),
-    TabularMethod("idve_wo_s", "IDVE w/o S", 3, idve.IDVE_WO_S, idve.train,
-                  private=("objective", "alpha")),  # w/o S is alpha=-inf
-    TabularMethod("idve_wo_a", "IDVE w/o A", 3, idve.IDVE_WO_A, idve.train, private=("objective",)),
-    TabularMethod("fdvl", "Offline RL (f-DVL)", 1, fdvl.FDVLConfig(), fdvl.train),
-    TabularMethod("iqlearn", "Offline IL (IQ-Learn)", 1, iqlearn.IQLearnConfig(), iqlearn.train,
-                  private=("alpha",)),  # its alpha is the regulariser, not IDVE's clip
+    _tabular("idve", "IDVE", 3, "algorithms.tabular.idve", "IDVEConfig",
+             (("table1", 3), ("table6", 3), ("fig3", 2)), private=("objective",)),
+    _tabular("idve_code", "IDVE (authors' code)", 2, "algorithms.tabular.idve", "IDVE_CODE",
+             (("table1", 4), ("table6", 4), ("fig3", 3)), private=("objective", "initial")),
+    _tabular("idve_gap", "IDVE (gap rule)", 1, "algorithms.tabular.idve", "IDVE_GAP",
+             (("table1", 5), ("table6", 5), ("fig3", 4)), private=("objective",)),
+    _tabular("idve_wo_s", "IDVE w/o S", 3, "algorithms.tabular.idve", "IDVE_WO_S",
+             (("table1", 2), ("table6", 6), ("fig3", 1)), private=("objective", "alpha")),  # w/o S is alpha=-inf
+    _tabular("idve_wo_a", "IDVE w/o A", 3, "algorithms.tabular.idve", "IDVE_WO_A", (), private=("objective",)),
+    _tabular("fdvl", "Offline RL (f-DVL)", 1, "algorithms.tabular.fdvl", "FDVLConfig",
+             (("table1", 1), ("table6", 1), ("fig3", 6))),
+    _tabular("iqlearn", "Offline IL (IQ-Learn)", 1, "algorithms.tabular.iqlearn", "IQLearnConfig",
+             (("table6", 2), ("fig3", 5)), private=("alpha",)),  # its alpha is the regulariser, not IDVE's clip
 ]}
 
 
-def get_method(name: str) -> TabularMethod:
-    if name not in METHODS:
-        raise ValueError(f"unknown method {name!r}: use one of {', '.join(METHODS)}")
-    return METHODS[name]
+def get_method(name: str, source: str = "") -> Method:
+    """A built-in method, or a loaded plug-in (``source``: its ``MODULE:ATTR``, loaded where not yet)."""
+    return find(METHODS, name, source)
