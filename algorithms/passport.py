@@ -95,8 +95,9 @@ def load(spec: str, half: str, builtin: dict[str, Method]) -> Method:
         raise PluginError(f"--methods {spec!r}: a method from outside the package is MODULE:ATTR")
     try:
         obj = importlib.import_module(module)
-    except ImportError as exc:
-        raise PluginError(f"--methods {spec!r}: cannot import module {module!r} ({exc})") from None
+    except Exception as exc:        # a missing module, or one that fails as it is imported: one line, no traceback
+        raise PluginError(f"--methods {spec!r}: cannot import module {module!r} ({type(exc).__name__}: {exc})") \
+            from None
     if not hasattr(obj, attr):
         raise PluginError(f"--methods {spec!r}: module {module!r} has no attribute {attr!r}")
     value = getattr(obj, attr)

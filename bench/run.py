@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("gridworld target")
     g.add_argument("--layout", help="layout JSON file (or setting1..setting4)")
     g.add_argument("--methods", default=None, help=f"comma-separated: gridworld from {','.join(GRID_METHODS)}; "
-                   f"table2 / fig6 from {','.join(DEEP_METHODS)} (default: all)")
+                   f"table2 / fig6 from {','.join(DEEP_METHODS)}; or MODULE:ATTR, a method passport from outside "
+                   "the package (docs/extending.md) (default: the target's own)")
     g.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept, (0, 1]")
     g.add_argument("--json", nargs="?", const="-", help="gridworld: also write the JSON to this file; "
                    "status: print the counts as JSON")

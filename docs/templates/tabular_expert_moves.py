@@ -2,7 +2,8 @@
 
 Register it with one line in ``algorithms/tabular/registry.py``:
 
-    TabularMethod("expert_moves", "Expert moves", 1, expert_moves.ExpertMovesConfig(), expert_moves.train),
+    Method("expert_moves", "Expert moves", 1, "tabular", "algorithms.tabular.expert_moves", "train",
+           "ExpertMovesConfig"),
 """
 
 from __future__ import annotations

@@ -1,10 +1,5 @@
-"""Template of a continuous method: behaviour cloning on the expert data (copy it to algorithms/deep/).
-
-One file holds the config (defaults = the paper's values where it has some), the loss (its docstring
-names the equation) and the update. Register it with one line in ``algorithms/deep/registry.py``:
-
-    DeepMethod("bc", "BC (expert)", 1, "algorithms.deep.bc", "BC", "BCConfig"),
-"""
+"""Behaviour cloning for the continuous tasks: a seed-stacked Gaussian actor fit by maximum likelihood to the
+expert's actions (no reward, no cost learnt)."""
 
 from __future__ import annotations
 
