@@ -66,17 +66,12 @@ class Method:
                 return int(t[1])
         return None
 
-    def tag_names(self) -> tuple[str, ...]:
-        return tuple(t[0] if isinstance(t, tuple) else t for t in self.tags)
-
 
 def tagged(methods: dict[str, Method], tag: str) -> tuple[str, ...]:
     """The names of the ``methods`` tagged ``tag``, in their places (ties: registry order)."""
     order = list(methods)
     names = [n for n, m in methods.items() if m.place(tag) is not None]
     return tuple(sorted(names, key=lambda n: (methods[n].place(tag), order.index(n))))
-
-
 
 
 # Methods from outside the package loaded in this process (``load``): name -> (passport, "MODULE:ATTR")
