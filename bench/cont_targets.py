@@ -6,7 +6,7 @@ import pandas as pd
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.deep.registry import get_method
-from algorithms.passport import source_of
+from algorithms.passport import source_of, tagged
 from bench import continuous as cont
 from bench import plan
 from bench.plan import UsageError, _out, method_overrides
@@ -62,7 +62,7 @@ def fig6(args, records):
 
 def _fig7_runs(args):
     task = _tasks(args)[0] if args.tasks else "blocked-halfcheetah"
-    return _cont_runs(args, ["idve", "iqlearn"], [task])
+    return _cont_runs(args, list(tagged(DEEP_METHODS, "fig7")), [task])      # IDVE's cost beside IQ-Learn's reward
 
 
 def fig7(args, records):
