@@ -13,7 +13,6 @@ from dataclasses import replace
 
 from algorithms.passport import Method, find
 
-DeepMethod = Method        # the one passport shape of both halves
 TABLE2 = ("table2", "fig6")
 
 

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from algorithms.passport import Method, find
 
-TabularMethod = Method     # the one passport shape of both halves
-
 
 def _tabular(name, label, version, module, config, tags, private=()):
     return Method(name, label, version, "tabular", module, "train", config, tags, private)
