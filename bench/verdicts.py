@@ -126,10 +126,11 @@ def every(outcomes) -> str:
 
 
 def all_parts(outcomes) -> str:
-    """A claim with several parts on one task (\"A and B\"): ``does not`` if any part does not, else ``fails
-    (degenerate)``, else ``untestable`` if any part cannot be tested, else ``inconclusive``, else ``holds``."""
+    """A claim with several parts on one task (\"A and B\"): ``does not`` if any part does not, else ``untestable``
+    if any part cannot be tested (as for a single claim, before degeneracy), else ``fails (degenerate)``, else
+    ``inconclusive``, else ``holds``."""
     outcomes = _checked(outcomes)
-    for o in (DOES_NOT, DEGENERATE, UNTESTABLE, INCONCLUSIVE):
+    for o in (DOES_NOT, UNTESTABLE, DEGENERATE, INCONCLUSIVE):
         if o in outcomes:
             return o
     if not outcomes:

@@ -1,6 +1,7 @@
 """One source for help and README: the target table, `--help` and the registry agree; every option has help."""
 
 import argparse
+import json
 import os
 import re
 import subprocess
@@ -81,9 +82,15 @@ def test_readme_check_names_a_stale_block(tmp_path, monkeypatch, capsys):
     paper = tmp_path / "paper.md"
     paper.write_text("\n".join([
         "# x", "", "## Claims of the paper", "", "| where | claim | verdict | evidence (ours) |", "|---|---|---|---|",
-        "| Table 2 (p) | a | **holds** | e1 |", "| Figure 7 (p) | cost behind the wall | **does not** | 0.3 vs 2 |", "",
+        "| Table 2 (p) | a | **holds** | e1 |", "",
         "### Which MuJoCo IDVE meets each claim", "", "text", "", "| where | claim | `idve` |", "|---|---|---|",
         "| Table 2 (p) | a | holds |", "", "## Tables", ""]))
+    # the Figure 7 line comes from the verdicts.json beside it: the aggregate row, not its parts
+    fig7 = {"where": "Figure 7 (p)", "claim": "cost behind the wall", "outcome": "does not", "evidence": "0.3 vs 2",
+            "part": ""}
+    (tmp_path / "verdicts.json").write_text(json.dumps({"comparisons": [
+        {"where": "Table 2 (p)", "claim": "a", "outcome": "holds", "evidence": "e1", "part": ""}, fig7,
+        {**fig7, "part": "a seed", "outcome": "holds"}]}))
     monkeypatch.setattr(readme, "PAPER_README", paper)
     block = readme.claims_block()
     assert block == ("| where | claim | `idve` |\n|---|---|---|\n| Table 2 (p) | a | holds |\n\n"

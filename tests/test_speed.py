@@ -66,9 +66,9 @@ def test_flatness_judges_the_last_quarter_against_the_seed_spread():
     flat = _record("fdvl", [float(s) / 100 if s < 15000 else 150.0 for s in steps], [0.0] * 20, steps)
     rising = _record("idve", [float(s) / 100 for s in steps], [0.0] * 20, steps)
     rows = {(r["method"], r["metric"]): r for r in cont.flatness([flat, rising])}
-    sd = (2 * 5.0 ** 2 / 3) ** 0.5                           # std of (-5, 0, 5)
+    sd = (2 * 5.0 ** 2 / 2) ** 0.5                           # sample std (ddof = 1) of (-5, 0, 5)
     assert rows[("fdvl", "reward")]["flat"] is True and rows[("fdvl", "reward")]["change"] == pytest.approx(0.0)
-    # rising 10 per 1000 steps: a change of 50 over 15k-20k, beyond the seeds' sd of 4.1
+    # rising 10 per 1000 steps: a change of 50 over 15k-20k, beyond the seeds' sd of 5
     assert rows[("idve", "reward")]["change"] == pytest.approx(50.0)
     assert rows[("idve", "reward")]["seed_sd"] == pytest.approx(sd) and rows[("idve", "reward")]["flat"] is False
     assert rows[("idve", "reward")]["window_start"] == 15000 and rows[("idve", "reward")]["evaluations"] == 6

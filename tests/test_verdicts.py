@@ -47,6 +47,7 @@ def test_combining_parts_and_tasks():
     assert vd.every([H, I]) == I and vd.every([H, D, I]) == D and vd.every([D, N]) == N
     assert vd.all_parts([H, U]) == U                  # a two-part claim needs both parts tested
     assert vd.all_parts([H, H]) == H and vd.all_parts([H, N]) == N
+    assert vd.all_parts([D, U]) == U and vd.all_parts([D, I]) == D and vd.all_parts([U, N]) == N
     assert vd.at_least([H, H, H, N], 3) == H
     assert vd.at_least([H, H, I, N], 3) == I
     assert vd.at_least([H, H, N, D], 3) == N
