@@ -13,9 +13,11 @@ evaluation alone is ``k=1``. A seed is degenerate, and left out of its method's 
 - **cost never switches on**: a method that learns a cost flags no move of its diagnostic batch at any
   evaluation after the warm-up.
 
-A move is flagged when delta^c exceeds ``FLAG_TOLERANCE`` times the cost scale where the record carries the
-tolerance-based shares (``*_tol``); records made before they existed carry the shares of delta^c > 0 only, and
-the detectors read those (said in ``flag_rule``). A method degenerate on more than half its seeds on a task
+A move is flagged when delta^c exceeds ``FLAG_TOLERANCE`` times the cost scale (the standard deviation of Q^c over
+a fixed sample of the data) where the record carries the tolerance-based shares: ``final_diagnostics``, measured
+from the trained networks when the run finishes (``bench.recovery.flag_shares``), or ``*_tol`` shares of a
+history entry. Records made before either existed carry the shares of delta^c > 0 only, and the detectors read
+those (each reason says which rule it used). A method degenerate on more than half its seeds on a task
 *fails (degenerate)* there.
 """
 
@@ -57,8 +59,8 @@ def flagged_share(diag: dict, name: str) -> tuple[list[float] | None, str]:
     """(per-seed share, rule) of diagnostic ``name``: the tolerance-based share where the record has it, else
     the share with delta^c > 0."""
     if f"{name}_tol" in diag:
-        return diag[f"{name}_tol"], f"delta^c > {FLAG_TOLERANCE:g} x cost scale"
-    return diag.get(name), "delta^c > 0 (record without tolerance-based shares)"
+        return diag[f"{name}_tol"], "delta^c above the tolerance"
+    return diag.get(name), "delta^c > 0: the record has no tolerance-based shares"
 
 
 @dataclass(frozen=True)
@@ -87,12 +89,12 @@ def degenerate_seeds(record: dict, reference: Reference | None = None, k: int = 
                      learns_cost: bool | None = None) -> list[dict]:
     """``[{"seed", "why"}]``: the seeds of ``record`` that a detector of this module marks, with every reason."""
     hist = record.get("history") or []
-    diags = [(h["step"], h["diagnostics"]) for h in hist if "diagnostics" in h]
+    diags = [(h.get("step", 0), h["diagnostics"]) for h in hist if "diagnostics" in h]
     seeds = list(record["seeds"])
     warmup = int(record.get("config", {}).get("warmup_steps", 0) or 0)
     if learns_cost is None:
         learns_cost = any("batch_flagged_share" in d for _, d in diags)
-    rewards = seed_scores(record, "reward", k) if hist or record.get("final") else []
+    rewards = seed_scores(record, "reward", k) if eval_steps(record) or record.get("final") else []
     out = []
     for i, seed in enumerate(seeds):
         why = []
@@ -100,10 +102,11 @@ def degenerate_seeds(record: dict, reference: Reference | None = None, k: int = 
         if last2 and all("actor_weight_mass" in d for d in last2) and all(
                 d["actor_weight_mass"][i] < DEAD_WEIGHT_MASS for d in last2):
             why.append(f"actor-weight mass {last2[-1]['actor_weight_mass'][i]:.2g} < {DEAD_WEIGHT_MASS:g}")
-        if diags:
-            share, _ = flagged_share(diags[-1][1], "expert_flagged_share")
-            if share is not None and share[i] > FLAGGED_EXPERT_SHARE:
-                why.append(f"{share[i]:.0%} of expert moves flagged")
+        final = record.get("final_diagnostics") or {}
+        share, rule = (final.get("expert_flagged_share_tol"), "delta^c above the tolerance") if final else \
+            (flagged_share(diags[-1][1], "expert_flagged_share") if diags else (None, ""))
+        if share is not None and share[i] > FLAGGED_EXPERT_SHARE:
+            why.append(f"{share[i]:.0%} of expert moves flagged ({rule})")
         if reference is not None and reference.judged and rewards and rewards[i] <= reference.stand_still_line:
             why.append(f"stands still: reward {rewards[i]:.1f} <= {reference.stand_still_line:.1f} (zero-action "
                        f"{reference.zero_action:.1f} + {STAND_STILL_SHARE:.0%} of the way to the expert's "

@@ -226,26 +226,13 @@ class ContinuousRun(RunBase):
         return "" if last is None else f"step {last[0]} of {get_profile(self.profile).steps} at its last checkpoint"
 
 
-DEAD_WEIGHT_MASS = 1e-3        # mean actor weight below this: the actor gets (almost) no gradient
-FLAGGED_EXPERT_SHARE = 0.5     # more expert moves flagged than this: the learned constraint forbids the expert
-
-
 def degenerate_seeds(history: list[dict], seeds: list[int]) -> list[dict]:
-    """The seeds of a run that stopped learning or learnt a constraint the expert breaks, with why: actor-weight
-    mass below ``DEAD_WEIGHT_MASS`` at each of the last two evaluations, or more than ``FLAGGED_EXPERT_SHARE`` of
-    the expert's moves flagged at the last one. Such seeds are shown as degenerate, never as results."""
-    diags = [h["diagnostics"] for h in history if "diagnostics" in h][-2:]
-    out = []
-    for i, seed in enumerate(seeds):
-        why = []
-        if diags and all(d["actor_weight_mass"][i] < DEAD_WEIGHT_MASS for d in diags):
-            why.append(f"actor-weight mass {diags[-1]['actor_weight_mass'][i]:.2g} < {DEAD_WEIGHT_MASS}")
-        share = diags[-1].get("expert_flagged_share") if diags else None
-        if share is not None and share[i] > FLAGGED_EXPERT_SHARE:
-            why.append(f"{share[i]:.0%} of expert moves flagged")
-        if why:
-            out.append({"seed": seed, "why": "; ".join(why)})
-    return out
+    """The seeds of a run whose actor stopped learning or whose learned constraint forbids the expert, from its
+    history alone (``bench.cont_scores``, whose detectors the tables and verdicts read with the rest of the
+    record)."""
+    from bench.cont_scores import degenerate_seeds as detect
+
+    return detect({"history": history, "seeds": seeds}, learns_cost=False)
 
 
 def execute(run: ContinuousRun, on_eval=None) -> dict:
@@ -296,10 +283,13 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
                     log=lambda m: print(f"[{run.task}] {m}", file=sys.stderr, flush=True), on_eval=timed_eval)
         record["status"] = out["status"]
         record["history"] = out["history"]
-        record["degenerate_seeds"] = degenerate_seeds(out["history"], run.seeds())
-        record["degenerate"] = bool(record["degenerate_seeds"])
         if out["status"] == "ok":
             record["final"] = out["final"]
+            record.update(_final_diagnostics(run, expert, sub))
+        record["degenerate_seeds"] = degenerate_seeds(out["history"], run.seeds()) if "final_diagnostics" not in \
+            record else cont_degenerate(record)
+        record["degenerate"] = bool(record["degenerate_seeds"])
+        if out["status"] == "ok":
             try:           # the figures' copy of the networks: its failure does not fail a finished run
                 save_weights(run)
             except (OSError, RuntimeError, ValueError) as exc:
@@ -317,6 +307,24 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
     if record.get("status") == "ok":
         record["train_wall_s"] = before + record["wall_s"]      # every piece of a resumed run
     return record
+
+
+def cont_degenerate(record: dict) -> list[dict]:
+    from bench.cont_scores import degenerate_seeds as detect
+
+    return detect(record)
+
+
+def _final_diagnostics(run: ContinuousRun, expert: dict, sub: dict) -> dict:
+    """``{"final_diagnostics": ...}``: the tolerance-based flag shares of a cost-learning method's trained networks
+    (``bench.recovery.flag_shares``); empty for other methods, and said (not raised) when they cannot be read."""
+    from bench.recovery import flag_shares, learns_cost
+
+    try:
+        agent = load_agent(run)
+        return {"final_diagnostics": flag_shares(agent, expert, sub)} if learns_cost(agent) else {}
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:
+        return {"final_diagnostics_error": f"{type(exc).__name__}: {exc}"}
 
 
 def _time_before(run: ContinuousRun) -> float:

@@ -148,6 +148,9 @@ def test_a_flag_tolerance_keeps_a_delta_c_hovering_at_zero_from_flipping_the_ver
     toleranced = _record("blocked-halfcheetah", "idve", [0] * 3, [1000] * 3,
                          diagnostics=lambda step: diag([0.51, 0.49, 0.52], [0.0, 0.01, 0.0]))
     assert degenerate_seeds(toleranced) == []
+    noisy["final_diagnostics"] = {"expert_flagged_share_tol": [0.0, 0.0, 0.9], "batch_flagged_share_tol": [0.1] * 3}
+    bad = degenerate_seeds(noisy)       # measured from the trained networks at the end of a run (bench.recovery)
+    assert [d["seed"] for d in bad] == [3] and "above the tolerance" in bad[0]["why"]
 
 
 def test_a_seeds_score_is_the_mean_of_its_last_k_evaluations_and_std_uses_ddof_1():
