@@ -27,11 +27,15 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from core.io import InputFileError, check_regular_file, write_via_temp
 from core.runtime import pick_device
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 STATE_FORMAT = 2   # state.pt: tensors beside a JSON string of everything else (loads with weights_only=True)
 _EPISODE_ARRAYS = ("obs", "qpos", "qvel", "qacc_warmstart")
+
+
+MAX_CHECKPOINT_BYTES = 8 * 2**30   # a 5-seed 2x256 checkpoint is ~30 MB; SAC's state.pt ~10 MB
 
 
 class CheckpointError(ValueError):
@@ -43,6 +47,10 @@ def load_weights(path: str | Path, map_location=None):
     file cannot run code. Anything else is refused with a one-line :class:`CheckpointError`."""
     import pickle
 
+    try:
+        check_regular_file(path, "checkpoint", MAX_CHECKPOINT_BYTES)
+    except InputFileError as exc:
+        raise CheckpointError(str(exc)) from None
     try:
         return torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -241,13 +249,13 @@ class ReplayBuffer:
 
     def save(self, path: Path) -> None:
         """Write the filled rows only (all rows once the ring has wrapped), atomically."""
-        tmp = Path(path).with_name(Path(path).stem + ".tmp.npz")
-        np.savez(tmp, ptr=self.ptr, count=self.count, size=self.size,
-                 **{k: v[: self.count] for k, v in self.data.items()})
-        tmp.replace(path)
+        write_via_temp(Path(path), lambda tmp: np.savez(tmp, ptr=self.ptr, count=self.count, size=self.size,
+                                                         **{k: v[: self.count] for k, v in self.data.items()}),
+                       keep_suffix=True)
 
     def load(self, path: Path) -> None:
-        with np.load(path) as z:
+        check_regular_file(path, "replay buffer", MAX_CHECKPOINT_BYTES)
+        with np.load(path, allow_pickle=False) as z:
             if int(z["size"]) != self.size:
                 raise ValueError(f"{path}: buffer size {int(z['size'])} != configured {self.size}")
             count = int(z["count"])
@@ -595,14 +603,11 @@ class Trainer:
         }
         if self.save_buffer:
             self.buffer.save(self.dir / "buffer.npz")
-        tmp = self.dir / "state.pt.tmp"
-        torch.save(pack_state(blob), tmp)
-        tmp.replace(self.dir / "state.pt")
-        tmp = self.dir / "actor.pt.tmp"
-        torch.save({"actor": self.agent.actor.state_dict(), "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-                    "hidden": list(self.cfg.hidden), "env_id": self.env_id, "env_kwargs": self.env_kwargs,
-                    "step": self.state.step, "seed": self.seed}, tmp)
-        tmp.replace(self.dir / "actor.pt")
+        write_via_temp(self.dir / "state.pt", lambda tmp: torch.save(pack_state(blob), tmp))
+        actor = {"actor": self.agent.actor.state_dict(), "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                 "hidden": list(self.cfg.hidden), "env_id": self.env_id, "env_kwargs": self.env_kwargs,
+                 "step": self.state.step, "seed": self.seed}
+        write_via_temp(self.dir / "actor.pt", lambda tmp: torch.save(actor, tmp))
 
     def _episode_state(self) -> dict | None:
         """The simulator state of the episode in progress (MuJoCo qpos, qvel, warm start, time limit

@@ -35,7 +35,7 @@ from bench.runs import (  # noqa: F401
     status_counts,
     try_lock,
 )
-from core.io import atomic_write_text, config_hash
+from core.io import atomic_write_text, config_hash, read_json
 from core.provenance import git_commit, versions
 from envs import CONTINUOUS_TASKS, MUJOCO_TASKS, TOY_TASKS, continuous_task  # noqa: F401
 from offline_data import data_identity, task_data
@@ -200,7 +200,7 @@ class ContinuousRun(RunBase):
         if not self.checkpoint().exists():
             return None
         try:
-            timing = json.loads(self.timing().read_text())
+            timing = read_json(self.timing(), "timing file", 4096)
             return int(timing["step"]), float(timing["train_wall_s"])
         except (OSError, ValueError, KeyError, TypeError):
             return None
@@ -313,7 +313,7 @@ def _time_before(run: ContinuousRun) -> float:
     if not (run.checkpoint().exists() and run.timing().exists()):
         return 0.0
     try:
-        return float(json.loads(run.timing().read_text())["train_wall_s"])
+        return float(read_json(run.timing(), "timing file", 4096)["train_wall_s"])
     except (OSError, ValueError, KeyError, TypeError):
         return 0.0
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io import file_sha256
+from core.io import file_sha256, read_capped
 from core.provenance import git_commit, provenance
 from core.runtime import limit_threads
 from envs import make_env, mujoco_task, task_parameters, violation_threshold
@@ -134,7 +134,7 @@ def make_suboptimal(task: str, config: DataConfig = DataConfig(), work_dir: Path
             work_dir.mkdir(parents=True)
             marker.write_text(made_for)
 
-        if not marker.exists() or marker.read_text() != made_for:
+        if not marker.exists() or read_capped(marker, "marker", 2**20) != made_for.encode():
             start_afresh()               # no run, or a checkpoint of another generator config
     tr = trainer()
     if tr.resume():

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.outputs import figure_metadata
+from core.io import write_via_temp
 from envs.gridworld import GridLayout, GridMDP
 
 
@@ -25,12 +26,11 @@ def save(fig, out_dir: Path, name: str) -> list[str]:
     paths = []
     for ext in ("png", "pdf"):
         p = out_dir / f"{name}.{ext}"
-        tmp = out_dir / f".{name}.tmp.{ext}"
         # no creation date in the PDF: the same records give byte-identical files
         meta = {"CreationDate": None} if ext == "pdf" else {}
         meta.update(figure_metadata(ext))   # a non-canonical figure names its profile / config
-        fig.savefig(tmp, dpi=150, bbox_inches="tight", metadata=meta)
-        tmp.replace(p)
+        write_via_temp(p, lambda tmp: fig.savefig(tmp, dpi=150, bbox_inches="tight", metadata=meta),  # noqa: B023
+                       keep_suffix=True)
         paths.append(str(p))
     _plt().close(fig)
     return paths

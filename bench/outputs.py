@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from core.io import atomic_write_text, canonical_json, config_hash
+from core.io import atomic_write_text, canonical_json, config_hash, read_json
 
 PAPER_DIR = "paper"
 COMMITTED_PROFILE = "standard"     # the continuous profile whose records are committed (results/continuous/)
@@ -168,9 +168,10 @@ def write_sidecar(out_dir: Path, files: list) -> None:
     old = {}
     if path.exists():
         try:
-            old = json.loads(path.read_text())
+            old = read_json(path, "provenance file")
         except ValueError:
             old = {}
+        old = old if isinstance(old, dict) and isinstance(old.get("files", {}), dict) else {}
     entry = dict(_STAMP)
     names = sorted({*old.get("files", {}).keys(), *(Path(f).name for f in files)})
     per_file = {**old.get("files", {}), **{Path(f).name: entry for f in files}}

@@ -24,7 +24,7 @@ import socket
 import sys
 from pathlib import Path
 
-from core.io import atomic_write_text, config_hash, dumps
+from core.io import atomic_write_text, config_hash, dumps, read_capped
 from core.provenance import code_version
 
 STATES = ("done", "missing", "failed", "corrupt")
@@ -64,10 +64,14 @@ class RunBase:
         return ""
 
 
+MAX_RECORD_BYTES = 16 * 2**20     # the largest committed record is ~40 kB
+
+
 def read_record(path: Path) -> dict | None:
-    """A record, or None when it cannot be read (missing, truncated, not UTF-8, not JSON)."""
+    """A record, or None when it cannot be read (missing, not a regular file, larger than ``MAX_RECORD_BYTES``,
+    truncated, not UTF-8, not JSON)."""
     try:
-        rec = json.loads(Path(path).read_bytes().decode("utf-8"))
+        rec = json.loads(read_capped(path, "record", MAX_RECORD_BYTES).decode("utf-8"))
     except (OSError, UnicodeDecodeError, ValueError, RecursionError):
         return None
     return rec if isinstance(rec, dict) else None
@@ -267,8 +271,8 @@ def lock_holder(folder: Path) -> int | None:
     believed."""
     path = Path(folder) / LOCK_NAME
     try:
-        words = path.read_text().split()
-    except (OSError, UnicodeDecodeError):
+        words = read_capped(path, "lock file", 4096).decode("utf-8").split()
+    except (OSError, UnicodeDecodeError, ValueError):
         return None
     if not words or not words[0].isdigit():
         return None

@@ -36,6 +36,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.io import read_json
+
 OBS_DIM, ACT_DIM = 17, 6
 
 
@@ -73,7 +75,7 @@ def choose(device, results: str | Path = "results", seconds: float = 1.0, log=la
     cache written by ``python -m bench.speed``, else measured now (K = 5, fused Adam on and off) and cached."""
     path = cache_path(results, device)
     try:
-        cached = json.loads(path.read_text())
+        cached = read_json(path, "speed cache", 2**20)
         if cached.get("threads", 1) == 1:       # the runs use one thread each
             best = max((c for c in cached["all_configs"] if c["precision"] == "fp32"),
                        key=lambda c: c["aggregate_updates_per_s"])

@@ -7,7 +7,6 @@ Adding a table or figure is one render function (``bench.grid_targets`` / ``benc
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -45,6 +44,9 @@ from bench.plan import UsageError, _grid, _out
 from bench.records_table import results_table
 from bench.runs import dedupe, load_records, needs_run, run_state, save_record, status_counts, time_left
 from bench.sweep import run_all
+from core.io import check_regular_file, read_json
+
+MAX_TABLE_BYTES = 64 * 2**20
 
 
 @dataclass(frozen=True)
@@ -132,11 +134,12 @@ def report(args, records):
         parts[name] = recs if len(recs) == len(runs) else []
     parts["table2"], parts["table2_note"] = _table2_part(args)
     fig7_summary = _out(args) / "fig7.json"
-    parts["fig7"] = json.loads(fig7_summary.read_text()) if fig7_summary.exists() else None
+    parts["fig7"] = read_json(fig7_summary, "fig7 summary") if fig7_summary.exists() else None
     import pandas as pd
 
     flat = _out(args) / "flatness.csv"
-    parts["flatness"] = pd.read_csv(flat).to_dict("records") if flat.exists() and flat.stat().st_size > 1 else []
+    parts["flatness"] = (pd.read_csv(flat).to_dict("records")
+                         if flat.exists() and check_regular_file(flat, "flatness table", MAX_TABLE_BYTES) > 1 else [])
     return write_report(parts, _out(args), args)
 
 
@@ -161,6 +164,8 @@ def _table2_part(args) -> tuple[list, str]:
                 f"expert breaks): {', '.join(degenerate)}." if degenerate else "")
         return kept, note
     csv = _out(args) / "table2.csv"
+    if csv.exists():
+        check_regular_file(csv, "table", MAX_TABLE_BYTES)
     from_csv = table2_from_csv(csv, args.profile)
     if from_csv:
         return from_csv, f"Table 2 verdicts read from [table2.csv](table2.csv): {why}."

@@ -33,6 +33,7 @@ from bench import cli
 from bench.gridworld import GridRun, execute, needs_run, save_record
 from bench.runs import pid_alive
 from bench.store import Store, atomic_write_text
+from core.io import InputFileError, check_regular_file
 from envs.gridworld import SETTINGS, LayoutError, get_layout
 
 LAM_RANGE = (0.3, 0.9)
@@ -60,6 +61,7 @@ SHARED_WITH = {"idve": ["idve", "idve_wo_s", "idve_wo_a"]}
 # (its "worker" attribute, host:pid) is marked FAIL when a tuning process starts.
 HEARTBEAT_S = int(os.environ.get("IDVE_TUNE_HEARTBEAT_S", "30"))
 GRACE_S = int(os.environ.get("IDVE_TUNE_GRACE_S", "120"))
+MAX_STUDY_BYTES = 16 * 2**30
 BUSY_POLL_S = 5.0      # a trial another worker is training: how often to look whether it has finished
 
 
@@ -80,9 +82,22 @@ def open_storage(url: str, attempts: int = 4):
             time.sleep(0.5 * (attempt + 1))
 
 
+def _check_study_file(path: str) -> None:
+    """An existing study file (SQLite, journal) must be a regular file of at most ``MAX_STUDY_BYTES``."""
+    if Path(path).exists():
+        try:
+            check_regular_file(path, "study file", MAX_STUDY_BYTES)
+        except InputFileError as exc:
+            raise TuneError(str(exc)) from None
+
+
 def _open_storage(url: str):
     import optuna
 
+    if url.startswith("journal:") or url.endswith((".log", ".jsonl")):
+        _check_study_file(url.split(":", 1)[1] if url.startswith("journal:") else url)
+    elif url.startswith("sqlite:///"):
+        _check_study_file(url[len("sqlite:///"):])
     try:
         if url.startswith("journal:") or url.endswith((".log", ".jsonl")):
             path = url.split(":", 1)[1] if url.startswith("journal:") else url

@@ -6,6 +6,7 @@ import hashlib
 import json
 import math
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -62,6 +63,35 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def temp_name(path: Path, keep_suffix: bool = False) -> Path:
+    """A temporary file beside ``path`` whose name is unique to this process and call (two processes writing one
+    file never share one): ``.NAME.PID-RANDOM.tmp``, or with ``keep_suffix`` ``.STEM.PID-RANDOM.tmp.SUFFIX`` for
+    writers that pick the format from the suffix (``savefig``, ``np.savez``)."""
+    path = Path(path)
+    tag = f"{os.getpid()}-{os.urandom(4).hex()}"
+    if keep_suffix:
+        return path.with_name(f".{path.stem}.{tag}.tmp{path.suffix}")
+    return path.with_name(f".{path.name}.{tag}.tmp")
+
+
+def write_via_temp(path: Path, write, keep_suffix: bool = False) -> None:
+    """``write(tmp)`` to a :func:`temp_name` beside ``path``, then rename it onto ``path``: a crash never leaves
+    half a file, and two processes writing ``path`` at once never share a temporary file (the last rename wins;
+    each is whole). The temporary file is removed when ``write`` fails."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_name(path, keep_suffix)
+    try:
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -147,18 +177,71 @@ def parse_json_bytes(raw: bytes, where: str, max_depth: int = MAX_JSON_DEPTH):
     return data
 
 
-def read_json(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES, max_depth: int = MAX_JSON_DEPTH):
-    """Read a JSON file safely: a one-line :class:`JSONFileError` ``WHAT 'PATH' ...`` when it cannot be read,
-    is larger than ``max_bytes``, is not UTF-8, is not valid JSON or is nested deeper than ``max_depth``.
-    (-Infinity / NaN, which the results store writes, are read back.)"""
+InputFileError = JSONFileError     # the same one-line error for any file we read (JSON or not)
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def _checked(st: os.stat_result, where: str, max_bytes: int) -> int:
+    if not stat.S_ISREG(st.st_mode):
+        raise InputFileError(f"{where} is {_file_kind(st.st_mode)}; only a regular file is read")
+    if st.st_size > max_bytes:
+        raise InputFileError(f"{where} is larger than {max_bytes} bytes ({st.st_size}); it is not read")
+    return st.st_size
+
+
+def check_regular_file(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> int:
+    """The size of ``path`` when it is a regular file (a link to one counts) of at most ``max_bytes``; else a
+    one-line :class:`InputFileError` ``WHAT 'PATH' is a FIFO ...``: for readers that open the file themselves
+    (``torch.load``, ``np.load``). A FIFO, a device or a huge file is never opened."""
     where = f"{what} {str(path)!r}"
     if "\0" in str(path):
-        raise JSONFileError(f"{where}: a NUL byte is not allowed in a path")
+        raise InputFileError(f"{where}: a NUL byte is not allowed in a path")
     try:
-        with open(path, "rb") as f:
-            raw = f.read(max_bytes + 1)
+        st = os.stat(path)
     except OSError as exc:
-        raise JSONFileError(f"{where} cannot be read: {os_reason(exc)}") from None
-    if len(raw) > max_bytes:
-        raise JSONFileError(f"{where} is larger than {max_bytes} bytes")
-    return parse_json_bytes(raw, where, max_depth)
+        raise InputFileError(f"{where} cannot be read: {os_reason(exc)}") from None
+    return _checked(st, where, max_bytes)
+
+
+def read_capped(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> bytes:
+    """The bytes of ``path``, read only when it is a regular file of at most ``max_bytes`` (checked on the opened
+    file, which is opened non-blocking so a FIFO cannot hang us); else a one-line :class:`InputFileError` naming
+    it. The one way the package reads a file it did not just write (records, manifests, layouts, configs)."""
+    where = f"{what} {str(path)!r}"
+    if "\0" in str(path):
+        raise InputFileError(f"{where}: a NUL byte is not allowed in a path")
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    except OSError as exc:
+        raise InputFileError(f"{where} cannot be read: {os_reason(exc)}") from None
+    try:
+        _checked(os.fstat(fd), where, max_bytes)
+        chunks, left = [], max_bytes + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+    except OSError as exc:
+        raise InputFileError(f"{where} cannot be read: {os_reason(exc)}") from None
+    finally:
+        os.close(fd)
+    raw = b"".join(chunks)
+    if len(raw) > max_bytes:      # it grew while we read it
+        raise InputFileError(f"{where} is larger than {max_bytes} bytes; it is not read")
+    return raw
+
+
+def read_json(path, what: str = "file", max_bytes: int = MAX_JSON_BYTES, max_depth: int = MAX_JSON_DEPTH):
+    """Read a JSON file safely: a one-line :class:`JSONFileError` ``WHAT 'PATH' ...`` when it cannot be read,
+    is not a regular file, is larger than ``max_bytes``, is not UTF-8, is not valid JSON or is nested deeper than
+    ``max_depth``. (-Infinity / NaN, which the results store writes, are read back.)"""
+    return parse_json_bytes(read_capped(path, what, max_bytes), f"{what} {str(path)!r}", max_depth)

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io import file_sha256
+from core.io import InputFileError, check_regular_file, file_sha256, read_json, write_via_temp
 from core.seeding import make_rng
 from envs import mujoco_task, violation_threshold
 
@@ -42,6 +42,8 @@ KINDS = ("expert", "suboptimal")
 ARRAY_KEYS = ("observations", "actions", "rewards", "costs", "next_observations", "terminals", "timeouts",
               "episode_ids")
 FORMAT_VERSION = 1
+MAX_DATASET_BYTES = 4 * 2**30      # a shipped file is ~16 MB; a buffer of 1M transitions stays far below
+MAX_MANIFEST_BYTES = 4 * 2**20
 
 
 class DataError(ValueError):
@@ -70,9 +72,9 @@ def read_manifest() -> dict:
     if not path.exists():
         return {}
     try:
-        data = json.loads(path.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
-        raise DataError(f"{path} is not a readable JSON manifest; restore it with: git checkout -- {path}") from None
+        data = read_json(path, "manifest", MAX_MANIFEST_BYTES)
+    except InputFileError as exc:
+        raise DataError(f"{exc}; restore it with: git checkout -- {path}") from None
     return data.get("files", {}) if isinstance(data, dict) else {}
 
 
@@ -124,11 +126,9 @@ def save_dataset(path: Path, arrays: dict, metadata: dict) -> dict:
     meta["format_version"] = FORMAT_VERSION
     meta["n_transitions"] = int(len(arrays["rewards"]))
     meta["checksum"] = content_checksum(arrays)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez_compressed(tmp, metadata=np.array(json.dumps(meta, sort_keys=True, default=str)),
-             **{k: arrays[k] for k in ARRAY_KEYS})
-    os.replace(tmp, path)
+    write_via_temp(path, lambda tmp: np.savez_compressed(
+        tmp, metadata=np.array(json.dumps(meta, sort_keys=True, default=str)), **{k: arrays[k] for k in ARRAY_KEYS}),
+        keep_suffix=True)
     return meta
 
 
@@ -153,6 +153,10 @@ class Dataset:
 def read_dataset(path: Path, task: str, kind: str) -> Dataset:
     """Read and check one file; any damage is a one-line ``DataError`` naming the regeneration command."""
     hint = regenerate_hint(task, kind)
+    try:
+        check_regular_file(path, "dataset", MAX_DATASET_BYTES)
+    except InputFileError as exc:
+        raise DataError(f"{exc}; regenerate with: {hint}") from None
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in (*ARRAY_KEYS, "metadata") if k not in z.files]
@@ -188,6 +192,7 @@ def read_dataset(path: Path, task: str, kind: str) -> Dataset:
 def stored_metadata(path: Path) -> dict | None:
     """The metadata of a dataset file, reading that member only (None when there is no readable file)."""
     try:
+        check_regular_file(path, "dataset", MAX_DATASET_BYTES)
         with np.load(path, allow_pickle=False) as z:
             return json.loads(str(z["metadata"]))
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, zlib.error):

@@ -1,0 +1,157 @@
+"""Faults, round three (issue 33): files that never end, runs that race, failures that exit 0.
+docs/reliability.md lists each case with its test."""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import signal
+import stat
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+from tests.test_reliability import bench, one_line_error
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class Hung(BaseException):
+    """Raised by :func:`within` (a BaseException: no ``except OSError`` of the code under test swallows it)."""
+
+
+MEMORY_HEADROOM = 2 * 2**30
+
+
+def _address_space() -> int:
+    return int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+
+
+@contextmanager
+def within(seconds: int):
+    """Fail (instead of hanging the suite, or reading /dev/zero until the kernel kills it) when the block takes
+    longer than ``seconds`` or grows by more than ``MEMORY_HEADROOM`` bytes of address space."""
+    def expired(*_):
+        raise Hung(f"took longer than {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, expired)
+    limits = resource.getrlimit(resource.RLIMIT_AS)
+    resource.setrlimit(resource.RLIMIT_AS, (_address_space() + MEMORY_HEADROOM, limits[1]))
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        resource.setrlimit(resource.RLIMIT_AS, limits)
+        signal.signal(signal.SIGALRM, old)
+
+
+def capped_bench(*args, timeout=60):
+    """``bench`` in a process of at most 8 GiB of address space (a read of /dev/zero fails fast instead of
+    growing until the kernel kills something)."""
+    import subprocess
+    import sys
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (8 * 2**30, resource.RLIM_INFINITY))
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          env=env, preexec_fn=cap)
+
+
+def _endless(kind: str, path: Path) -> Path:
+    """``path`` as a file that never ends or never answers: a FIFO, or a link to /dev/zero."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if kind == "fifo":
+        os.mkfifo(path)
+    else:
+        path.symlink_to("/dev/zero")
+    return path
+
+
+# ---------------------------------------------------------------- 1. unbounded reads
+@pytest.mark.parametrize("kind, needle", [("fifo", "is a FIFO"), ("zero", "is a character device")])
+def test_read_capped_refuses_what_is_not_a_regular_file(kind, needle, tmp_path):
+    from core.io import InputFileError, check_regular_file, read_capped, read_json
+
+    path = _endless(kind, tmp_path / "record.json")
+    for read in (read_capped, read_json, check_regular_file):
+        with within(10), pytest.raises(InputFileError) as err:
+            read(path, "record")
+        msg = str(err.value)
+        assert needle in msg and str(path) in msg and "\n" not in msg
+
+
+def test_read_capped_caps_the_size_and_reads_a_link_to_a_regular_file(tmp_path):
+    from core.io import InputFileError, check_regular_file, read_capped
+
+    big = tmp_path / "big.json"
+    big.write_bytes(b" " * 1001)
+    for read in (read_capped, check_regular_file):
+        with pytest.raises(InputFileError, match="larger than 1000 bytes"):
+            read(big, "record", 1000)
+    small = tmp_path / "small.json"
+    small.write_bytes(b'{"a": 1}')
+    (tmp_path / "link.json").symlink_to(small)
+    assert read_capped(tmp_path / "link.json", "record", 1000) == b'{"a": 1}'
+    assert check_regular_file(tmp_path / "link.json", "record", 1000) == 8
+
+
+@pytest.mark.parametrize("kind", ["fifo", "zero"])
+def test_status_counts_an_endless_record_as_corrupt_without_reading_it(kind, tmp_path):
+    from bench.gridworld import GridRun
+    from bench.runs import read_record, status_counts
+
+    run = GridRun("idve", "setting1", 1.0, 1, results=str(tmp_path))
+    _endless(kind, run.path())
+    with within(20):
+        assert read_record(run.path()) is None
+        assert status_counts([run])["corrupt"] == 1
+    r = capped_bench("-m", "bench.run", "status", "fig1", "--results", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["corrupt"] == 1
+
+
+@pytest.mark.parametrize("what", ["layout", "config"])
+def test_a_fifo_as_layout_or_config_is_one_line(what, tmp_path):
+    fifo = _endless("fifo", tmp_path / f"{what}.json")
+    args = ["--layout", str(fifo)] if what == "layout" else ["--layout", "setting1", "--config", str(fifo)]
+    r = bench("-m", "bench.run", "gridworld", *args, "--results", str(tmp_path / "res"), "--seeds", "1",
+              timeout=60)
+    assert r.returncode == 2
+    assert "is a FIFO" in one_line_error(r.stderr)
+
+
+def test_an_endless_manifest_dataset_or_checkpoint_is_one_line(tmp_path, monkeypatch):
+    torch = pytest.importorskip("torch")
+    from algorithms.deep.common import load_checkpoint
+    from algorithms.sac import CheckpointError
+    from offline_data.mujoco import DataError, read_dataset, read_manifest, stored_metadata
+
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(tmp_path))
+    _endless("fifo", tmp_path / "manifest.json")
+    with within(10), pytest.raises(DataError, match="is a FIFO.*git checkout"):
+        read_manifest()
+    npz = _endless("zero", tmp_path / "blocked-halfcheetah" / "expert.npz")
+    with within(10), pytest.raises(DataError, match="character device.*regenerate"):
+        read_dataset(npz, "blocked-halfcheetah", "expert")
+    with within(10):
+        assert stored_metadata(npz) is None
+    ckpt = _endless("fifo", tmp_path / "checkpoint.pt")
+    with within(10), pytest.raises(CheckpointError, match="is a FIFO"):
+        load_checkpoint(ckpt, torch.device("cpu"))
+
+
+def test_an_endless_study_file_is_one_line_before_optuna_opens_it(tmp_path):
+    pytest.importorskip("optuna")
+    from bench.tune import TuneError, open_storage
+
+    for url, path in ((f"journal:{tmp_path / 'j.log'}", tmp_path / "j.log"),
+                      (f"sqlite:///{tmp_path / 'o.db'}", tmp_path / "o.db")):
+        _endless("fifo", path)
+        with within(20), pytest.raises(TuneError, match="is a FIFO"):
+            open_storage(url)
+    assert stat.S_ISFIFO(os.stat(tmp_path / "o.db").st_mode)
