@@ -77,6 +77,33 @@ def coerce(name: str, value, tp):
     return value
 
 
+MAX_STEPS = 100_000_000        # any step count, iteration count, buffer or batch size of a run
+MAX_ROUNDS = 1_000
+MAX_LR = 1.0
+MAX_WIDTH, MAX_LAYERS = 65_536, 64
+_COUNT_FIELDS = ("max_iter", "refresh_every", "violation_k", "candidates", "batch_size", "buffer_size")
+
+
+def check_bounds(name: str, value) -> None:
+    """One-line ``ConfigError`` for a number out of its range: step counts (fields ``*steps``, iterations, sizes)
+    0..``MAX_STEPS``, ``rounds`` 1..``MAX_ROUNDS``, learning rates (``lr``, ``*_lr``) in (0, ``MAX_LR``], network
+    widths 1..``MAX_WIDTH`` (at most ``MAX_LAYERS``). A value that is out of range would run for years, overflow
+    or fill the memory, and fail only then."""
+    field = name.rsplit(".", 1)[-1]
+    if field.endswith("steps") or field in _COUNT_FIELDS:
+        if not 0 <= value <= MAX_STEPS:
+            raise ConfigError(f"{name}={value!r} is outside 0..{MAX_STEPS}")
+    elif field == "rounds":
+        if not 1 <= value <= MAX_ROUNDS:
+            raise ConfigError(f"{name}={value!r} is outside 1..{MAX_ROUNDS}")
+    elif field == "lr" or field.endswith("_lr"):
+        if not (0.0 < value <= MAX_LR):
+            raise ConfigError(f"{name}={value!r} is outside (0, {MAX_LR:g}]: a learning rate")
+    elif field == "hidden":
+        if not (1 <= len(value) <= MAX_LAYERS and all(1 <= w <= MAX_WIDTH for w in value)):
+            raise ConfigError(f"{name}={list(value)!r}: use 1..{MAX_LAYERS} layer widths, each 1..{MAX_WIDTH}")
+
+
 def apply(method: str, cfg, overrides: dict):
     """``cfg`` with ``overrides`` (field -> JSON value) applied and checked; ConfigError naming the
     field otherwise."""
@@ -88,6 +115,7 @@ def apply(method: str, cfg, overrides: dict):
         if key not in types_:
             raise ConfigError(f"{method}: unknown config field {key!r}; fields: {', '.join(types_)}")
         clean[key] = coerce(f"{method}.{key}", value, types_[key])
+        check_bounds(f"{method}.{key}", clean[key])
     try:
         return replace(cfg, **clean)
     except (ValueError, TypeError) as exc:

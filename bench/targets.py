@@ -42,7 +42,17 @@ from bench.grid_targets import (
 )
 from bench.plan import UsageError, _grid, _out
 from bench.records_table import results_table
-from bench.runs import dedupe, load_records, needs_run, run_state, save_record, status_counts, time_left
+from bench.runs import (
+    dedupe,
+    describe_run,
+    load_records,
+    needs_run,
+    read_record,
+    run_state,
+    save_record,
+    status_counts,
+    time_left,
+)
 from bench.sweep import run_all
 from core.io import check_regular_file, read_json
 
@@ -106,11 +116,53 @@ def _execute(runs: list, args, label: str) -> list[dict]:
                       label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below,
                       estimate=estimate if tasks and args.backend != "dask" else None)   # dask: its own rate
     if summary["failed"]:
-        print(f"[{label}] {summary['failed']} runs failed; see their records under {args.results}/", file=sys.stderr)
+        print_failures(runs, label)
     if summary["busy"]:
         print(f"[{label}] {summary['busy']} runs are being trained by another process; rerun when it has finished "
-              f"(`python -m bench.run status {label}` shows them)", file=sys.stderr)
+              f"(`{status_hint(label, args)}` shows them)", file=sys.stderr)
     return load_records(runs)
+
+
+MAX_FAILURE_LINES = 20
+
+
+def print_failures(runs, label: str) -> int:
+    """One stderr line per failed run of ``runs``: what it is and its recorded reason (the first
+    ``MAX_FAILURE_LINES``, then how many more). Returns the number of failed runs."""
+    failed = [r for r in runs if run_state(r) == "failed"]
+    for run in failed[:MAX_FAILURE_LINES]:
+        error = str((read_record(run.path()) or {}).get("error", "no reason recorded")).strip()
+        error = error.splitlines()[0] if error else "no reason recorded"
+        print(f"[{label}] failed: {describe_run(run)}: {error[:300]}", file=sys.stderr, flush=True)
+    if len(failed) > MAX_FAILURE_LINES:
+        print(f"[{label}] ... and {len(failed) - MAX_FAILURE_LINES} more failed runs", file=sys.stderr, flush=True)
+    return len(failed)
+
+
+# the options that choose a target's runs, with their defaults (left out of a suggested command)
+_RUN_OPTIONS = (("--results", "results", "results"), ("--seeds", "seeds", 5), ("--layout", "layout", None),
+                ("--methods", "methods", None), ("--expert-fraction", "expert_fraction", 1.0),
+                ("--fractions", "fractions", None), ("--profile", "profile", outputs.COMMITTED_PROFILE),
+                ("--tasks", "tasks", None), ("--config", "config", None), ("--lam", "lam", None),
+                ("--alpha", "alpha", None))
+
+
+def status_hint(name: str, args) -> str:
+    """``python -m bench.run status NAME`` with the options that chose this target's runs (``--seeds``, ``--set``,
+    ``--layout``, ...), so it counts the same runs."""
+    import shlex
+
+    parts = ["python", "-m", "bench.run", "status", name]
+    for flag, attr, default in _RUN_OPTIONS:
+        value = getattr(args, attr, default)
+        if value is None or value == default:
+            continue
+        if isinstance(value, list):
+            value = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
+        parts += [flag, str(value)]
+    for item in getattr(args, "set", None) or []:
+        parts += ["--set", item]
+    return " ".join(shlex.quote(p) for p in parts)
 
 
 # ---------------------------------------------------------------- report
@@ -193,16 +245,26 @@ def run_target(name: str, args) -> dict:
     runs = target.runs(args) if target.runs else []
     check_overrides(args, runs)
     records = _execute(runs, args, name) if runs else []
-    if runs and len(records) < len(runs) and name not in ("gridworld", "report", "all"):
-        missing = [r for r in runs if run_state(r) != "done"]
-        first = missing[0]
-        what = " ".join(str(getattr(first, k)) for k in ("method", "task", "layout", "expert_fraction", "seed")
-                        if hasattr(first, k))
-        raise UsageError(f"{name}: {len(missing)} of {len(runs)} runs have no finished record (first: {what}); "
-                         f"nothing written to {out_dir}/; see `python -m bench.run status {name}`")
+    missing = [r for r in runs if run_state(r) != "done"] if len(records) < len(runs) else []
+    if missing and name not in ("gridworld", "report"):
+        raise RunsFailed(f"{name}: {len(missing)} of {len(runs)} runs have no finished record (first: "
+                         f"{_what(missing[0])}); nothing written to {out_dir}/; see `{status_hint(name, args)}`")
     result = target.render(args, records)
     outputs.write_sidecar(out_dir, _files(result))
+    if missing:      # the gridworld target and the report show what finished, and still fail
+        raise RunsFailed(f"{name}: {len(missing)} of {len(runs)} runs have no finished record (first: "
+                         f"{_what(missing[0])}); what finished is written to {out_dir}/; see "
+                         f"`{status_hint(name, args)}`")
     return result
+
+
+class RunsFailed(UsageError):
+    """A target whose runs did not all finish (exit code 2; the failed runs' reasons are said above it)."""
+
+
+def _what(run) -> str:
+    return " ".join(str(getattr(run, k)) for k in ("method", "task", "layout", "expert_fraction", "seed")
+                    if hasattr(run, k))
 
 
 def _files(result) -> list:

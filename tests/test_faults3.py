@@ -155,3 +155,74 @@ def test_an_endless_study_file_is_one_line_before_optuna_opens_it(tmp_path):
         with within(20), pytest.raises(TuneError, match="is a FIFO"):
             open_storage(url)
     assert stat.S_ISFIFO(os.stat(tmp_path / "o.db").st_mode)
+
+
+# ---------------------------------------------------------------- 5. failed runs exit non-zero; bounds
+def _failing_method(monkeypatch, method="idve", reason="boom at step 3"):
+    """Make every ``method`` run of this process fail with ``reason`` (the runs of a small target stay in it)."""
+    import bench.gridworld as gw
+
+    real = gw.get_method
+
+    class Failing:
+        def __init__(self, spec):
+            self._spec = spec
+
+        def __getattr__(self, name):
+            return getattr(self._spec, name)
+
+        def train(self, cfg, dataset):
+            raise FloatingPointError(reason)
+
+    monkeypatch.setattr(gw, "get_method", lambda name: Failing(real(name)) if name == method else real(name))
+
+
+@pytest.mark.parametrize("target", ["gridworld", "fig1"])
+def test_a_target_whose_run_failed_exits_non_zero_with_each_reason(target, tmp_path, monkeypatch, capsys):
+    from bench.run import main
+
+    _failing_method(monkeypatch)
+    args = [target, "--layout", "setting1", "--seeds", "1", "--set", "idve.lam=0.35", "--results", str(tmp_path),
+            "--out", str(tmp_path / "out")]
+    if target == "gridworld":
+        args += ["--methods", "idve,fdvl", "--json", str(tmp_path / "g.json")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    failed = [ln for ln in err.splitlines() if "failed: idve setting1" in ln]
+    assert len(failed) == 1 and "FloatingPointError: boom at step 3" in failed[0], err
+    hint = one_line_error(err)
+    assert f"status {target}" in hint and "--seeds 1" in hint and "--set idve.lam=0.35" in hint, hint
+    assert "see their records" not in err
+
+
+@pytest.mark.parametrize("setting, needle", [
+    ("lr=1e308", "idve.lr=1e+308 is outside (0, 1]"),
+    ("lr=0", "is outside (0, 1]"),
+    ("cost_steps=100000000000000000000", "idve.cost_steps=100000000000000000000 is outside 0..100000000"),
+    ("rounds=0", "idve.rounds=0 is outside 1..1000"),
+    ("rounds=1000000", "is outside 1..1000"),
+])
+def test_numeric_fields_out_of_range_are_one_line(setting, needle, tmp_path, capsys):
+    from bench.run import main
+
+    assert main(["gridworld", "--layout", "setting1", "--methods", "idve", "--seeds", "1", "--set", setting,
+                 "--results", str(tmp_path)]) == 2
+    assert needle in one_line_error(capsys.readouterr().err)
+    assert not (tmp_path / "runs").exists()
+
+
+def test_bounds_hold_every_default_and_profile_config():
+    from algorithms.deep.registry import METHODS as DEEP
+    from algorithms.tabular.registry import METHODS as GRID
+    from bench import config as config_mod
+    from bench.continuous import PROFILES
+
+    configs = [(n, m.config) for n, m in GRID.items()] + [(n, m.default_config()) for n, m in DEEP.items()]
+    for name, cfg in configs:
+        for field in config_mod.field_types(cfg):
+            value = getattr(cfg, field)
+            if isinstance(value, (int, float, tuple)) and not isinstance(value, bool):
+                config_mod.check_bounds(f"{name}.{field}", value)
+    for prof in PROFILES.values():
+        for field, value in prof.overrides:
+            config_mod.check_bounds(f"profile.{field}", value)
