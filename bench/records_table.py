@@ -16,6 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from bench.plan import UsageError
+from bench.record_schema import record_problem
 from bench.runs import read_record
 
 COLUMNS = ["kind", "method", "setting", "task", "expert_fraction", "profile", "seed", "metric", "value", "key_hash",
@@ -70,9 +71,12 @@ def collect(results: str | Path, err=None) -> tuple[pd.DataFrame, dict]:
     rows, counts = [], {"records": 0, "corrupt": 0, "failed": 0}
     for path in sorted([*root.glob("runs/**/record.json"), *root.glob("continuous/**/record.json")]):
         rec = read_record(path)
-        if rec is None or "method" not in rec or not ({"task", "env"} & set(rec)):
+        problem = "unreadable" if rec is None else (
+            "no method, task or env" if "method" not in rec or not ({"task", "env"} & set(rec))
+            else record_problem(rec))
+        if problem is not None:
             counts["corrupt"] += 1
-            print(f"corrupt: {path}", file=err)
+            print(f"corrupt: {path}: {problem}", file=err)
             continue
         counts["records"] += 1
         counts["failed"] += rec.get("status") != "ok"

@@ -24,6 +24,7 @@ import socket
 import sys
 from pathlib import Path
 
+from bench.record_schema import record_problem
 from core.io import atomic_write_text, config_hash, dumps, read_capped
 from core.provenance import code_version
 
@@ -78,12 +79,15 @@ def read_record(path: Path) -> dict | None:
 
 
 def run_state(run: RunBase) -> str:
-    """``done``, ``failed``, ``missing`` or ``corrupt`` (unreadable, or not this run's record)."""
+    """``done``, ``failed``, ``missing`` or ``corrupt`` (unreadable, not this run's record, or not of the record
+    schema: ``bench.record_schema``)."""
     path = run.path()
     if not path.exists():
         return "missing"
     rec = read_record(path)
     if rec is None or rec.get("key_hash") != run.key_hash() or "status" not in rec:
+        return "corrupt"
+    if record_problem(rec, run) is not None:    # right key, wrong fields (a seed "x", metrics a string)
         return "corrupt"
     if rec["status"] == "ok":
         return "done" if "metrics" in rec or "final" in rec else "corrupt"

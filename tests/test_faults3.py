@@ -226,3 +226,59 @@ def test_bounds_hold_every_default_and_profile_config():
     for prof in PROFILES.values():
         for field, value in prof.overrides:
             config_mod.check_bounds(f"profile.{field}", value)
+
+
+# ---------------------------------------------------------------- 4. records validated on read
+@pytest.fixture(scope="module")
+def one_idve_record(tmp_path_factory):
+    """A store holding the one record of fig1 at 1 seed (idve, setting1)."""
+    from bench.gridworld import GridRun, execute
+    from bench.runs import save_record
+
+    root = tmp_path_factory.mktemp("store")
+    run = GridRun("idve", "setting1", 1.0, 1, results=str(root))
+    save_record(run, execute(run))
+    return run
+
+
+@pytest.mark.parametrize("field, value", [
+    ("seed", "x"), ("seed", -1), ("seed", True), ("metrics", "abc"), ("status", "done"), ("wall_s", "-1"),
+    ("metrics.transfer.success_rate", float("nan")), ("metrics.train.violation_rate", 7.0),
+    ("metrics.transfer.reward", "high"), ("values.flagged", [["a", 1]]), ("values.reward_value", [1.0, "x"]),
+])
+def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field, value, one_idve_record,
+                                                                         tmp_path, capsys):
+    import shutil
+
+    from bench.gridworld import GridRun
+    from bench.records_table import collect
+    from bench.run import main
+    from bench.runs import read_record, run_state, status_counts
+    from core.io import dumps
+
+    src = one_idve_record
+    shutil.copytree(Path(src.results) / "runs", tmp_path / "runs")
+    run = GridRun("idve", "setting1", 1.0, 1, results=str(tmp_path))
+    assert run_state(run) == "done"
+    rec = read_record(run.path())
+    *parents, last = field.split(".")
+    node = rec
+    for k in parents:
+        node = node[k]
+    node[last] = value
+    run.path().write_text(dumps(rec))
+    assert run_state(run) == "corrupt"
+    assert status_counts([run])["corrupt"] == 1
+    df, counts = collect(tmp_path, err=open(os.devnull, "w"))
+    assert counts["corrupt"] == 1 and len(df) == 0
+    assert main(["fig1", "--seeds", "1", "--results", str(tmp_path), "--out", str(tmp_path / "out")]) == 0
+    assert run_state(run) == "done" and read_record(run.path())["seed"] == 1
+
+
+def test_every_committed_record_is_valid():
+    from bench.record_schema import record_problem
+    from bench.runs import read_record
+
+    paths = sorted((ROOT / "results").glob("**/record.json"))
+    assert paths
+    assert {str(p): record_problem(read_record(p)) for p in paths} == {str(p): None for p in paths}
