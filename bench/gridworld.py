@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -15,7 +16,18 @@ import numpy as np
 from algorithms.tabular.evaluate import EVAL_VERSION, constraint_metrics, evaluate_train, evaluate_transfer
 from algorithms.tabular.registry import get_method
 from bench import config as config_mod
-from bench.runs import RunBase, load_records, needs_run, run_state, save_record, status_counts  # noqa: F401
+from bench.runs import (  # noqa: F401
+    RunBase,
+    describe_run,
+    load_records,
+    lock_holder,
+    needs_run,
+    read_record,
+    run_state,
+    save_record,
+    status_counts,
+    try_lock,
+)
 from core.io import config_hash
 from core.provenance import git_commit, versions
 from envs.gridworld import ENV_VERSION, GridMDP, get_layout, layout_from_dict
@@ -74,7 +86,44 @@ def _key_hash(run: GridRun) -> str:
     return config_hash(run.key())
 
 
+SHARED_WAIT_S = 600.0     # the longest a run waits for another process computing the same run
+RECORD_GRACE_S = 5.0      # after that process lets go: how long its record may take to land (its sweep saves it)
+
+
 def execute(run: GridRun) -> dict:
+    """The record of one run (see :func:`compute`). While another process computes the same run (it holds the
+    run's ``run.lock``: two identical sweeps on one store), this one waits for it and takes the record it writes,
+    instead of computing it twice; it computes the run itself when none comes."""
+    lock = try_lock(run.folder())
+    if lock is None:
+        before = _mtime(run.path())
+        print(f"[{run.method}] {describe_run(run)}: another process (pid {lock_holder(run.folder()) or '?'}) is "
+              "computing this run; waiting for its record", file=sys.stderr, flush=True)
+        deadline = time.monotonic() + SHARED_WAIT_S
+        while lock is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+            lock = try_lock(run.folder())
+        grace = time.monotonic() + RECORD_GRACE_S
+        while time.monotonic() < grace:
+            if _mtime(run.path()) != before and run_state(run) in ("done", "failed"):
+                if lock is not None:
+                    lock.close()
+                return read_record(run.path())
+            time.sleep(0.1)
+    if lock is None:        # still held after SHARED_WAIT_S: compute it here as well
+        return compute(run)
+    with lock:
+        return compute(run)
+
+
+def _mtime(path: Path) -> int | None:
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:
+        return None
+
+
+def compute(run: GridRun) -> dict:
     """Train and evaluate one run; returns its record (status "ok" or "failed"). A failed run
     (an exception, a non-finite value) is a record too, with its error: it does not stop a sweep."""
     layout = run.layout_obj()

@@ -282,3 +282,37 @@ def test_every_committed_record_is_valid():
     paths = sorted((ROOT / "results").glob("**/record.json"))
     assert paths
     assert {str(p): record_problem(read_record(p)) for p in paths} == {str(p): None for p in paths}
+
+
+# ---------------------------------------------------------------- 2. concurrent identical runs
+def test_two_identical_gridworld_runs_on_one_store_share_the_run_and_both_succeed(tmp_path):
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+    args = [sys.executable, "-m", "bench.run", "gridworld", "--layout", "setting1", "--methods", "idve",
+            "--seeds", "1", "--set", "reward_warmup_steps=400000", "--results", str(tmp_path / "res"),
+            "--out", str(tmp_path / "out")]
+    procs = [subprocess.Popen([*args, "--json", str(tmp_path / f"g{i}.json")], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env) for i in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err
+        assert "Traceback" not in err and "cannot write" not in err
+    waited = [err for _, err in outs if "is computing this run; waiting for its record" in err]
+    assert len(waited) == 1, [e for _, e in outs]
+    g0, g1 = (json.loads((tmp_path / f"g{i}.json").read_text()) for i in range(2))
+    assert g0["methods"] == g1["methods"]
+    assert not [p for p in (tmp_path / "out").rglob("*") if ".tmp" in p.name]
+
+
+def test_temporary_names_are_unique_per_process_and_call(tmp_path):
+    from core.io import temp_name, write_via_temp
+
+    target = tmp_path / "fig.pdf"
+    names = {temp_name(target, keep_suffix=True) for _ in range(50)}
+    assert len(names) == 50 and all(n.suffix == ".pdf" and n.parent == tmp_path for n in names)
+    assert str(os.getpid()) in temp_name(target).name and temp_name(target).name.endswith(".tmp")
+    with pytest.raises(RuntimeError):
+        write_via_temp(target, lambda tmp: (tmp.write_bytes(b"half"), (_ for _ in ()).throw(RuntimeError("x"))))
+    assert list(tmp_path.iterdir()) == []
