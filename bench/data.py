@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -171,7 +172,12 @@ def write_manifest(entries: dict) -> Path:
 
 
 def cmd_ship(args) -> int:
-    """Promote checked made files into the shipped store (datasets/mujoco) and record them in its manifest."""
+    """Promote checked made files into the shipped store (datasets/mujoco) and record them in its manifest.
+
+    Kill-safe: the new file is written beside the old one under a temporary name; the manifest then records the new
+    entry with the old one as ``previous``; the file is renamed into place; the manifest drops ``previous``. A kill at
+    any point leaves the old pair or the new pair, and ``verify`` accepts either (a cut-off ship: ship again)."""
+    from core.io import temp_name
     from offline_data.mujoco import data_path, read_dataset, read_manifest, save_dataset, shipped_dir
 
     root = Path(args.data_dir) if args.data_dir else None
@@ -185,11 +191,24 @@ def cmd_ship(args) -> int:
                 return 2
             ds = read_dataset(src, task, kind)
             dst = data_path(task, kind, shipped_dir())
-            if src.resolve() != dst.resolve():   # (re-recording a shipped file leaves its bytes alone)
-                save_dataset(dst, ds.arrays, ds.metadata)   # rewritten compressed; same content, same checksum
-            entries[f"{task}/{kind}"] = manifest_entry(dst, read_dataset(dst, task, kind))
+            name = f"{task}/{kind}"
+            if src.resolve() == dst.resolve():   # re-recording a shipped file leaves its bytes alone
+                entries[name] = manifest_entry(dst, read_dataset(dst, task, kind))
+                write_manifest(entries)
+            else:
+                staged = temp_name(dst, keep_suffix=True)
+                try:
+                    save_dataset(staged, ds.arrays, ds.metadata)   # rewritten compressed; same content and checksum
+                    new = manifest_entry(staged, read_dataset(staged, task, kind))
+                    old = {k: v for k, v in entries.get(name, {}).items() if k != "previous"}
+                    entries[name] = {**new, "previous": old} if old and dst.exists() else new
+                    write_manifest(entries)      # the new entry, the old one still accepted: the old file verifies
+                    os.replace(staged, dst)      # now the new file verifies
+                finally:
+                    staged.unlink(missing_ok=True)
+                entries[name] = new
+                write_manifest(entries)
             print(f"[ship] {task}/{kind}: {src} -> {dst} ({dst.stat().st_size / 1e6:.1f} MB)", file=sys.stderr)
-    write_manifest(entries)
     return 0
 
 
@@ -209,13 +228,45 @@ def verify_rows(tasks, kinds) -> list[dict]:
             if path.exists() and entry is not None:
                 try:
                     ds = read_dataset(path, task, kind)
-                    row["checksum_ok"] = ds.metadata["checksum"] == entry["checksum"]
-                    row["file_sha256_ok"] = file_sha256(path) == entry["file_sha256"]
+                    sha = file_sha256(path)
+                    match = _matching_entry(entry, ds.metadata["checksum"], sha)
+                    row["checksum_ok"] = ds.metadata["checksum"] == match.get("checksum")
+                    row["file_sha256_ok"] = sha == match.get("file_sha256")
                     row["ok"] = row["checksum_ok"] and row["file_sha256_ok"]
+                    if row["ok"] and match is not entry:
+                        row["note"] = "the file before a ship that was cut off; ship again to finish it"
                 except DataError as exc:
                     row["error"] = str(exc)
+                except (KeyError, TypeError, AttributeError):
+                    row["error"] = f"the manifest entry {task}/{kind} has no checksum or file_sha256"
+            if not row["ok"]:
+                row["restore"] = restore_command(path)
             rows.append(row)
     return rows
+
+
+def _matching_entry(entry, checksum: str, sha: str) -> dict:
+    """``entry``, or its ``previous`` (a ship cut off between the manifest and the file) when the file is that one."""
+    if not isinstance(entry, dict):
+        raise TypeError("not an object")
+    previous = entry.get("previous")
+    if isinstance(previous, dict) and (entry.get("checksum"), entry.get("file_sha256")) != (checksum, sha) \
+            and (previous.get("checksum"), previous.get("file_sha256")) == (checksum, sha):
+        return previous
+    return entry
+
+
+def restore_command(path: Path) -> str:
+    """How to get a shipped file and the manifest back as committed: ``git checkout -- datasets/...``."""
+    from offline_data.mujoco import ROOT, manifest_path
+
+    def rel(p: Path) -> str:
+        try:
+            return str(Path(p).resolve().relative_to(ROOT))
+        except ValueError:
+            return str(p)
+
+    return f"git checkout -- {rel(path)} {rel(manifest_path())}"
 
 
 def cmd_verify(args) -> int:
@@ -226,6 +277,10 @@ def cmd_verify(args) -> int:
         for r in rows:
             why = ("ok" if r["ok"] else "missing" if not r["present"] else "not in the manifest" if not r["in_manifest"]
                    else r.get("error") or "checksum differs from the manifest")
+            if r.get("note"):
+                why += f" ({r['note']})"
+            if not r["ok"]:
+                why += f"; restore the shipped file with: {r['restore']}"
             print(f"{r['task']:<22} {r['kind']:<10} {why}")
     return 0 if all(r["ok"] for r in rows) else 1
 

@@ -75,7 +75,11 @@ def read_manifest() -> dict:
         data = read_json(path, "manifest", MAX_MANIFEST_BYTES)
     except InputFileError as exc:
         raise DataError(f"{exc}; restore it with: git checkout -- {path}") from None
-    return data.get("files", {}) if isinstance(data, dict) else {}
+    files = data.get("files", {}) if isinstance(data, dict) else None
+    if not (isinstance(files, dict) and all(isinstance(e, dict) for e in files.values())):
+        raise DataError(f"{path}: 'files' is not an object of one entry per task/kind; restore it with: "
+                        f"git checkout -- {path}")
+    return files
 
 
 def experts_dir() -> Path:
@@ -103,6 +107,19 @@ def dataset_path(task: str, kind: str, root: Path | None = None) -> Path:
 
 def regenerate_hint(task: str, kind: str) -> str:
     return f"python -m bench.data make --task {mujoco_task(task).name} --kind {kind} --force"
+
+
+def fix_hint(path: Path, task: str, kind: str) -> str:
+    """How to get a good file back: a shipped file is restored from git (``git checkout -- datasets/...``: seconds),
+    any other is made again (``bench.data make --force``: up to ~45 min)."""
+    path = Path(path)
+    if path.parent.parent.resolve() == shipped_dir().resolve():
+        try:
+            where = path.resolve().relative_to(ROOT)
+        except ValueError:
+            where = path
+        return f"restore it with: git checkout -- {where}"
+    return f"regenerate with: {regenerate_hint(task, kind)}"
 
 
 def make_hint(task: str, kind: str) -> str:
@@ -152,22 +169,22 @@ class Dataset:
 
 def read_dataset(path: Path, task: str, kind: str) -> Dataset:
     """Read and check one file; any damage is a one-line ``DataError`` naming the regeneration command."""
-    hint = regenerate_hint(task, kind)
+    hint = fix_hint(path, task, kind)
     try:
         check_regular_file(path, "dataset", MAX_DATASET_BYTES)
     except InputFileError as exc:
-        raise DataError(f"{exc}; regenerate with: {hint}") from None
+        raise DataError(f"{exc}; {hint}") from None
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in (*ARRAY_KEYS, "metadata") if k not in z.files]
             if missing:
-                raise DataError(f"{path}: missing arrays {missing}; regenerate with: {hint}")
+                raise DataError(f"{path}: missing arrays {missing}; {hint}")
             arrays = {k: z[k] for k in ARRAY_KEYS}
             meta = json.loads(str(z["metadata"]))
     except DataError:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, zlib.error) as exc:
-        raise DataError(f"{path} is damaged or truncated ({type(exc).__name__}); regenerate with: {hint}") from None
+        raise DataError(f"{path} is damaged or truncated ({type(exc).__name__}); {hint}") from None
     n = len(arrays["rewards"])
     obs_dim = meta.get("obs_dim")
     act_dim = meta.get("act_dim")
@@ -180,12 +197,12 @@ def read_dataset(path: Path, task: str, kind: str) -> Dataset:
     )
     if not shapes_ok:
         raise DataError(f"{path}: array shapes do not match its metadata ({n} rows, obs {obs_dim}, act {act_dim}); "
-                        f"regenerate with: {hint}")
+                        f"{hint}")
     if content_checksum(arrays) != meta.get("checksum"):
-        raise DataError(f"{path}: content checksum does not match (edited or corrupted); regenerate with: {hint}")
+        raise DataError(f"{path}: content checksum does not match (edited or corrupted); {hint}")
     if meta.get("task") != mujoco_task(task).name or meta.get("kind") != kind:
         raise DataError(f"{path} holds {meta.get('task')}/{meta.get('kind')}, not {mujoco_task(task).name}/{kind}; "
-                        f"regenerate with: {hint}")
+                        f"{hint}")
     return Dataset(arrays, meta)
 
 

@@ -136,7 +136,7 @@ def test_an_endless_manifest_dataset_or_checkpoint_is_one_line(tmp_path, monkeyp
     with within(10), pytest.raises(DataError, match="is a FIFO.*git checkout"):
         read_manifest()
     npz = _endless("zero", tmp_path / "blocked-halfcheetah" / "expert.npz")
-    with within(10), pytest.raises(DataError, match="character device.*regenerate"):
+    with within(10), pytest.raises(DataError, match="character device.*(regenerate|restore it with: git checkout)"):
         read_dataset(npz, "blocked-halfcheetah", "expert")
     with within(10):
         assert stored_metadata(npz) is None
@@ -316,3 +316,90 @@ def test_temporary_names_are_unique_per_process_and_call(tmp_path):
     with pytest.raises(RuntimeError):
         write_via_temp(target, lambda tmp: (tmp.write_bytes(b"half"), (_ for _ in ()).throw(RuntimeError("x"))))
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- 3. a killed ship leaves a verifiable pair
+class Killed(BaseException):
+    pass
+
+
+def _dataset(root: Path, seed: int) -> Path:
+    import numpy as np
+
+    from offline_data import mujoco as md
+
+    rng = np.random.default_rng(seed)
+    n = 400
+    arrays = {"observations": rng.normal(size=(n, 3)), "actions": rng.normal(size=(n, 2)).astype(np.float32),
+              "rewards": rng.normal(size=n), "costs": np.zeros(n), "next_observations": rng.normal(size=(n, 3)),
+              "terminals": np.zeros(n, bool), "timeouts": np.zeros(n, bool), "episode_ids": np.repeat(np.arange(8), 50)}
+    path = md.data_path("blocked-halfcheetah", "suboptimal", root)
+    md.save_dataset(path, arrays, {"task": "blocked-halfcheetah", "kind": "suboptimal", "obs_dim": 3, "act_dim": 2})
+    return path
+
+
+@pytest.mark.parametrize("kill_at", ["manifest-1", "manifest-2", "rename"])
+def test_a_ship_killed_at_any_point_leaves_a_verifiable_pair(kill_at, tmp_path, monkeypatch, capsys):
+    import argparse
+    import types
+
+    from bench import data as bd
+
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(tmp_path / "shipped"))
+    ship = argparse.Namespace(task="blocked-halfcheetah", kind="suboptimal", data_dir=str(tmp_path / "made"))
+    _dataset(tmp_path / "made", seed=0)
+    assert bd.cmd_ship(ship) == 0
+    assert all(r["ok"] for r in bd.verify_rows(["blocked-halfcheetah"], ["suboptimal"]))
+    _dataset(tmp_path / "made", seed=1)       # a new file to ship over the old one
+
+    calls = {"manifest": 0}
+    real_write, real_os = bd.write_manifest, bd.os
+
+    def write_manifest(entries):
+        calls["manifest"] += 1
+        if kill_at == f"manifest-{calls['manifest']}":
+            raise Killed
+        return real_write(entries)
+
+    def replace(a, b):
+        if kill_at == "rename":
+            raise Killed
+        return real_os.replace(a, b)
+
+    monkeypatch.setattr(bd, "write_manifest", write_manifest)
+    monkeypatch.setattr(bd, "os", types.SimpleNamespace(**{**vars(real_os), "replace": replace}))
+    with pytest.raises(Killed):
+        bd.cmd_ship(ship)
+    rows = bd.verify_rows(["blocked-halfcheetah"], ["suboptimal"])
+    assert all(r["ok"] for r in rows), rows
+
+
+def test_verify_says_how_to_restore_a_shipped_file_from_git(tmp_path, monkeypatch, capsys):
+    import argparse
+
+    from bench import data as bd
+
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(tmp_path / "shipped"))
+    _dataset(tmp_path / "made", seed=0)
+    assert bd.cmd_ship(argparse.Namespace(task="blocked-halfcheetah", kind="suboptimal",
+                                          data_dir=str(tmp_path / "made"))) == 0
+    shipped = tmp_path / "shipped" / "blocked-halfcheetah" / "suboptimal.npz"
+    _dataset(tmp_path / "other", seed=3).replace(shipped)
+    capsys.readouterr()
+    assert bd.cmd_verify(argparse.Namespace(task="blocked-halfcheetah", kind="suboptimal", json=False)) == 1
+    line = capsys.readouterr().out.strip()
+    assert "git checkout -- " in line and str(shipped) in line and "--force" not in line, line
+
+
+@pytest.mark.parametrize("manifest", [
+    {"files": {"blocked-halfcheetah/suboptimal": {"file_sha256": "ab"}}},       # no checksum
+    {"files": []}, {"files": {"blocked-halfcheetah/suboptimal": "x"}},
+])
+def test_a_manifest_entry_without_a_checksum_or_files_is_one_line(manifest, tmp_path):
+    shipped = tmp_path / "shipped"
+    _dataset(shipped, seed=0)
+    (shipped / "manifest.json").write_text(json.dumps(manifest))
+    r = bench("-m", "bench.data", "verify", "--task", "blocked-halfcheetah", "--kind", "suboptimal",
+              env={"IDVE_SHIPPED_DATA": str(shipped)}, timeout=120)
+    assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
+    assert len((r.stdout + r.stderr).strip().splitlines()) == 1, r.stdout + r.stderr
