@@ -403,3 +403,41 @@ def test_a_manifest_entry_without_a_checksum_or_files_is_one_line(manifest, tmp_
               env={"IDVE_SHIPPED_DATA": str(shipped)}, timeout=120)
     assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr
     assert len((r.stdout + r.stderr).strip().splitlines()) == 1, r.stdout + r.stderr
+
+
+# ---------------------------------------------------------------- 7. a damaged checkpoint is discarded
+@pytest.mark.parametrize("damage", ["truncated", "not a checkpoint", "wrong shapes"])
+def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(damage, tmp_path, capsys):
+    torch = pytest.importorskip("torch")
+    import numpy as np
+
+    from algorithms.deep.common import OfflineData
+    from algorithms.deep.train import default_config, train
+    from envs.point import PointWallEnv
+    from tests.test_deep_train import SMALL, rollouts
+
+    expert = rollouts(lambda o, rng: np.array([1.0], np.float32), 2, 1)
+    sub = rollouts(lambda o, rng: rng.uniform(-1, 1, size=1).astype(np.float32), 4, 2)
+    data = OfflineData(expert, sub, torch.device("cpu"))
+    cfg = default_config("idve", **SMALL)
+    env_fn = lambda: PointWallEnv(horizon=20)  # noqa: E731
+    fresh = train("idve", cfg, data, env_fn, [1], steps=8, eval_every=4, eval_episodes=1, log=lambda m: None)
+    ck = tmp_path / "checkpoint.pt"
+    train("idve", cfg, data, env_fn, [1], steps=4, eval_every=4, eval_episodes=1, checkpoint=ck, log=lambda m: None)
+    if damage == "truncated":
+        ck.write_bytes(ck.read_bytes()[:200])
+    elif damage == "not a checkpoint":
+        torch.save({"agent": {"modules": 3}, "history": []}, ck)
+    else:
+        torch.save({"agent": {**torch.load(ck, weights_only=True)["agent"], "modules": {"actor": {"w": torch.ones(2)}}},
+                    "history": []}, ck)
+    capsys.readouterr()
+    out = train("idve", cfg, data, env_fn, [1], steps=8, eval_every=4, eval_episodes=1, checkpoint=ck,
+                log=lambda m: None)
+    err = capsys.readouterr().err
+    warnings = [ln for ln in err.splitlines() if ln.startswith("warning:")]
+    assert len(warnings) == 1 and str(ck) in warnings[0] and "from scratch" in warnings[0], err
+    assert "Traceback" not in err
+    assert out["status"] == "ok" and [h["step"] for h in out["history"]] == [4, 8]
+    assert out["history"][-1]["eval"] == fresh["history"][-1]["eval"]        # the same as a run from scratch
+    assert ck.exists()                                                         # a good checkpoint again
