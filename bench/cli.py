@@ -51,6 +51,17 @@ def positive_int(text: str) -> int:
     return _int_at_least(text, 1, "positive")
 
 
+MAX_SEEDS = 100     # the tables use 5; a sweep of 10^10 seeds would fill the memory before it said anything
+
+
+def seed_count(text: str) -> int:
+    """argparse type for ``--seeds N``: 1..``MAX_SEEDS``."""
+    v = _int_at_least(text, 1, "positive")
+    if v > MAX_SEEDS:
+        raise argparse.ArgumentTypeError(f"{text!r} is more than {MAX_SEEDS} seeds (allowed: 1..{MAX_SEEDS})")
+    return v
+
+
 def nonneg_int(text: str) -> int:
     return _int_at_least(text, 0, "non-negative")
 
@@ -89,6 +100,15 @@ def alpha(text: str) -> float:
     if math.isnan(v) or v == math.inf:
         raise argparse.ArgumentTypeError(f"{text!r}: alpha must be a finite number or -inf")
     return v
+
+
+INTERRUPTED_RC = 130     # the shell's code for a command ended by SIGINT
+
+
+def interrupted(what: str = "the runs recorded so far are kept; the same command resumes") -> int:
+    """Ctrl-C: one line on stderr (no traceback), exit code 130."""
+    print(f"interrupted: {what}", file=sys.stderr, flush=True)
+    return INTERRUPTED_RC
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -444,7 +444,8 @@ def write_table2(records: list[dict], out_dir: Path, profile: str) -> dict:
         return f"{float(v):.1f} ± {float(sd):.1f}" if not math.isnan(float(sd)) else f"{float(v):.1f}"
 
     tasks = [t for t in TASKS if t in set(both.task)]
-    keys = [(t, m) for t in tasks for m in CONT_METHODS]
+    asked = {(r["task"], r["method"]) for r in records}     # the rows asked for (--tasks, --methods), not all 32
+    keys = [(t, m) for t in tasks for m in CONT_METHODS if (t, m) in asked]
     names = {"reward": "reward", "cost": "cost", "feasible_reward": "feasible reward",
              "violation_rate": "violation rate"}
     wide, footnotes = glance_frame(both, keys, ["task", "method"], ["task", "method"], names, fmt,

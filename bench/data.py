@@ -314,11 +314,12 @@ def cmd_eval_expert(args) -> int:
 def minari_root(out: str | None) -> Path:
     """Where ``export --format minari`` writes: ``--out``, else where ``minari.load_dataset`` looks
     (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``)."""
-    import os
 
     if out:
         return Path(out).expanduser()
-    return Path(os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets")
+    from core.environment import env_folder
+
+    return env_folder("MINARI_DATASETS_PATH", Path.home() / ".minari" / "datasets")
 
 
 def cmd_export(args) -> int:
@@ -445,6 +446,8 @@ def main(argv=None) -> int:
     except ValueError as exc:  # DataError included
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return cli.interrupted("what was written is whole (written atomically); the same command resumes")
 
 
 if __name__ == "__main__":

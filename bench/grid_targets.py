@@ -30,6 +30,11 @@ FIG89_ALPHAS = (1.0, 0.0, -1.0, -5.0, -math.inf)
 FIG89_FRACTIONS = tuple(round(0.1 * k, 1) for k in range(1, 11))
 
 
+def seeds_text(n: int) -> str:
+    """``5 seeds``, ``1 seed``."""
+    return f"{n} seed{'' if n == 1 else 's'}"
+
+
 # ---------------------------------------------------------------- tables
 def table_runs(methods, fractions):
     return lambda args: _grid(args, methods, SETTINGS, fractions)
@@ -137,7 +142,7 @@ def fig3(args, records):
     layouts = {s: get_layout(s) for s in SETTINGS}
     return figures.fig_constraint_grid(
         panels, layouts, _out(args), "fig3",
-        f"Recovered constraints (100% expert, mean over {args.seeds} seeds; red boxes: true unsafe cells)",
+        f"Recovered constraints (100% expert, mean over {seeds_text(args.seeds)}; red boxes: true unsafe cells)",
         [GRID_METHODS[m].label for m in FIG3_METHODS], list(SETTINGS), list(SETTINGS))
 
 
@@ -154,7 +159,7 @@ def fig4(args, records):
     alphas = [figures.alpha_label(a) for a in FIG4_ALPHAS]
     return figures.fig_constraint_grid(
         panels, get_layout("setting1"), _out(args), "fig4",
-        f"Effect of λ and α on the cost value $V^c$ of IDVE, setting1, 100% expert, mean over {args.seeds} seeds",
+        f"Effect of λ and α on the cost value $V^c$ of IDVE, setting1, 100% expert, mean over {seeds_text(args.seeds)}",
         [f"λ={lam}" for lam in FIG4_LAMBDAS], alphas, [f"α={a}" for a in alphas], "normalised $V^c$")
 
 
@@ -180,7 +185,7 @@ def _fig89(args, records, metric: str, name: str, what: str):
     return figures.fig_rate_lines(
         _fig89_frame(records), metric, _out(args), name,
         f"IDVE transfer: probability of {what} vs expert data "
-        f"(mean over {args.seeds} seeds; lines offset by up to ±2 points on x so coinciding ones stay visible)",
+        f"(mean over {seeds_text(args.seeds)}; lines offset by up to ±2 points on x so coinciding ones stay visible)",
         metric.replace("_", " "),
     )
 
@@ -285,7 +290,7 @@ def gridworld(args, records):
         vc = np.mean([r["values"]["cost_value"] for r in idve], axis=0)
         files += figures.fig_values(layout, vr, vc, out["methods"][shown]["constraint"]["flagged"], out_dir,
                                     f"{layout.name}_values",
-                                    f"{shown}, mean over {len(idve)} seeds; flagged: majority vote")
+                                    f"{shown}, mean over {seeds_text(len(idve))}; flagged: majority vote")
     if panels:
         files += figures.fig_flagged(panels, flagged_by, layout, out_dir, f"{layout.name}_constraints",
                                      f"{layout.name}: learned cost (normalised, mean over seeds) and flagged cells "
@@ -301,7 +306,7 @@ def gridworld(args, records):
 
 
 def summary_line(out: dict, json_path: str) -> str:
-    """One line: each method's transfer (or training) success and cost, where the JSON went."""
+    """One line: each method's transfer (or training) success and cost, where the JSON and the figures went."""
     parts = []
     for m, v in out["methods"].items():
         block = v.get("transfer") or v.get("train")
@@ -310,7 +315,11 @@ def summary_line(out: dict, json_path: str) -> str:
             continue
         parts.append(f"{m} success {100 * block['success_rate']:.0f}% cost {100 * block['violation_rate']:.0f}%")
     where = "transfer" if any(v.get("transfer") for v in out["methods"].values()) else "train"
-    return f"gridworld {out['layout']} ({where}, {len(out['seeds'])} seeds): " + "; ".join(parts) + f" -> {json_path}"
+    n = len(out["seeds"])
+    folders = sorted({str(Path(f).parent) for f in out.get("figures", [])})
+    figures = f"; figures in {', '.join(folders)}/" if folders else ""
+    return (f"gridworld {out['layout']} ({where}, {seeds_text(n)}): " + "; ".join(parts)
+            + f" -> {json_path}{figures}")
 
 
 def parse_methods(text: str | None) -> list[str]:

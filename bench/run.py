@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", action="store_true", help="with --list-targets: a Markdown table; with status "
                    "table2: the done records' reward / cost as a task x method Markdown table")
     p.add_argument("what", nargs="?", help=argparse.SUPPRESS)
-    p.add_argument("--seeds", type=cli.positive_int, default=5, help="seeds 1..N (default 5, Table 4)")
+    p.add_argument("--seeds", type=cli.seed_count, default=5, help="seeds 1..N (default 5, Table 4)")
     p.add_argument("--jobs", type=cli.positive_int, default=2, help="joblib workers (default 2, one thread each)")
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
     p.add_argument("--results", default="results", help="results store (default results/)")
@@ -148,6 +148,8 @@ def main(argv=None) -> int:
     except OSError as exc:
         print(f"error: cannot write {exc.filename or args.out}: {cli.os_reason(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return cli.interrupted()
     finally:
         outputs.end()
     wall = time.perf_counter() - t0

@@ -35,14 +35,12 @@ PARENT_POLL_S = 0.5
 def dask_worker_timeout() -> float:
     """Seconds a Dask sweep waits for a worker (at the start, or after losing every worker):
     ``IDVE_DASK_WORKER_TIMEOUT``, default 60."""
-    text = os.environ.get("IDVE_DASK_WORKER_TIMEOUT", "")
+    from core.environment import EnvVarError, env_seconds
+
     try:
-        value = float(text) if text else DEFAULT_DASK_WORKER_TIMEOUT_S
-    except ValueError:
-        raise BackendError(f"IDVE_DASK_WORKER_TIMEOUT={text!r} is not a number of seconds") from None
-    if not value > 0:
-        raise BackendError(f"IDVE_DASK_WORKER_TIMEOUT={text!r} must be > 0 seconds")
-    return value
+        return env_seconds("IDVE_DASK_WORKER_TIMEOUT", DEFAULT_DASK_WORKER_TIMEOUT_S)
+    except EnvVarError as exc:
+        raise BackendError(str(exc)) from None
 
 
 def exit_with_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
@@ -154,8 +152,7 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
         return {"ran": 0, "skipped": skipped, "failed": 0, "busy": 0}
     unfinished = list(pending)
     progress = Progress(len(pending), label, estimate=None if estimate is None else lambda: estimate(unfinished))
-    if estimate is not None:
-        progress.show()
+    progress.show()     # a line now: the first run may take long (a compile, a large setting)
     failed = busy = 0
 
     def consume(pairs):

@@ -59,8 +59,20 @@ SHARED_WITH = {"idve": ["idve", "idve_wo_s", "idve_wo_a"]}
 # RDB storages: each running trial beats every HEARTBEAT_S; one silent for GRACE_S (its process died) is
 # marked FAIL by the next trial that starts. Any storage: a RUNNING trial of a dead process on this host
 # (its "worker" attribute, host:pid) is marked FAIL when a tuning process starts.
-HEARTBEAT_S = int(os.environ.get("IDVE_TUNE_HEARTBEAT_S", "30"))
-GRACE_S = int(os.environ.get("IDVE_TUNE_GRACE_S", "120"))
+HEARTBEAT_S, GRACE_S = 30, 120     # defaults of $IDVE_TUNE_HEARTBEAT_S and $IDVE_TUNE_GRACE_S
+
+
+def heartbeat_and_grace() -> tuple[int, int]:
+    """``(heartbeat, grace)`` seconds from ``$IDVE_TUNE_HEARTBEAT_S`` / ``$IDVE_TUNE_GRACE_S``; one line naming
+    the variable when one is not a whole number of seconds, or the grace is not longer than the heartbeat."""
+    from core.environment import EnvVarError, env_seconds
+
+    try:
+        beat = int(env_seconds("IDVE_TUNE_HEARTBEAT_S", HEARTBEAT_S, integer=True))
+        grace = int(env_seconds("IDVE_TUNE_GRACE_S", GRACE_S, integer=True, low=beat))
+    except EnvVarError as exc:
+        raise TuneError(str(exc)) from None
+    return beat, grace
 MAX_STUDY_BYTES = 16 * 2**30
 BUSY_POLL_S = 5.0      # a trial another worker is training: how often to look whether it has finished
 
@@ -94,6 +106,7 @@ def _check_study_file(path: str) -> None:
 def _open_storage(url: str):
     import optuna
 
+    beat, grace = heartbeat_and_grace()
     if url.startswith("journal:") or url.endswith((".log", ".jsonl")):
         _check_study_file(url.split(":", 1)[1] if url.startswith("journal:") else url)
     elif url.startswith("sqlite:///"):
@@ -114,7 +127,7 @@ def _open_storage(url: str):
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}}
                                               if url.startswith("sqlite") else {},
-                                              heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S)
+                                              heartbeat_interval=beat, grace_period=grace)
     except Exception as exc:  # optuna wraps driver errors in many types
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise TuneError(f"cannot open optuna storage {url!r}: {reason}") from None
@@ -127,9 +140,13 @@ def fail_dead_trials(study) -> list[int]:
     """Mark FAIL the RUNNING trials whose process (``worker`` attribute ``host:pid``, this host) is gone,
     e.g. after a SIGKILL, so they are neither left RUNNING nor counted; other hosts' trials are left to
     the RDB heartbeat. Returns the numbers of the trials it failed."""
+    import warnings
+
     import optuna
 
-    optuna.storages.fail_stale_trials(study)   # RDB heartbeat: trials silent for GRACE_S
+    with warnings.catch_warnings():    # "experimental" in optuna 4-5: said at every start, nothing for a user to do
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(study)   # RDB heartbeat: trials silent for the grace period
     host = socket.gethostname()
     failed = []
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
@@ -163,7 +180,7 @@ def build_parser():
     p.add_argument("--study", type=cli.safe_name, help="study name (default METHOD-TARGET; A-Z a-z 0-9 . _ -; one "
                    "method only)")
     p.add_argument("--resume", action="store_true", help="continue the study if it exists")
-    p.add_argument("--seeds", type=cli.positive_int, default=5,
+    p.add_argument("--seeds", type=cli.seed_count, default=5,
                    help="grid world: validation seeds 101..100+K per trial (default 5)")
     p.add_argument("--expert-fraction", type=cli.fraction, default=1.0, help="share of expert transitions kept")
     p.add_argument("--sampler-seed", type=int, default=None, help="seed of the TPE sampler (default: random)")
@@ -202,6 +219,17 @@ def main(argv=None) -> int:
     except (TuneError, LayoutError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return cli.interrupted("the finished trials are kept in the study; --resume continues it")
+    except OSError as exc:     # a full disk or a store that went away mid-study: trials so far are kept
+        print(f"error: cannot write {exc.filename or args.results}: {cli.os_reason(exc)}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001  (the storage's driver errors: sqlite "database or disk is full", ...)
+        if not type(exc).__module__.startswith(("sqlalchemy", "optuna", "sqlite3")):
+            raise
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"error: optuna storage: {reason[:300]}", file=sys.stderr)
+        return 2
 
 
 def check_methods(args) -> list[str]:
@@ -238,12 +266,20 @@ def tune(args, method: str = "idve") -> int:
     half = "continuous" if continuous else "gridworld"
     space = SEARCH_SPACES[half][method]
     study_name = cli.check_name(args.study or f"{method}-{target_name}", "study name")
-    for what, value in (("--results", args.results), ("--out", args.out), ("--storage", args.storage)):
+    for what, value in (("--results", args.results), ("--out", args.out), ("--storage", args.storage),
+                        ("--plot", args.plot)):
         if value and "\0" in value:
             raise TuneError(f"{what} {value!r}: a NUL byte is not allowed in a path")
+    # where the results go, checked before any trial runs (creates nothing)
+    best_file = Path(args.out) if args.out else Path(args.results) / "tune" / f"{study_name}.best.json"
+    if best_file.is_dir():
+        raise TuneError(f"--out {str(best_file)!r} is a folder; give a file name")
+    cli.check_output_dir(best_file.parent, create=False)
+    if args.plot:
+        cli.check_output_dir(args.plot, create=False)
     storage_url = args.storage or f"sqlite:///{Path(args.results).resolve()}/optuna.db"
     storage = open_storage(storage_url)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    optuna.logging.set_verbosity(optuna.logging.ERROR)   # a failed trial: our one line, not its traceback
     exists = study_name in {s.study_name for s in optuna.study.get_all_study_summaries(storage)}
     if exists and not args.resume:
         raise TuneError(f"study {study_name!r} already exists in {storage_url}: pass --resume to continue it "
@@ -344,7 +380,7 @@ def tune(args, method: str = "idve") -> int:
         best = max(feasible or done, key=lambda t: t.value)
     else:
         best = study.best_trial
-    out = Path(args.out) if args.out else Path(args.results) / "tune" / f"{study_name}.best.json"
+    out = best_file
     objective_name = (f"feasible reward, violation rate <= {args.max_violation} ({args.profile} profile)"
                       if continuous else f"{part} safe success")
     payload = {"study": study_name, "storage": storage_url, "target": args.target, "objective": objective_name,
@@ -356,7 +392,8 @@ def tune(args, method: str = "idve") -> int:
                "methods": SHARED_WITH.get(method, [method]), "overrides": best.params}
     atomic_write_text(out, json.dumps(payload, indent=1) + "\n")
     print(json.dumps(payload, indent=1))
-    example = f"table2 --profile {args.profile} --tasks {args.target}" if continuous else "table1"
+    example = (f"table2 --profile {args.profile} --tasks {args.target}" if continuous
+               else "table1" if args.target in SETTINGS else f"gridworld --layout {args.target}")
     print(f"best parameters written to {out}; use: python -m bench.run {example} --config {out}", file=sys.stderr)
     return 0
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.environment import env_folder, env_is_set
 from core.io import InputFileError, check_regular_file, file_sha256, read_json, write_via_temp
 from core.seeding import make_rng
 from envs import mujoco_task, violation_threshold
@@ -52,14 +52,14 @@ class DataError(ValueError):
 
 def data_dir() -> Path:
     """Where ``bench.data make`` writes (``$IDVE_DATA`` or ``.cache/mujoco-data``, git-ignored)."""
-    return Path(os.environ.get("IDVE_DATA", ROOT / ".cache" / "mujoco-data"))
+    return env_folder("IDVE_DATA", ROOT / ".cache" / "mujoco-data")
 
 
 def shipped_dir() -> Path:
     """The shipped datasets, committed with the repository (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``),
     with their ``manifest.json``: the benchmark's data, the same on every machine. ``bench.data ship``
     promotes a made, checked file into it."""
-    return Path(os.environ.get("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco"))
+    return env_folder("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco")
 
 
 def manifest_path() -> Path:
@@ -83,7 +83,7 @@ def read_manifest() -> dict:
 
 
 def experts_dir() -> Path:
-    return Path(os.environ.get("IDVE_EXPERTS", ROOT / "experts"))
+    return env_folder("IDVE_EXPERTS", ROOT / "experts")
 
 
 def data_path(task: str, kind: str, root: Path | None = None) -> Path:
@@ -98,7 +98,7 @@ def dataset_path(task: str, kind: str, root: Path | None = None) -> Path:
     (a user's own data); made files in the default cache are read once ``bench.data ship`` promotes them."""
     if root is not None:
         return data_path(task, kind, root)
-    if os.environ.get("IDVE_DATA"):
+    if env_is_set("IDVE_DATA"):
         made = data_path(task, kind)
         if made.exists():
             return made

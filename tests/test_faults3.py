@@ -441,3 +441,169 @@ def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts
     assert out["status"] == "ok" and [h["step"] for h in out["history"]] == [4, 8]
     assert out["history"][-1]["eval"] == fresh["history"][-1]["eval"]        # the same as a run from scratch
     assert ck.exists()                                                         # a good checkpoint again
+
+
+# ---------------------------------------------------------------- 6. one line where one line is promised
+def test_every_environment_variable_the_package_reads_is_documented_and_checked():
+    import re
+
+    from core.environment import ENV_VARS
+
+    read = set()
+    for path in [*ROOT.glob("core/*.py"), *ROOT.glob("envs/**/*.py"), *ROOT.glob("offline_data/*.py"),
+                 *ROOT.glob("algorithms/**/*.py"), *ROOT.glob("bench/*.py")]:
+        text = path.read_text()
+        read |= set(re.findall(r"environ(?:\.get)?\(\s*[\"']([A-Z_]+)[\"']", text))
+        read |= set(re.findall(r"environ\[[\"']([A-Z_]+)[\"']\]", text))
+        read |= set(re.findall(r"getenv\(\s*[\"']([A-Z_]+)[\"']", text))
+        read |= set(re.findall(r"env_(?:folder|seconds|is_set)\(\s*[\"']([A-Z_]+)[\"']", text))
+    assert read and read <= set(ENV_VARS), read - set(ENV_VARS)
+    doc = (ROOT / "docs" / "reliability.md").read_text()
+    assert [v for v in ENV_VARS if f"`{v}`" not in doc] == []
+
+
+@pytest.mark.parametrize("var, value, command", [
+    ("IDVE_TUNE_HEARTBEAT_S", "abc", ["-m", "bench.tune", "setting1", "--n-trials", "1", "--seeds", "1"]),
+    ("IDVE_TUNE_GRACE_S", "-5", ["-m", "bench.tune", "setting1", "--n-trials", "1", "--seeds", "1"]),
+    ("IDVE_SHIPPED_DATA", "FILE", ["-m", "bench.data", "verify"]),
+    ("IDVE_DATA", "FILE", ["-m", "bench.data", "info", "--task", "blocked-halfcheetah"]),
+    ("IDVE_DASK_WORKER_TIMEOUT", "soon", ["-c", "from bench.sweep import dask_worker_timeout as t; t()"]),
+])
+def test_an_environment_variable_set_to_garbage_is_one_line_naming_it(var, value, command, tmp_path):
+    if value == "FILE":
+        value = str(tmp_path / "a-file")
+        Path(value).write_text("x")
+    ok = bench("-c", "import bench.tune, bench.sweep, bench.data, offline_data.mujoco", env={var: value})
+    assert ok.returncode == 0, ok.stderr                    # nothing is read at import
+    r = bench(*command, "--results", str(tmp_path / "res"), env={var: value}) if command[1] == "bench.tune" \
+        else bench(*command, env={var: value})
+    assert r.returncode != 0
+    if command[0] == "-c":
+        assert f"{var}={value!r}" in r.stderr.strip().splitlines()[-1]
+        return
+    line = one_line_error(r.stderr)
+    assert var in line and "optuna storage" not in line, line
+    assert not (tmp_path / "res" / "optuna.db").exists()
+
+
+@pytest.mark.parametrize("flag", ["--out", "--plot"])
+def test_tune_out_or_plot_on_an_impossible_path_is_one_line_before_any_trial(flag, tmp_path):
+    pytest.importorskip("optuna")
+    (tmp_path / "file").write_text("x")
+    where = str(tmp_path / "file" / ("best.json" if flag == "--out" else "plots"))
+    r = bench("-m", "bench.tune", "setting1", "--n-trials", "1", "--seeds", "1", "--results", str(tmp_path / "res"),
+              flag, where)
+    assert r.returncode == 2
+    assert "cannot write" in one_line_error(r.stderr)
+    assert not (tmp_path / "res").exists()        # no study, no trial
+
+
+def test_tune_on_a_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
+    import errno
+
+    pytest.importorskip("optuna")
+    import bench.tune as tune
+
+    def full(run):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "res" / "runs" / "x.tmp"))
+
+    monkeypatch.setattr(tune, "execute", full)
+    assert tune.main(["setting1", "--n-trials", "2", "--seeds", "1", "--results", str(tmp_path / "res")]) == 2
+    err = capsys.readouterr().err
+    assert "no space left on device" in one_line_error(err) and "Traceback" not in err
+
+
+@pytest.mark.parametrize("argv", [["status", "table1", "--seeds", "10000000000"], ["table1", "--seeds", "1000000"]])
+def test_too_many_seeds_is_one_line_at_once(argv, capsys):
+    from bench.run import main
+
+    with within(20), pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    assert "allowed: 1..100" in one_line_error(capsys.readouterr().err)
+
+
+# ---------------------------------------------------------------- 8. newcomer friction
+def test_ctrl_c_is_one_line_and_exit_code_130(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "bench.run", "gridworld", "--layout", "setting1", "--methods", "idve",
+                          "--seeds", "1", "--set", "reward_warmup_steps=2000000", "--results", str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    lines = []
+    t0 = time.monotonic()
+    while not any("runs 0/1" in ln for ln in lines) and time.monotonic() - t0 < 120:
+        lines.append(p.stderr.readline())
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    _, rest = p.communicate(timeout=120)
+    err = "".join(lines) + rest
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and [ln for ln in err.splitlines() if ln.startswith("interrupted:")], err
+
+
+def test_a_sweep_says_something_before_its_first_run_ends():
+    import io
+
+    from bench.sweep import run_all
+
+    stream = io.StringIO()
+    import sys
+
+    seen = []
+
+    def fn(spec):
+        seen.append(stream.getvalue())
+        return {"status": "ok"}
+
+    old, sys.stderr = sys.stderr, stream
+    try:
+        run_all(fn, [1], lambda s: True, lambda s, r: None, jobs=1, label="t")
+    finally:
+        sys.stderr = old
+    assert "[t] runs 0/1" in seen[0]
+
+
+def test_tune_on_a_layout_suggests_the_gridworld_target_and_no_experimental_warning(tmp_path, capsys):
+    import warnings
+
+    pytest.importorskip("optuna")
+    from bench.tune import main
+    from envs.gridworld import get_layout
+
+    layout = tmp_path / "mine.json"
+    layout.write_text(json.dumps({**get_layout("setting1").to_json(), "name": "mine"}))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main([str(layout), "--n-trials", "1", "--seeds", "1", "--results", str(tmp_path / "res")]) == 0
+    err = capsys.readouterr().err
+    assert f"python -m bench.run gridworld --layout {layout} --config" in err, err
+    assert "bench.run table1" not in err
+    assert not [w for w in caught if "experimental" in str(w.message).lower()], [str(w.message) for w in caught]
+    assert "ExperimentalWarning" not in err
+
+
+def test_the_gridworld_summary_says_where_the_figures_went_and_counts_seeds_in_english():
+    from bench.grid_targets import summary_line
+
+    block = {"success_rate": 1.0, "violation_rate": 0.0}
+    out = {"layout": "mine", "seeds": [1], "methods": {"idve": {"transfer": block}},
+           "figures": ["/x/out/mine_layout.png", "/x/out/mine_layout.pdf"]}
+    line = summary_line(out, "g.json")
+    assert "1 seed)" in line and "1 seeds" not in line and "figures in /x/out/" in line
+    assert "5 seeds" in summary_line({**out, "seeds": [1, 2, 3, 4, 5]}, "g.json")
+
+
+def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
+    from bench.continuous import write_table2
+    from bench.runs import read_record
+
+    recs = [read_record(p) for p in sorted((ROOT / "results" / "continuous").glob(
+        "*/blocked-halfcheetah/seeds1-5/*/record.json")) if p.parts[-5] in ("idve", "fdvl")]
+    assert len(recs) == 2
+    md = Path(write_table2(recs, tmp_path, "standard")["md"]).read_text()
+    rows = [ln for ln in md.splitlines() if ln.startswith("|") and "---" not in ln][1:]
+    assert len(rows) == 2, md
