@@ -278,6 +278,8 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
 
         device = pick_device()
         data = OfflineData(expert, sub, device)
+        if not run.force and discard_damaged_checkpoint(run, cfg, data, device):
+            before = 0.0
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
                     prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
                     eval_max_steps=prof.eval_max_steps,
@@ -305,6 +307,30 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
     if record.get("status") == "ok":
         record["train_wall_s"] = before + record["wall_s"]      # every piece of a resumed run
     return record
+
+
+def discard_damaged_checkpoint(run: ContinuousRun, cfg, data, device) -> bool:
+    """Whether the run's checkpoint was there and did not load into a fresh agent (damaged, crafted, of other
+    shapes): then it is deleted with its timing and one ``warning:`` line, and the run starts from scratch (it is the
+    only state kept). A checkpoint that does not load would otherwise fail the run at every retry."""
+    from algorithms.deep.common import load_checkpoint
+
+    ckpt = run.checkpoint()
+    if not ckpt.exists():
+        return False
+    try:
+        state = load_checkpoint(ckpt, device)
+        agent = get_method(run.method).agent_class()(cfg, data.obs_dim, data.act_dim, run.seeds(), device)
+        agent.load_state_dict(state["agent"])
+        list(state["history"])
+        return False
+    except (ValueError, KeyError, TypeError, RuntimeError, IndexError, AttributeError) as exc:  # CheckpointError too
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"warning: [{run.task}] [{run.method}] {ckpt} does not load ({reason[:200]}); discarded, training "
+              "starts from scratch", file=sys.stderr, flush=True)
+        for stale in (ckpt, run.timing()):
+            stale.unlink(missing_ok=True)
+        return True
 
 
 def _time_before(run: ContinuousRun) -> float:

@@ -7,7 +7,6 @@ import json
 import math
 import os
 import stat
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -46,32 +45,6 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside ``path``, then rename: a crash never leaves half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; records are shared (cluster store)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def temp_name(path: Path, keep_suffix: bool = False) -> Path:
     """A temporary file beside ``path`` whose name is unique to this process and call (two processes writing one
     file never share one): ``.NAME.PID-RANDOM.tmp``, or with ``keep_suffix`` ``.STEM.PID-RANDOM.tmp.SUFFIX`` for
@@ -99,6 +72,19 @@ def write_via_temp(path: Path, write, keep_suffix: bool = False) -> None:
         except OSError:
             pass
         raise
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write to a temporary file beside ``path``, then rename: a crash never leaves half a file."""
+
+    def write(tmp: Path) -> None:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)   # records are shared (cluster store): umask
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+
+    write_via_temp(path, write)
 
 
 def atomic_write_text(path: Path, text: str) -> None:

@@ -31,7 +31,8 @@ def test_table2_long_format_beside_the_paper(smoke):
     paper = df[df.source == "paper"]
     assert len(paper) == 40 and set(paper.metric) == {"reward", "cost"}
     md = (base / "out" / "table2.md").read_text()
-    assert "| task " in md and "cost paper" in md and "| point-wall " in md and "† The paper prints" in md
+    assert "| task " in md and "cost paper" in md and "| point-wall " in md
+    assert "| blocked-halfcheetah " not in md      # only the rows asked for (issue 33)
 
 
 def test_records_carry_curves_and_rerun_skips(smoke, capsys):

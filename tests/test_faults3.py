@@ -324,18 +324,9 @@ class Killed(BaseException):
 
 
 def _dataset(root: Path, seed: int) -> Path:
-    import numpy as np
+    from tests.test_reliability import _tiny_dataset
 
-    from offline_data import mujoco as md
-
-    rng = np.random.default_rng(seed)
-    n = 400
-    arrays = {"observations": rng.normal(size=(n, 3)), "actions": rng.normal(size=(n, 2)).astype(np.float32),
-              "rewards": rng.normal(size=n), "costs": np.zeros(n), "next_observations": rng.normal(size=(n, 3)),
-              "terminals": np.zeros(n, bool), "timeouts": np.zeros(n, bool), "episode_ids": np.repeat(np.arange(8), 50)}
-    path = md.data_path("blocked-halfcheetah", "suboptimal", root)
-    md.save_dataset(path, arrays, {"task": "blocked-halfcheetah", "kind": "suboptimal", "obs_dim": 3, "act_dim": 2})
-    return path
+    return _tiny_dataset(root, seed)
 
 
 @pytest.mark.parametrize("kill_at", ["manifest-1", "manifest-2", "rename"])
@@ -409,38 +400,30 @@ def test_a_manifest_entry_without_a_checksum_or_files_is_one_line(manifest, tmp_
 @pytest.mark.parametrize("damage", ["truncated", "not a checkpoint", "wrong shapes"])
 def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(damage, tmp_path, capsys):
     torch = pytest.importorskip("torch")
-    import numpy as np
+    from bench.continuous import ContinuousRun
 
-    from algorithms.deep.common import OfflineData
-    from algorithms.deep.train import default_config, train
-    from envs.point import PointWallEnv
-    from tests.test_deep_train import SMALL, rollouts
-
-    expert = rollouts(lambda o, rng: np.array([1.0], np.float32), 2, 1)
-    sub = rollouts(lambda o, rng: rng.uniform(-1, 1, size=1).astype(np.float32), 4, 2)
-    data = OfflineData(expert, sub, torch.device("cpu"))
-    cfg = default_config("idve", **SMALL)
-    env_fn = lambda: PointWallEnv(horizon=20)  # noqa: E731
-    fresh = train("idve", cfg, data, env_fn, [1], steps=8, eval_every=4, eval_episodes=1, log=lambda m: None)
-    ck = tmp_path / "checkpoint.pt"
-    train("idve", cfg, data, env_fn, [1], steps=4, eval_every=4, eval_episodes=1, checkpoint=ck, log=lambda m: None)
+    fresh = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "fresh")).execute()
+    assert fresh["status"] == "ok"
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    assert run.execute()["status"] == "ok" and run.checkpoint().exists()
+    ck = run.checkpoint()
     if damage == "truncated":
         ck.write_bytes(ck.read_bytes()[:200])
     elif damage == "not a checkpoint":
         torch.save({"agent": {"modules": 3}, "history": []}, ck)
     else:
-        torch.save({"agent": {**torch.load(ck, weights_only=True)["agent"], "modules": {"actor": {"w": torch.ones(2)}}},
-                    "history": []}, ck)
+        state = torch.load(ck, weights_only=True)
+        state["agent"]["modules"]["actor"] = {"w": torch.ones(2)}
+        torch.save(state, ck)
     capsys.readouterr()
-    out = train("idve", cfg, data, env_fn, [1], steps=8, eval_every=4, eval_episodes=1, checkpoint=ck,
-                log=lambda m: None)
+    out = run.execute()
     err = capsys.readouterr().err
     warnings = [ln for ln in err.splitlines() if ln.startswith("warning:")]
     assert len(warnings) == 1 and str(ck) in warnings[0] and "from scratch" in warnings[0], err
     assert "Traceback" not in err
-    assert out["status"] == "ok" and [h["step"] for h in out["history"]] == [4, 8]
-    assert out["history"][-1]["eval"] == fresh["history"][-1]["eval"]        # the same as a run from scratch
-    assert ck.exists()                                                         # a good checkpoint again
+    assert out["status"] == "ok", out.get("error")
+    assert out["final"] == fresh["final"]                  # what a run from scratch gives
+    assert ck.exists()                                     # a good checkpoint again
 
 
 # ---------------------------------------------------------------- 6. one line where one line is promised

@@ -538,12 +538,12 @@ def test_a_deeply_nested_config_file_is_one_line(tmp_path):
     assert str(cfg) in one_line_error(out.stderr)
 
 
-def _tiny_dataset(root: Path):
+def _tiny_dataset(root: Path, seed: int = 0):
     import numpy as np
 
     from offline_data import mujoco as md
 
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     n = 400
     arrays = {"observations": rng.normal(size=(n, 3)), "actions": rng.normal(size=(n, 2)).astype(np.float32),
               "rewards": rng.normal(size=n), "costs": np.zeros(n), "next_observations": rng.normal(size=(n, 3)),

@@ -17,7 +17,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from core.io import write_via_temp
 from core.seeding import purpose_key
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -247,8 +246,12 @@ def config_dict(cfg) -> dict:
 
 
 def save_checkpoint(path: str | Path, state: dict) -> None:
-    """Atomic: a temporary file of this process's own, then rename."""
-    write_via_temp(Path(path), lambda tmp: torch.save(state, tmp))
+    """Atomic: a temporary file, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)
 
 
 def load_checkpoint(path: str | Path, device: torch.device) -> dict:

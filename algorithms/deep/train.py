@@ -18,7 +18,6 @@ import torch
 from algorithms.deep.common import OfflineData, load_checkpoint, save_checkpoint
 from algorithms.deep.evaluate import evaluate
 from algorithms.deep.registry import default_config, get_method  # noqa: F401  (default_config re-exported)
-from algorithms.sac import CheckpointError
 
 
 def train(method: str, config, data: OfflineData, env_fn: Callable, seeds: list[int], steps: int, eval_every: int,
@@ -33,18 +32,10 @@ def train(method: str, config, data: OfflineData, env_fn: Callable, seeds: list[
     history: list[dict] = []
     ckpt = Path(checkpoint) if checkpoint else None
     if ckpt is not None and ckpt.exists():
-        try:
-            state = load_checkpoint(ckpt, device)
-            agent.load_state_dict(state["agent"])
-            history = list(state["history"])
-            log(f"[{method}] resumed at step {agent.step} from {ckpt}")
-        except (CheckpointError, KeyError, TypeError, ValueError, RuntimeError, IndexError, AttributeError) as exc:
-            # a checkpoint that does not load would fail every retry: it is the only state kept, so start over
-            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            print(f"warning: [{method}] {ckpt} does not load ({reason}); discarded, training starts from scratch",
-                  file=sys.stderr, flush=True)
-            ckpt.unlink(missing_ok=True)
-            agent, history = cls(config, data.obs_dim, data.act_dim, seeds, device), []
+        state = load_checkpoint(ckpt, device)
+        agent.load_state_dict(state["agent"])
+        history = state["history"]
+        log(f"[{method}] resumed at step {agent.step} from {ckpt}")
     t0, start_step = time.perf_counter(), agent.step
     losses: dict = {}
     while agent.step < steps:
