@@ -36,7 +36,7 @@ from bench.runs import (  # noqa: F401
     status_counts,
     try_lock,
 )
-from core.io import atomic_write_text, config_hash
+from core.io import atomic_write_text, config_hash, read_json
 from core.provenance import git_commit, versions
 from envs import CONTINUOUS_TASKS, MUJOCO_TASKS, TOY_TASKS, continuous_task  # noqa: F401
 from offline_data import data_identity, task_data
@@ -212,7 +212,7 @@ class ContinuousRun(RunBase):
         if not self.checkpoint().exists():
             return None
         try:
-            timing = json.loads(self.timing().read_text())
+            timing = read_json(self.timing(), "timing file", 4096)
             return int(timing["step"]), float(timing["train_wall_s"])
         except (OSError, ValueError, KeyError, TypeError):
             return None
@@ -277,6 +277,8 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
 
         device = pick_device()
         data = OfflineData(expert, sub, device)
+        if not run.force and discard_damaged_checkpoint(run, cfg, data, device):
+            before = 0.0
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
                     prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
                     eval_max_steps=prof.eval_max_steps,
@@ -327,13 +329,37 @@ def _final_diagnostics(run: ContinuousRun, expert: dict, sub: dict) -> dict:
         return {"final_diagnostics_error": f"{type(exc).__name__}: {exc}"}
 
 
+def discard_damaged_checkpoint(run: ContinuousRun, cfg, data, device) -> bool:
+    """Whether the run's checkpoint was there and did not load into a fresh agent (damaged, crafted, of other
+    shapes): then it is deleted with its timing and one ``warning:`` line, and the run starts from scratch (it is the
+    only state kept). A checkpoint that does not load would otherwise fail the run at every retry."""
+    from algorithms.deep.common import load_checkpoint
+
+    ckpt = run.checkpoint()
+    if not ckpt.exists():
+        return False
+    try:
+        state = load_checkpoint(ckpt, device)
+        agent = get_method(run.method).agent_class()(cfg, data.obs_dim, data.act_dim, run.seeds(), device)
+        agent.load_state_dict(state["agent"])
+        list(state["history"])
+        return False
+    except (ValueError, KeyError, TypeError, RuntimeError, IndexError, AttributeError) as exc:  # CheckpointError too
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"warning: [{run.task}] [{run.method}] {ckpt} does not load ({reason[:200]}); discarded, training "
+              "starts from scratch", file=sys.stderr, flush=True)
+        for stale in (ckpt, run.timing()):
+            stale.unlink(missing_ok=True)
+        return True
+
+
 def _time_before(run: ContinuousRun) -> float:
     """The wall time of the pieces before this one: ``timing.json`` beside a checkpoint (0 without either, or
     when it is unreadable: a run resumed from a checkpoint made before timing.json existed counts from here)."""
     if not (run.checkpoint().exists() and run.timing().exists()):
         return 0.0
     try:
-        return float(json.loads(run.timing().read_text())["train_wall_s"])
+        return float(read_json(run.timing(), "timing file", 4096)["train_wall_s"])
     except (OSError, ValueError, KeyError, TypeError):
         return 0.0
 
@@ -493,7 +519,8 @@ def write_table2(records: list[dict], out_dir: Path, profile: str, k: int | None
         return f"{float(v):.1f} ± {float(sd):.1f}" if not math.isnan(float(sd)) else f"{float(v):.1f}"
 
     tasks = [t for t in TASKS if t in set(both.task)]
-    keys = [(t, m) for t in tasks for m in order]
+    asked = {(r["task"], r["method"]) for r in records}     # the rows asked for (--tasks, --methods), not all 32
+    keys = [(t, m) for t in tasks for m in order if (t, m) in asked]
     names = {"reward": "reward", "cost": "cost", "feasible_reward": "feasible reward",
              "violation_rate": "violation rate"}
     wide, footnotes = glance_frame(shown, keys, ["task", "method"], ["task", "method"], names, fmt,

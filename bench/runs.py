@@ -25,9 +25,10 @@ import sys
 from functools import lru_cache
 from pathlib import Path
 
+from bench.record_schema import record_problem
 from core import code_hash as code_hash_reader
 from core.code_hash import code_hash
-from core.io import atomic_write_text, config_hash, dumps
+from core.io import atomic_write_text, config_hash, dumps, read_capped
 
 STATES = ("done", "missing", "failed", "corrupt")
 # A run's ``code_hash`` follows the imports of its method's module (and of the harness) inside these packages ...
@@ -92,22 +93,29 @@ def method_code_hash(module: str, harness: tuple, read=None) -> str:
     return code_hash((module, *harness), follow, read, NOT_CODE)
 
 
+MAX_RECORD_BYTES = 16 * 2**20     # the largest committed record is ~40 kB
+
+
 def read_record(path: Path) -> dict | None:
-    """A record, or None when it cannot be read (missing, truncated, not UTF-8, not JSON)."""
+    """A record, or None when it cannot be read (missing, not a regular file, larger than ``MAX_RECORD_BYTES``,
+    truncated, not UTF-8, not JSON)."""
     try:
-        rec = json.loads(Path(path).read_bytes().decode("utf-8"))
+        rec = json.loads(read_capped(path, "record", MAX_RECORD_BYTES).decode("utf-8"))
     except (OSError, UnicodeDecodeError, ValueError, RecursionError):
         return None
     return rec if isinstance(rec, dict) else None
 
 
 def run_state(run: RunBase) -> str:
-    """``done``, ``failed``, ``missing`` or ``corrupt`` (unreadable, or not this run's record)."""
+    """``done``, ``failed``, ``missing`` or ``corrupt`` (unreadable, not this run's record, or not of the record
+    schema: ``bench.record_schema``)."""
     path = run.path()
     if not path.exists():
         return "missing"
     rec = read_record(path)
     if rec is None or rec.get("key_hash") != run.key_hash() or "status" not in rec:
+        return "corrupt"
+    if record_problem(rec, run) is not None:    # right key, wrong fields (a seed "x", metrics a string)
         return "corrupt"
     if rec["status"] == "ok":
         return "done" if "metrics" in rec or "final" in rec else "corrupt"
@@ -295,8 +303,8 @@ def lock_holder(folder: Path) -> int | None:
     believed."""
     path = Path(folder) / LOCK_NAME
     try:
-        words = path.read_text().split()
-    except (OSError, UnicodeDecodeError):
+        words = read_capped(path, "lock file", 4096).decode("utf-8").split()
+    except (OSError, UnicodeDecodeError, ValueError):
         return None
     if not words or not words[0].isdigit():
         return None

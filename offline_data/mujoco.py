@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -33,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io import file_sha256
+from core.environment import env_folder, env_is_set
+from core.io import InputFileError, check_regular_file, file_sha256, read_json, write_via_temp
 from core.seeding import make_rng
 from envs import mujoco_task, violation_threshold
 
@@ -42,6 +42,8 @@ KINDS = ("expert", "suboptimal")
 ARRAY_KEYS = ("observations", "actions", "rewards", "costs", "next_observations", "terminals", "timeouts",
               "episode_ids")
 FORMAT_VERSION = 1
+MAX_DATASET_BYTES = 4 * 2**30      # a shipped file is ~16 MB; a buffer of 1M transitions stays far below
+MAX_MANIFEST_BYTES = 4 * 2**20
 
 
 class DataError(ValueError):
@@ -50,14 +52,14 @@ class DataError(ValueError):
 
 def data_dir() -> Path:
     """Where ``bench.data make`` writes (``$IDVE_DATA`` or ``.cache/mujoco-data``, git-ignored)."""
-    return Path(os.environ.get("IDVE_DATA", ROOT / ".cache" / "mujoco-data"))
+    return env_folder("IDVE_DATA", ROOT / ".cache" / "mujoco-data")
 
 
 def shipped_dir() -> Path:
     """The shipped datasets, committed with the repository (``datasets/mujoco``, or ``$IDVE_SHIPPED_DATA``),
     with their ``manifest.json``: the benchmark's data, the same on every machine. ``bench.data ship``
     promotes a made, checked file into it."""
-    return Path(os.environ.get("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco"))
+    return env_folder("IDVE_SHIPPED_DATA", ROOT / "datasets" / "mujoco")
 
 
 def manifest_path() -> Path:
@@ -70,14 +72,18 @@ def read_manifest() -> dict:
     if not path.exists():
         return {}
     try:
-        data = json.loads(path.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
-        raise DataError(f"{path} is not a readable JSON manifest; restore it with: git checkout -- {path}") from None
-    return data.get("files", {}) if isinstance(data, dict) else {}
+        data = read_json(path, "manifest", MAX_MANIFEST_BYTES)
+    except InputFileError as exc:
+        raise DataError(f"{exc}; restore it with: git checkout -- {path}") from None
+    files = data.get("files", {}) if isinstance(data, dict) else None
+    if not (isinstance(files, dict) and all(isinstance(e, dict) for e in files.values())):
+        raise DataError(f"{path}: 'files' is not an object of one entry per task/kind; restore it with: "
+                        f"git checkout -- {path}")
+    return files
 
 
 def experts_dir() -> Path:
-    return Path(os.environ.get("IDVE_EXPERTS", ROOT / "experts"))
+    return env_folder("IDVE_EXPERTS", ROOT / "experts")
 
 
 def data_path(task: str, kind: str, root: Path | None = None) -> Path:
@@ -92,7 +98,7 @@ def dataset_path(task: str, kind: str, root: Path | None = None) -> Path:
     (a user's own data); made files in the default cache are read once ``bench.data ship`` promotes them."""
     if root is not None:
         return data_path(task, kind, root)
-    if os.environ.get("IDVE_DATA"):
+    if env_is_set("IDVE_DATA"):
         made = data_path(task, kind)
         if made.exists():
             return made
@@ -101,6 +107,19 @@ def dataset_path(task: str, kind: str, root: Path | None = None) -> Path:
 
 def regenerate_hint(task: str, kind: str) -> str:
     return f"python -m bench.data make --task {mujoco_task(task).name} --kind {kind} --force"
+
+
+def fix_hint(path: Path, task: str, kind: str) -> str:
+    """How to get a good file back: a shipped file is restored from git (``git checkout -- datasets/...``: seconds),
+    any other is made again (``bench.data make --force``: up to ~45 min)."""
+    path = Path(path)
+    if path.parent.parent.resolve() == shipped_dir().resolve():
+        try:
+            where = path.resolve().relative_to(ROOT)
+        except ValueError:
+            where = path
+        return f"restore it with: git checkout -- {where}"
+    return f"regenerate with: {regenerate_hint(task, kind)}"
 
 
 def make_hint(task: str, kind: str) -> str:
@@ -124,11 +143,9 @@ def save_dataset(path: Path, arrays: dict, metadata: dict) -> dict:
     meta["format_version"] = FORMAT_VERSION
     meta["n_transitions"] = int(len(arrays["rewards"]))
     meta["checksum"] = content_checksum(arrays)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez_compressed(tmp, metadata=np.array(json.dumps(meta, sort_keys=True, default=str)),
-             **{k: arrays[k] for k in ARRAY_KEYS})
-    os.replace(tmp, path)
+    write_via_temp(path, lambda tmp: np.savez_compressed(
+        tmp, metadata=np.array(json.dumps(meta, sort_keys=True, default=str)), **{k: arrays[k] for k in ARRAY_KEYS}),
+        keep_suffix=True)
     return meta
 
 
@@ -152,18 +169,22 @@ class Dataset:
 
 def read_dataset(path: Path, task: str, kind: str) -> Dataset:
     """Read and check one file; any damage is a one-line ``DataError`` naming the regeneration command."""
-    hint = regenerate_hint(task, kind)
+    hint = fix_hint(path, task, kind)
+    try:
+        check_regular_file(path, "dataset", MAX_DATASET_BYTES)
+    except InputFileError as exc:
+        raise DataError(f"{exc}; {hint}") from None
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in (*ARRAY_KEYS, "metadata") if k not in z.files]
             if missing:
-                raise DataError(f"{path}: missing arrays {missing}; regenerate with: {hint}")
+                raise DataError(f"{path}: missing arrays {missing}; {hint}")
             arrays = {k: z[k] for k in ARRAY_KEYS}
             meta = json.loads(str(z["metadata"]))
     except DataError:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, zlib.error) as exc:
-        raise DataError(f"{path} is damaged or truncated ({type(exc).__name__}); regenerate with: {hint}") from None
+        raise DataError(f"{path} is damaged or truncated ({type(exc).__name__}); {hint}") from None
     n = len(arrays["rewards"])
     obs_dim = meta.get("obs_dim")
     act_dim = meta.get("act_dim")
@@ -176,18 +197,19 @@ def read_dataset(path: Path, task: str, kind: str) -> Dataset:
     )
     if not shapes_ok:
         raise DataError(f"{path}: array shapes do not match its metadata ({n} rows, obs {obs_dim}, act {act_dim}); "
-                        f"regenerate with: {hint}")
+                        f"{hint}")
     if content_checksum(arrays) != meta.get("checksum"):
-        raise DataError(f"{path}: content checksum does not match (edited or corrupted); regenerate with: {hint}")
+        raise DataError(f"{path}: content checksum does not match (edited or corrupted); {hint}")
     if meta.get("task") != mujoco_task(task).name or meta.get("kind") != kind:
         raise DataError(f"{path} holds {meta.get('task')}/{meta.get('kind')}, not {mujoco_task(task).name}/{kind}; "
-                        f"regenerate with: {hint}")
+                        f"{hint}")
     return Dataset(arrays, meta)
 
 
 def stored_metadata(path: Path) -> dict | None:
     """The metadata of a dataset file, reading that member only (None when there is no readable file)."""
     try:
+        check_regular_file(path, "dataset", MAX_DATASET_BYTES)
         with np.load(path, allow_pickle=False) as z:
             return json.loads(str(z["metadata"]))
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, zlib.error):
