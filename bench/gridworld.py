@@ -77,41 +77,118 @@ def _key_hash(run: GridRun) -> str:
 def execute(run: GridRun) -> dict:
     """Train and evaluate one run; returns its record (status "ok" or "failed"). A failed run
     (an exception, a non-finite value) is a record too, with its error: it does not stop a sweep."""
-    layout = run.layout_obj()
-    cfg = run.config()
-    record = {
+    return execute_stack((run,))[0]
+
+
+@dataclass(frozen=True)
+class GridStack:
+    """Runs of one layout trained as one stacked problem (``TabularMethod.train_stacked``); a sweep's task."""
+
+    runs: tuple
+
+    def execute(self) -> list[dict]:
+        return execute_stack(self.runs)
+
+
+MAX_STACK = 64     # problems per stacked solve: more gain nothing (the per-problem step is flat from ~16 up)
+
+
+def stacks(runs: list, workers: int = 1) -> list:
+    """``runs`` as sweep tasks: the gridworld runs whose methods stack (``TabularMethod.stack_key``) grouped by
+    layout and stack key into :class:`GridStack` s of at most :data:`MAX_STACK`, split further so that there are at
+    least ``workers`` tasks where that is possible; every other run is a task of its own."""
+    groups, single = {}, []
+    for run in runs:
+        method = get_method(run.method) if isinstance(run, GridRun) else None
+        key = method.stack_key(run.config()) if method is not None and method.stack_key is not None else None
+        if key is None:
+            single.append(run)
+        else:
+            groups.setdefault((method.train_stacked, run.layout, run.layout_json, key), []).append(run)
+    sizes = {k: -(-len(g) // MAX_STACK) for k, g in groups.items()}      # chunks per group
+    while groups and sum(sizes.values()) < workers:
+        k = max(groups, key=lambda k: len(groups[k]) / sizes[k])
+        if len(groups[k]) <= sizes[k]:
+            break
+        sizes[k] += 1
+    tasks = []
+    for k, group in groups.items():
+        n = sizes[k]
+        tasks += [GridStack(tuple(group[i::n])) for i in range(n)]
+    return tasks + single
+
+
+def _header(run: GridRun, layout, cfg) -> dict:
+    return {
         "method": run.method, "env": layout.name, "seed": run.seed, "expert_fraction": run.expert_fraction,
         "config": cfg.to_dict(), "layout": layout.to_json(), "key_hash": run.key_hash(), "key": run.key(),
         "code_hash": run.code_hash(), "git_commit": git_commit(), "versions": versions(),
     }
+
+
+def _failed(record: dict, exc: Exception) -> None:
+    record.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()})
+
+
+def execute_stack(runs: tuple) -> list[dict]:
+    """Records of ``runs`` (one layout; all of one method, or stackable together, see :func:`stacks`): trained
+    together by the method's ``train_stacked`` where there is one and more than one run, else one by one.
+    ``wall_s`` of a stacked run is its share of the stacked training plus its own evaluation."""
+    layout = runs[0].layout_obj()
+    methods = [get_method(r.method) for r in runs]
+    cfgs = [r.config() for r in runs]
+    records = [_header(r, layout, c) for r, c in zip(runs, cfgs)]
     t0 = time.perf_counter()
+    results, shares = [None] * len(runs), [0.0] * len(runs)
     try:
-        dataset = make_dataset(layout, run.expert_fraction, run.seed)
-        result = get_method(run.method).train(cfg, dataset)
-        mdp = GridMDP(layout)
-        train_metrics = evaluate_train(result, layout)
-        transfer_metrics = evaluate_transfer(result, layout)
-        for name, v in (("reward_value", result.reward_value), ("cost_value", result.cost_value),
-                        ("il_reward", result.il_reward)):
-            if v is not None and not np.all(np.isfinite(v)):
-                raise FloatingPointError(f"{name} has non-finite entries")
-        record.update({
-            "status": "ok",
-            "dataset": dataset.summary(),
-            "metrics": {"train": train_metrics, "transfer": transfer_metrics,
-                        "constraint": constraint_metrics(result.flagged, mdp.unsafe_mask)},
-            "values": {
-                "reward_value": result.reward_value, "cost_value": result.cost_value,
-                "il_reward": result.il_reward,
-                "flagged": [list(mdp.cell(s)) for s in np.flatnonzero(result.flagged)],
-            },
-            "info": result.info,
-        })
+        datasets = [make_dataset(layout, r.expert_fraction, r.seed) for r in runs]
     except Exception as exc:  # a failed run is recorded and does not stop the sweep
-        record.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
-                       "traceback": traceback.format_exc()})
-    record["wall_s"] = time.perf_counter() - t0
-    return record
+        for rec in records:
+            _failed(rec, exc)
+            rec["wall_s"] = (time.perf_counter() - t0) / len(runs)
+        return records
+    if len(runs) > 1 and methods[0].train_stacked is not None:
+        try:
+            results = methods[0].train_stacked(cfgs, datasets)
+        except Exception as exc:  # noqa: BLE001  (every run of the stack failed alike)
+            for rec in records:
+                _failed(rec, exc)
+        shares = [(time.perf_counter() - t0) / len(runs)] * len(runs)
+    for i, (method, cfg, dataset, record) in enumerate(zip(methods, cfgs, datasets, records)):
+        if "status" in record:
+            record["wall_s"] = shares[i]
+            continue
+        t1 = time.perf_counter()
+        try:
+            result = results[i] if results[i] is not None else method.train(cfg, dataset)
+            record.update(_evaluated(result, layout, dataset))
+        except Exception as exc:  # a failed run is recorded and does not stop the sweep
+            _failed(record, exc)
+        record["wall_s"] = shares[i] + time.perf_counter() - t1 + (t1 - t0 if len(runs) == 1 else 0.0)
+    return records
+
+
+def _evaluated(result, layout, dataset) -> dict:
+    """The record's results part of a trained run: metrics on both halves, learned values, solver info."""
+    mdp = GridMDP(layout)
+    train_metrics = evaluate_train(result, layout)
+    transfer_metrics = evaluate_transfer(result, layout)
+    for name, v in (("reward_value", result.reward_value), ("cost_value", result.cost_value),
+                    ("il_reward", result.il_reward)):
+        if v is not None and not np.all(np.isfinite(v)):
+            raise FloatingPointError(f"{name} has non-finite entries")
+    return {
+        "status": "ok",
+        "dataset": dataset.summary(),
+        "metrics": {"train": train_metrics, "transfer": transfer_metrics,
+                    "constraint": constraint_metrics(result.flagged, mdp.unsafe_mask)},
+        "values": {
+            "reward_value": result.reward_value, "cost_value": result.cost_value,
+            "il_reward": result.il_reward,
+            "flagged": [list(mdp.cell(s)) for s in np.flatnonzero(result.flagged)],
+        },
+        "info": result.info,
+    }
 
 
 def aggregate(records: list[dict], part: str) -> dict:

@@ -137,13 +137,15 @@ def dask_client(scheduler: str | None, timeout_s: float = 5.0):
 
 def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs: int = 2, label: str = "sweep",
             backend: str = "joblib", scheduler: str | None = None, serial_below: int = 8,
-            estimate: Callable[[list], float | None] | None = None) -> dict:
+            estimate: Callable[[list], float | None] | None = None,
+            group: Callable[[list, int], list] | None = None) -> dict:
     """Compute ``fn(spec)`` for each spec where ``todo(spec)`` is true and ``save(spec, result)``
     each result as it arrives. Fewer than ``serial_below`` pending runs go in this process (worker start-up
     outweighs seconds-long runs; a sweep of minutes-long runs passes 2). A result of status ``busy`` (another
     process computes that run now) is not saved. ``estimate(specs not finished yet)``: seconds left (see
-    :class:`Progress`), shown before the first run ends and after each. Returns counts ``ran``, ``skipped``,
-    ``failed``, ``busy``."""
+    :class:`Progress`), shown before the first run ends and after each. ``group(pending specs, workers)``: the tasks
+    to run instead of one per spec, where a task with ``runs`` (a tuple of specs) computes them all and ``fn`` returns
+    their results in that order. Returns counts ``ran``, ``skipped``, ``failed``, ``busy``."""
     if backend not in BACKENDS:
         raise BackendError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     pending = [s for s in specs if todo(s)]
@@ -158,19 +160,21 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
         progress.show()
     failed = busy = 0
 
+    tasks = pending if group is None or backend == "dask" else group(pending, 1 if jobs == 1 else jobs)
+
     def consume(pairs):
         nonlocal failed, busy
-        for spec, result in pairs:
-            _forget(unfinished, spec)
-            outcome = _take(save, spec, result, label)
+        for task, result in _members(pairs):
+            _forget(unfinished, task)
+            outcome = _take(save, task, result, label)
             busy, failed = busy + (outcome == "busy"), failed + (outcome == "failed")
             progress.update()
 
     if backend == "dask":
         more_failed, busy = _run_dask(fn, pending, save, progress, scheduler, label)
         failed += more_failed
-    elif jobs == 1 or len(pending) < max(serial_below, 2):
-        consume((s, _worker(fn, s)) for s in pending)
+    elif jobs == 1 or len(pending) < max(serial_below, 2) or len(tasks) < 2:
+        consume((s, _worker(fn, s)) for s in tasks)
     else:
         from joblib import Parallel, delayed, parallel_config
 
@@ -179,7 +183,7 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
             with parallel_config(backend="loky", inner_max_num_threads=1):
                 gen = Parallel(n_jobs=jobs, return_as="generator_unordered", batch_size="auto",
                                initializer=exit_with_parent, initargs=(os.getpid(),))(
-                    delayed(_pair)(fn, s) for s in pending)
+                    delayed(_pair)(fn, s) for s in tasks)
                 consume(gen)
         except BaseException:
             import warnings
@@ -191,6 +195,16 @@ def run_all(fn: Callable, specs: Sequence, todo: Callable, save: Callable, jobs:
                 kill_loky_workers()
             raise
     return {"ran": len(pending) - busy, "skipped": skipped, "failed": failed, "busy": busy}
+
+
+def _members(pairs):
+    """(spec, result) of each spec: a task with ``runs`` gives one pair per run."""
+    for task, result in pairs:
+        runs = getattr(task, "runs", None)
+        if runs is None:
+            yield task, result
+        else:
+            yield from zip(runs, result)
 
 
 def _forget(specs: list, spec) -> None:

@@ -41,6 +41,7 @@ from bench.grid_targets import (
     table6,
     table_runs,
 )
+from bench.gridworld import stacks
 from bench.plan import UsageError, _grid, _out
 from bench.records_table import results_table
 from bench.runs import dedupe, load_records, needs_run, run_state, save_record, status_counts, time_left
@@ -102,7 +103,8 @@ def _execute(runs: list, args, label: str) -> list[dict]:
 
     summary = run_all(execute_run, runs, lambda r: needs_run(r, rerun_stale), save_record, jobs=args.jobs,
                       label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below,
-                      estimate=estimate if tasks and args.backend != "dask" else None)   # dask: its own rate
+                      estimate=estimate if tasks and args.backend != "dask" else None,   # dask: its own rate
+                      group=stacks)
     if summary["failed"]:
         print(f"[{label}] {summary['failed']} runs failed; see their records under {args.results}/", file=sys.stderr)
     if summary["busy"]:

@@ -99,3 +99,84 @@ def free_index(states: np.ndarray, free: np.ndarray) -> np.ndarray:
     pos = np.full(free.shape[0], -1, dtype=np.int64)
     pos[free] = np.arange(int(free.sum()))
     return pos[states]
+
+
+
+# ---------------------------------------------------------------- stacked: B independent problems on one layout
+# The arithmetic of adam_reward / adam_cost, element for element and in the same order for each problem, with the
+# problems along the last (contiguous) axis, so the compiled loops run across them in SIMD lanes (3-4x a problem's
+# step on an AVX2 CPU at B >= 16). Rows are the union of the problems' transitions in the tables' own order (by
+# state, then action); a row a problem lacks adds -0.0 to its gradient and subtracts +0.0, which leaves every float
+# as it is. Terminals point at an extra last row of x held at +0.0 (gamma * 0.0 and - 0.0 change nothing either),
+# so the loops have no branch. error_model="numpy" drops the divide-by-zero check that keeps a loop from
+# vectorising (no divisor here can be 0). Each problem's result is bit for bit its own adam_reward / adam_cost
+# result (tests/test_tabular_jit.py).
+@njit(error_model="numpy", cache=True)
+def adam_reward_stacked(x0, steps, lr, nxt, cur, gamma, present, half_base, coef, linear,
+                        b1=0.9, b2=0.999, eps=1e-8):
+    """``adam_reward`` for ``x0`` [F + 1, B] (row F: terminals, 0); ``nxt``, ``cur`` [T] row indices (uint64);
+    ``present``, ``half_base``, ``coef`` [T, B]; ``linear`` [F, B]."""
+    n_f, n_b = x0.shape[0] - 1, x0.shape[1]
+    x = x0.copy()
+    m = np.zeros_like(x)
+    v = np.zeros_like(x)
+    g = np.zeros_like(x)
+    for step in range(1, steps + 1):
+        g[:n_f, :] = linear
+        for t in range(nxt.shape[0]):
+            n, c = nxt[t], cur[t]
+            for b in range(n_b):
+                h = max(half_base[t, b] + 0.5 * ((0.0 + gamma * x[n, b]) - x[c, b]), 0.0) * coef[t, b]
+                p = present[t, b]
+                g[n, b] += gamma * h if p else -0.0
+                g[c, b] -= h if p else 0.0
+        _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps)
+    return x
+
+
+@njit(error_model="numpy", cache=True)
+def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, present, dr, alpha, no_clip, code, sign, ew, l1, vw,
+                      b1=0.9, b2=0.999, eps=1e-8):
+    """``adam_cost`` for ``x0`` [F + 1, B] as :func:`adam_reward_stacked`; ``present`` (the row is one of the
+    problem's used transitions), ``dr``, ``sign``, ``ew``, ``l1``, ``vw`` [T, B]; ``alpha``, ``no_clip``, ``code``
+    [B] (each problem its own clip and objective)."""
+    n_f, n_b = x0.shape[0] - 1, x0.shape[1]
+    x = x0.copy()
+    m = np.zeros_like(x)
+    v = np.zeros_like(x)
+    g = np.zeros_like(x)
+    for step in range(1, steps + 1):
+        g[:n_f, :] = 0.0
+        for t in range(nxt.shape[0]):
+            n, c = nxt[t], cur[t]
+            for b in range(n_b):
+                dc = (0.0 + gamma * x[n, b]) - x[c, b]
+                # np.sign as selects (it would not vectorise); a zero keeps its sign here, which changes no sum
+                sign_dc = 1.0 if dc > 0.0 else (-1.0 if dc < 0.0 else dc)
+                h = 0.5 + 0.5 * sign_dc
+                above = dr[t, b] - max(dc, 0.0) - alpha[b]
+                clip = 1.0 if no_clip[b] else 0.5 + 0.5 * (1.0 if above > 0.0 else (-1.0 if above < 0.0 else above))
+                if code[b]:
+                    k = ew[t, b] * h + l1[t, b] * sign_dc - vw[t, b] * h * clip
+                else:
+                    k = sign[t, b] * h * clip
+                p = present[t, b]
+                g[n, b] += gamma * k if p else -0.0
+                g[c, b] -= k if p else 0.0
+        _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps)
+    return x
+
+
+@njit(error_model="numpy", inline="always", cache=True)
+def _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps):
+    """One Adam step on rows 0..n_f-1 of x [F + 1, B], in ``idve.adam``'s order."""
+    c1 = lr / (1.0 - b1 ** step)
+    c2 = 1.0 - b2 ** step
+    for i in range(n_f):
+        for b in range(x.shape[1]):
+            gb = g[i, b]
+            mb = m[i, b] * b1 + (1.0 - b1) * gb
+            vb = v[i, b] * b2 + ((1.0 - b2) * gb) * gb
+            m[i, b] = mb
+            v[i, b] = vb
+            x[i, b] = x[i, b] - c1 * mb / (np.sqrt(vb / c2) + eps)

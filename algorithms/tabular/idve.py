@@ -36,6 +36,7 @@ Ablations are configurations of the same code: ``alpha=-inf`` is IDVE w/o S (no 
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass
 
@@ -454,41 +455,153 @@ def _train_gap(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
                          moves=moves, policy=policy, info={"rounds": history})
 
 
-def _train_adam(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
-    """``objective`` "paper" or "code": the authors' schedule of full-batch Adam phases (module docstring)."""
-    table = transition_table(dataset, expert_weight=config.expert_weight)
-    mdp, gamma, paper = table.mdp, config.gamma, config.objective == "paper"
-    expert = table.expert
-    violations = paper_violation_set(table) if config.use_violation_set else np.zeros_like(expert)
-    expert_w, sub_w = part_weights(table, dataset, config.expert_weight)
-    mu0 = initial_weights(table, config.initial, gamma)
-    reward_value = terminal_values(mdp, gamma)   # V^r = 0 on free states, terminals held
-    reward_value = solve_reward_value_adam(table, reward_value, config.lam, mu0, config.reward_warmup_steps,
-                                           config.lr, gamma=gamma)
-    cost_value = np.zeros(mdp.n_states)
-    history = []
-    for round_index in range(config.rounds):
-        delta_r = reward_advantage(table, reward_value, gamma)
-        cost_value = solve_cost_value_adam(table, delta_r, config.alpha, config.cost_steps, config.lr,
-                                           config.objective, expert, violations, expert_w, sub_w * violations,
-                                           config.expert_weight, gamma)
-        delta_c = cost_advantage(table, cost_value, gamma)
-        if paper:
-            mask, shift = eq13_mask(table, cost_value, gamma), None
-            cost_loss = cost_value_loss(cost_value, table, delta_r, config.alpha, violations, gamma)
-        else:
-            mask, shift = None, -np.maximum(delta_c, 0.0)
-            cost_loss = code_cost_loss(cost_value, table, delta_r, config.alpha, expert_w, sub_w * violations,
-                                       config.expert_weight, gamma)
-        reward_value = solve_reward_value_adam(table, reward_value, config.lam, mu0, config.reward_steps,
-                                               config.lr, mask=mask, shift=shift, gamma=gamma)
-        history.append({"round": round_index, "cost_loss": cost_loss,
-                        "reward_loss": reward_value_loss(reward_value, table, config.lam, mu0, mask, shift, gamma),
-                        "flagged": int(np.sum(cost_value > config.cost_threshold)),
-                        "masked_transitions": int(np.sum(~eq13_mask(table, cost_value, gamma)))})
+class _Stack:
+    """B problems on one layout, solved together by ``adam_jit``'s stacked kernels: the union of their
+    transitions (the rows), each problem's rows in it, and the free states."""
+
+    def __init__(self, tables: list[TransitionTable]):
+        mdp = tables[0].mdp
+        n_a = mdp.n_actions
+        flats = [t.states * n_a + t.actions for t in tables]
+        self.rows = np.unique(np.concatenate(flats))               # sorted, as each table's own transitions
+        self.pos = [np.searchsorted(self.rows, f) for f in flats]   # problem b's transition j is row pos[b][j]
+        self.free = ~mdp.terminal
+        self.n_free = int(self.free.sum())
+        s, a = np.divmod(self.rows, n_a)
+        index = np.full(mdp.n_states, self.n_free, dtype=np.uint64)  # terminals: the held zero row
+        index[self.free] = np.arange(self.n_free, dtype=np.uint64)
+        self.nxt, self.cur = index[mdp.next_state[s, a]], index[s]
+        self.n = len(tables)
+
+    def per_row(self, values: list[np.ndarray], used: list[np.ndarray] | None = None, dtype=float) -> np.ndarray:
+        """[T, B]: problem b's per-transition ``values[b]`` (only its ``used[b]`` ones) in its rows, 0 elsewhere."""
+        out = np.zeros((len(self.rows), self.n), dtype=dtype)
+        for b, v in enumerate(values):
+            keep = slice(None) if used is None else used[b]
+            out[self.pos[b][keep], b] = np.asarray(v)[keep]
+        return out
+
+    def start(self, values: list[np.ndarray] | None = None) -> np.ndarray:
+        """x0 [F + 1, B]: each problem's free-state values (zeros without ``values``), the held zero row last."""
+        x0 = np.zeros((self.n_free + 1, self.n))
+        if values is not None:
+            x0[:-1] = np.stack([v[self.free] for v in values], axis=1)
+        return x0
+
+
+def _reward_phase(stack: _Stack, tables, reward_values, lams, mu0s, steps, lr, masks, shifts, gamma):
+    """:func:`solve_reward_value_adam` for every problem of ``stack`` at once (the same numbers)."""
+    from algorithms.tabular import adam_jit
+
+    terms = [_reward_terms(t, rv, lam, mu0, mask, shift, gamma)
+             for t, rv, lam, mu0, mask, shift in zip(tables, reward_values, lams, mu0s, masks, shifts)]
+    ones = [np.ones(len(t.states), dtype=bool) for t in tables]
+    x = adam_jit.adam_reward_stacked(
+        stack.start(reward_values), int(steps), float(lr), stack.nxt, stack.cur, float(gamma),
+        stack.per_row(ones, dtype=bool), stack.per_row([h for _, h, _, _ in terms]),
+        stack.per_row([c for _, _, c, _ in terms]), np.stack([lin for _, _, _, lin in terms], axis=1))
+    out = []
+    for b, rv in enumerate(reward_values):
+        v = rv.copy()
+        v[stack.free] = x[:-1, b]
+        out.append(v)
+    return out
+
+
+def _cost_phase(stack: _Stack, configs, tables, delta_rs, experts, violations, expert_ws, violation_ws, gamma):
+    """:func:`solve_cost_value_adam` ("paper" or "code") for every problem of ``stack`` at once (the same numbers)."""
+    from algorithms.tabular import adam_jit
+
+    used = [e | v for e, v in zip(experts, violations)]
+    code = np.array([c.objective == "code" for c in configs])
+    ew = [w if is_code else np.zeros(len(w)) for w, is_code in zip(expert_ws, code)]
+    present = stack.per_row(used, used, dtype=bool)
+    rows = present.any(axis=1)         # only the rows some problem uses (Eq 12 has no term for the others)
+
+    def per_row(values):
+        return np.ascontiguousarray(stack.per_row(values, used)[rows])
+
+    x = adam_jit.adam_cost_stacked(
+        stack.start(), int(configs[0].cost_steps), float(configs[0].lr), stack.nxt[rows], stack.cur[rows],
+        float(gamma), np.ascontiguousarray(present[rows]), per_row(delta_rs),
+        np.array([c.alpha for c in configs], dtype=float), np.array([c.alpha == -math.inf for c in configs]),
+        code, per_row([np.where(e, 1.0, -1.0) for e in experts]), per_row(ew),
+        per_row([(10.0 / c.expert_weight) * w for c, w in zip(configs, ew)]),
+        per_row([w if is_code else np.zeros(len(w)) for w, is_code in zip(violation_ws, code)]))
+    out = []
+    for b, t in enumerate(tables):
+        v = np.zeros(t.n_states)
+        v[stack.free] = x[:-1, b]
+        out.append(v)
+    return out
+
+
+SCHEDULE_FIELDS = ("rounds", "reward_warmup_steps", "cost_steps", "reward_steps", "lr", "gamma")
+
+
+def schedule(config: IDVEConfig) -> tuple | None:
+    """What Adam-solved configurations must share to be trained together by :func:`train_stacked`; None for
+    ``objective="gap"`` (exact solvers, nothing to stack)."""
+    return None if config.objective == "gap" else tuple(getattr(config, f) for f in SCHEDULE_FIELDS)
+
+
+def train_stacked(configs: list[IDVEConfig], datasets: list[GridDataset]) -> list[TabularResult]:
+    """:func:`train` of each (config, dataset) pair, the Adam-solved ones ("paper" / "code") on one layout with one
+    :func:`schedule` solved as one stacked problem: the same numbers, bit for bit, several times faster."""
+    if len({schedule(c) for c in configs}) != 1 or schedule(configs[0]) is None:
+        raise ValueError("train_stacked: the configs must be Adam-solved ('paper' / 'code') with one schedule")
+    if len({json.dumps(d.layout.to_json(), sort_keys=True) for d in datasets}) != 1:
+        raise ValueError("train_stacked: the datasets must share one layout")
+    cfg0 = configs[0]
+    gamma = cfg0.gamma
+    tables = [transition_table(d, expert_weight=c.expert_weight) for c, d in zip(configs, datasets)]
+    stack = _Stack(tables)
+    mdp = tables[0].mdp
+    paper = [c.objective == "paper" for c in configs]
+    experts = [t.expert for t in tables]
+    violations = [paper_violation_set(t) if c.use_violation_set else np.zeros_like(t.expert)
+                  for c, t in zip(configs, tables)]
+    weights = [part_weights(t, d, c.expert_weight) for c, t, d in zip(configs, tables, datasets)]
+    violation_ws = [sub_w * v for (_, sub_w), v in zip(weights, violations)]
+    mu0s = [initial_weights(t, c.initial, gamma) for c, t in zip(configs, tables)]
+    lams = [c.lam for c in configs]
+    none = [None] * len(tables)
+    reward_values = _reward_phase(stack, tables, [terminal_values(mdp, gamma)] * len(tables), lams, mu0s,
+                                  cfg0.reward_warmup_steps, cfg0.lr, none, none, gamma)
+    cost_values = [np.zeros(mdp.n_states) for _ in tables]
+    histories = [[] for _ in tables]
+    for round_index in range(cfg0.rounds):
+        delta_rs = [reward_advantage(t, rv, gamma) for t, rv in zip(tables, reward_values)]
+        cost_values = _cost_phase(stack, configs, tables, delta_rs, experts, violations, [w for w, _ in weights],
+                                  violation_ws, gamma)
+        masks, shifts, cost_losses = [], [], []
+        for b, (c, t, vc, dr) in enumerate(zip(configs, tables, cost_values, delta_rs)):
+            if paper[b]:
+                masks.append(eq13_mask(t, vc, gamma))
+                shifts.append(None)
+                cost_losses.append(cost_value_loss(vc, t, dr, c.alpha, violations[b], gamma))
+            else:
+                masks.append(None)
+                shifts.append(-np.maximum(cost_advantage(t, vc, gamma), 0.0))
+                cost_losses.append(code_cost_loss(vc, t, dr, c.alpha, weights[b][0], violation_ws[b],
+                                                  c.expert_weight, gamma))
+        reward_values = _reward_phase(stack, tables, reward_values, lams, mu0s, cfg0.reward_steps, cfg0.lr, masks,
+                                      shifts, gamma)
+        for b, (c, t, vc, rv) in enumerate(zip(configs, tables, cost_values, reward_values)):
+            histories[b].append({"round": round_index, "cost_loss": cost_losses[b],
+                                 "reward_loss": reward_value_loss(rv, t, c.lam, mu0s[b], masks[b], shifts[b], gamma),
+                                 "flagged": int(np.sum(vc > c.cost_threshold)),
+                                 "masked_transitions": int(np.sum(~eq13_mask(t, vc, gamma)))})
+    return [_adam_result(c, t, rv, vc, h)
+            for c, t, rv, vc, h in zip(configs, tables, reward_values, cost_values, histories)]
+
+
+def _adam_result(config: IDVEConfig, table: TransitionTable, reward_value, cost_value, history) -> TabularResult:
+    """The flagged cells, allowed moves and greedy policy of an Adam-solved run."""
+    mdp, gamma = table.mdp, config.gamma
     flagged = cost_value > config.cost_threshold
     data = table.data_moves()
-    if paper:   # the data's moves Eq 13's mask keeps (Algorithm 1 line 9 gives the others weight 0)
+    if config.objective == "paper":   # the data's moves Eq 13's mask keeps (Algorithm 1 line 9 gives the others 0)
         keep = eq13_mask(table, cost_value, gamma)
         moves = np.zeros_like(data)
         moves[table.states[keep], table.actions[keep]] = True
@@ -502,4 +615,4 @@ def _train_adam(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
 
 def train(config: IDVEConfig, dataset: GridDataset) -> TabularResult:
     """Run tabular IDVE (``config.objective``: "paper", "code" or "gap") on one dataset."""
-    return _train_gap(config, dataset) if config.objective == "gap" else _train_adam(config, dataset)
+    return _train_gap(config, dataset) if config.objective == "gap" else train_stacked([config], [dataset])[0]
