@@ -82,7 +82,8 @@ def test_a_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path, monkeyp
     def broken(config, dataset):
         raise FloatingPointError("loss turned NaN")
 
-    monkeypatch.setitem(registry.METHODS, "idve", replace(registry.METHODS["idve"], train=broken))
+    monkeypatch.setitem(registry.METHODS, "idve", replace(registry.METHODS["idve"], train=broken,
+                                                          train_stacked=lambda configs, datasets: broken(None, None)))
     res = tmp_path / "res"
     # the sweep goes on; the table is not written with holes (exit 2, the missing runs named)
     assert main(["table6", "--seeds", "1", "--jobs", "1", "--results", str(res), "--out", str(tmp_path / "o")]) == 2
