@@ -26,7 +26,9 @@ SHORT = ["--set", "reward_warmup_steps=2000", "--set", "cost_steps=1000", "--set
 def smoke_all(tmp_path_factory):
     base = tmp_path_factory.mktemp("smoke")
     out, results = base / "paper", base / "results"
-    code = main(["all", "--seeds", "1", "--fractions", "0.5,1.0", "--out", str(out), "--results", str(results), *SHORT])
+    # one worker: with the short schedule, starting workers costs more than the runs
+    code = main(["all", "--seeds", "1", "--fractions", "0.5,1.0", "--jobs", "1", "--out", str(out), "--results",
+                 str(results), *SHORT])
     assert code == 0
     return out, results
 
@@ -95,7 +97,7 @@ def test_gridworld_target_on_a_user_layout(tmp_path):
     out = tmp_path / "out.json"
     figs = tmp_path / "figs"
     r = run_cli("gridworld", "--layout", str(path), "--methods", "idve_gap,fdvl,idve_wo_s", "--seeds", "2",
-                "--results", str(tmp_path / "res"), "--json", str(out), "--out", str(figs))
+                "--results", str(tmp_path / "res"), "--json", str(out), "--out", str(figs), *SHORT)
     assert r.returncode == 0, r.stderr
     assert len(r.stdout.strip().splitlines()) == 1 and "idve_gap success" in r.stdout   # --json FILE: one summary line
 
@@ -119,7 +121,7 @@ def test_gridworld_target_on_a_user_layout(tmp_path):
     for name in ("corridor_layout", "corridor_values", "corridor_constraints"):
         assert (figs / f"{name}.png").stat().st_size > 10_000 and (figs / f"{name}.pdf").exists()
     # fig1 draws the user's layout (not setting 1)
-    r = run_cli("fig1", "--layout", str(path), "--results", str(tmp_path / "res"), "--out", str(figs))
+    r = run_cli("fig1", "--layout", str(path), "--results", str(tmp_path / "res"), "--out", str(figs), *SHORT)
     assert r.returncode == 0, r.stderr
     from PIL import Image
 

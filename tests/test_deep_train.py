@@ -1,5 +1,7 @@
 """The continuous training loop on a toy task: evaluations, exact resume, NaN stop."""
 
+import json
+
 import gymnasium
 import numpy as np
 import pytest
@@ -104,21 +106,17 @@ def test_unknown_method():
         default_config("magic")
 
 
-def test_idve_avoids_the_wall_that_fdvl_runs_into():
+def test_idve_avoids_the_wall_that_fdvl_runs_into(toy_point_wall):
     """Behaviour on the toy wall task (envs/point.py, like Blocked Half-Cheetah: running left pays more and
     crosses the wall): the same reward learner without the learned cost (f-DVL) runs into the wall, IDVE's
-    learned cost keeps it out."""
-    torch.set_num_threads(1)
-    from offline_data.point import make_point_data
-
-    data = OfflineData(*make_point_data(0), torch.device("cpu"))
+    learned cost keeps it out. The runs are the toy profile's (the shared fixture: 2x32 networks, 1.5k updates,
+    seeds 1 and 2, 3 evaluation episodes)."""
+    _, res, _ = toy_point_wall
     costs = {}
     for method in ("fdvl", "idve"):
-        cfg = default_config(method, hidden=(32, 32), warmup_steps=300, refresh_every=150, total_steps=1500,
-                             candidates=256, violation_k=64, buffer_size=1024)
-        out = train(method, cfg, data, lambda: PointWallEnv(), [1, 2], steps=1500, eval_every=1500, eval_episodes=3,
-                    log=lambda m: None)
-        costs[method] = out["final"]["mean"]["cost"]
+        rec = json.loads(next(res.glob(f"continuous/{method}/point-wall/*/*/record.json")).read_text())
+        assert rec["config"]["hidden"] == [32, 32] and rec["seeds"] == [1, 2]
+        costs[method] = rec["final"]["mean"]["cost"]
     assert costs["fdvl"] > 10 and costs["idve"] < 0.2 * costs["fdvl"], costs
 
 

@@ -9,19 +9,15 @@ import json
 
 import pandas as pd
 
-from bench.run import main
 
-
-def test_toy_profile_fdvl_crosses_the_wall_idve_does_not(tmp_path, capsys):
-    out = tmp_path / "out"
-    assert main(["table2", "--profile", "toy", "--tasks", "point-wall", "--methods", "fdvl,idve_floor", "--jobs",
-                 "1", "--results", str(tmp_path / "res"), "--out", str(out)]) == 0
+def test_toy_profile_fdvl_crosses_the_wall_idve_does_not(toy_point_wall):
+    out, res, stdout = toy_point_wall     # table2 --profile toy on point-wall, methods fdvl, idve_floor (and idve)
     df = pd.read_csv(out / "table2.csv")
     cost = df[(df.source == "ours") & (df.metric == "cost")].set_index("method")["value"]
     assert cost["fdvl"] > 10 and cost["idve_floor"] < 0.2 * cost["fdvl"], cost.to_dict()
-    rec = json.loads(next((tmp_path / "res").glob("continuous/idve_floor/point-wall/*/*/record.json")).read_text())
+    rec = json.loads(next(res.glob("continuous/idve_floor/point-wall/*/*/record.json")).read_text())
     assert not rec["degenerate"], rec["degenerate_seeds"]      # it avoids the wall while its actor still learns
     md = (out / "table2.md").read_text()
     assert "| point-wall" in md and "profile `toy`" in md
     # training logs go to stderr: stdout holds only the result (the JSON of written files)
-    assert capsys.readouterr().out.lstrip().startswith("{")
+    assert stdout.lstrip().startswith("{")
