@@ -117,10 +117,7 @@ def adam_reward_stacked(x0, steps, lr, nxt, cur, gamma, present, half_base, coef
     """``adam_reward`` for ``x0`` [F + 1, B] (row F: terminals, 0); ``nxt``, ``cur`` [T] row indices (uint64);
     ``present``, ``half_base``, ``coef`` [T, B]; ``linear`` [F, B]."""
     n_f, n_b = x0.shape[0] - 1, x0.shape[1]
-    x = x0.copy()
-    m = np.zeros_like(x)
-    v = np.zeros_like(x)
-    g = np.zeros_like(x)
+    x, m, v, g = _adam_state(x0)
     for step in range(1, steps + 1):
         g[:n_f, :] = linear
         for t in range(nxt.shape[0]):
@@ -141,10 +138,7 @@ def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, present, dr, alpha, no_cli
     problem's used transitions), ``dr``, ``sign``, ``ew``, ``l1``, ``vw`` [T, B]; ``alpha``, ``no_clip``, ``code``
     [B] (each problem its own clip and objective)."""
     n_f, n_b = x0.shape[0] - 1, x0.shape[1]
-    x = x0.copy()
-    m = np.zeros_like(x)
-    v = np.zeros_like(x)
-    g = np.zeros_like(x)
+    x, m, v, g = _adam_state(x0)
     for step in range(1, steps + 1):
         g[:n_f, :] = 0.0
         for t in range(nxt.shape[0]):
@@ -165,6 +159,12 @@ def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, present, dr, alpha, no_cli
                 g[c, b] -= k if p else 0.0
         _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps)
     return x
+
+
+@njit(cache=True)
+def _adam_state(x0):
+    """x (a copy of x0), Adam's m and v, the gradient g: zeros like x0."""
+    return x0.copy(), np.zeros_like(x0), np.zeros_like(x0), np.zeros_like(x0)
 
 
 @njit(error_model="numpy", inline="always", cache=True)
