@@ -104,18 +104,18 @@ def free_index(states: np.ndarray, free: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------- stacked: B independent problems on one layout
 # The arithmetic of adam_reward / adam_cost, element for element and in the same order for each problem, with the
-# problems along the last (contiguous) axis, so the compiled loops run across them in SIMD lanes (3-4x a problem's
-# step on an AVX2 CPU at B >= 16). Rows are the union of the problems' transitions in the tables' own order (by
-# state, then action); a row a problem lacks adds -0.0 to its gradient and subtracts +0.0, which leaves every float
-# as it is. Terminals point at an extra last row of x held at +0.0 (gamma * 0.0 and - 0.0 change nothing either),
-# so the loops have no branch. error_model="numpy" drops the divide-by-zero check that keeps a loop from
-# vectorising (no divisor here can be 0). Each problem's result is bit for bit its own adam_reward / adam_cost
-# result (tests/test_tabular_jit.py).
+# problems along the last (contiguous) axis, so the compiled loops run across them in SIMD lanes. Rows are the union of
+# the problems' transitions in the tables' own order (by state, then action); a row a problem lacks has weight 0 there,
+# so it adds +-0.0 to that problem's gradient, which leaves every float as it is: a gradient entry starts at +0.0 or at
+# a linear term that is never -0.0, and a sum is -0.0 only when both terms are, so it is never -0.0 and x + 0.0 = x.
+# Terminals point at an extra last row of x held at +0.0 (gamma * 0.0 and - 0.0 change nothing either), so the loops
+# have no branch. error_model="numpy" drops the divide-by-zero check that keeps a loop from vectorising (no divisor
+# here can be 0). Each problem's result is bit for bit its own adam_reward / adam_cost result
+# (tests/test_tabular_stacked.py).
 @njit(error_model="numpy", cache=True)
-def adam_reward_stacked(x0, steps, lr, nxt, cur, gamma, present, half_base, coef, linear,
-                        b1=0.9, b2=0.999, eps=1e-8):
+def adam_reward_stacked(x0, steps, lr, nxt, cur, gamma, half_base, coef, linear, b1=0.9, b2=0.999, eps=1e-8):
     """``adam_reward`` for ``x0`` [F + 1, B] (row F: terminals, 0); ``nxt``, ``cur`` [T] row indices (uint64);
-    ``present``, ``half_base``, ``coef`` [T, B]; ``linear`` [F, B]."""
+    ``half_base``, ``coef`` [T, B] (``coef`` 0 where a problem lacks the row); ``linear`` [F, B]."""
     n_f, n_b = x0.shape[0] - 1, x0.shape[1]
     x, m, v, g = _adam_state(x0)
     for step in range(1, steps + 1):
@@ -124,19 +124,18 @@ def adam_reward_stacked(x0, steps, lr, nxt, cur, gamma, present, half_base, coef
             n, c = nxt[t], cur[t]
             for b in range(n_b):
                 h = max(half_base[t, b] + 0.5 * ((0.0 + gamma * x[n, b]) - x[c, b]), 0.0) * coef[t, b]
-                p = present[t, b]
-                g[n, b] += gamma * h if p else -0.0
-                g[c, b] -= h if p else 0.0
+                g[n, b] += gamma * h
+                g[c, b] -= h
         _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps)
     return x
 
 
 @njit(error_model="numpy", cache=True)
-def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, present, dr, alpha, no_clip, code, sign, ew, l1, vw,
+def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, dr, alpha, no_clip, code, sign, ew, l1, vw,
                       b1=0.9, b2=0.999, eps=1e-8):
-    """``adam_cost`` for ``x0`` [F + 1, B] as :func:`adam_reward_stacked`; ``present`` (the row is one of the
-    problem's used transitions), ``dr``, ``sign``, ``ew``, ``l1``, ``vw`` [T, B]; ``alpha``, ``no_clip``, ``code``
-    [B] (each problem its own clip and objective)."""
+    """``adam_cost`` for ``x0`` [F + 1, B] as :func:`adam_reward_stacked`; ``dr``, ``sign``, ``ew``, ``l1``, ``vw``
+    [T, B] (``sign``, ``ew``, ``l1``, ``vw`` 0 where the row is not one of the problem's used transitions);
+    ``alpha``, ``no_clip``, ``code`` [B] (each problem its own clip and objective)."""
     n_f, n_b = x0.shape[0] - 1, x0.shape[1]
     x, m, v, g = _adam_state(x0)
     for step in range(1, steps + 1):
@@ -154,9 +153,8 @@ def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, present, dr, alpha, no_cli
                     k = ew[t, b] * h + l1[t, b] * sign_dc - vw[t, b] * h * clip
                 else:
                     k = sign[t, b] * h * clip
-                p = present[t, b]
-                g[n, b] += gamma * k if p else -0.0
-                g[c, b] -= k if p else 0.0
+                g[n, b] += gamma * k
+                g[c, b] -= k
         _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps)
     return x
 

@@ -495,10 +495,9 @@ def _reward_phase(stack: _Stack, tables, reward_values, lams, mu0s, steps, lr, m
 
     terms = [_reward_terms(t, rv, lam, mu0, mask, shift, gamma)
              for t, rv, lam, mu0, mask, shift in zip(tables, reward_values, lams, mu0s, masks, shifts)]
-    ones = [np.ones(len(t.states), dtype=bool) for t in tables]
     x = adam_jit.adam_reward_stacked(
         stack.start(reward_values), int(steps), float(lr), stack.nxt, stack.cur, float(gamma),
-        stack.per_row(ones, dtype=bool), stack.per_row([h for _, h, _, _ in terms]),
+        stack.per_row([h for _, h, _, _ in terms]),
         stack.per_row([c for _, _, c, _ in terms]), np.stack([lin for _, _, _, lin in terms], axis=1))
     out = []
     for b, rv in enumerate(reward_values):
@@ -523,7 +522,7 @@ def _cost_phase(stack: _Stack, configs, tables, delta_rs, experts, violations, e
 
     x = adam_jit.adam_cost_stacked(
         stack.start(), int(configs[0].cost_steps), float(configs[0].lr), stack.nxt[rows], stack.cur[rows],
-        float(gamma), np.ascontiguousarray(present[rows]), per_row(delta_rs),
+        float(gamma), per_row(delta_rs),
         np.array([c.alpha for c in configs], dtype=float), np.array([c.alpha == -math.inf for c in configs]),
         code, per_row([np.where(e, 1.0, -1.0) for e in experts]), per_row(ew),
         per_row([(10.0 / c.expert_weight) * w for c, w in zip(configs, ew)]),
