@@ -35,8 +35,8 @@ class GridRun(RunBase):
     force: bool = False
     layout_json: str = field(default="", compare=False)
 
-    CODE_FILES = ("envs/gridworld.py", "offline_data/gridworld.py", "core/seeding.py", "algorithms/common.py",
-                  "algorithms/tabular/*.py")
+    CODE_FILES = ("envs/gridworld.py", "envs/value_iteration_jit.py", "offline_data/gridworld.py", "core/seeding.py",
+                  "algorithms/common.py", "algorithms/tabular/*.py")
 
     def layout_obj(self):
         return _layout(self.layout, self.layout_json)

@@ -363,13 +363,24 @@ class GridMDP:
 
     def value_iteration(
         self, reward: np.ndarray, gamma: float = 0.99, terminal_value: np.ndarray | None = None,
-        moves: np.ndarray | None = None, tol: float = 1e-10, max_iter: int = 10_000,
+        moves: np.ndarray | None = None, tol: float = 1e-10, max_iter: int = 10_000, engine: str = "jit",
     ) -> np.ndarray:
         """Optimal state values for a reward table ``reward[S, A]`` (terminals fixed to
         ``terminal_value``, 0 by default), using only the allowed ``moves[S, A]`` (all by default;
-        a state with no allowed move is worth -1 / (1 - gamma), never reaching the goal)."""
-        value = np.zeros(self.n_states)
+        a state with no allowed move is worth -1 / (1 - gamma), never reaching the goal). Compiled
+        (``envs.value_iteration_jit``, the same floats) unless ``engine="numpy"``."""
         fixed = np.zeros(self.n_states) if terminal_value is None else terminal_value
+        if engine == "jit":
+            from envs import value_iteration_jit
+
+            allowed = np.ones(self.next_state.shape, dtype=bool) if moves is None else np.asarray(moves, dtype=bool)
+            return value_iteration_jit.value_iteration(
+                np.ascontiguousarray(reward, dtype=float), float(gamma), np.ascontiguousarray(self.next_state),
+                np.ascontiguousarray(self.terminal), np.ascontiguousarray(fixed, dtype=float),
+                np.ascontiguousarray(allowed), float(tol), int(max_iter))
+        if engine != "numpy":
+            raise ValueError(f"engine {engine!r}: use 'jit' or 'numpy'")
+        value = np.zeros(self.n_states)
         value[self.terminal] = fixed[self.terminal]
         stuck_value = -1.0 / (1.0 - gamma)
         for _ in range(max_iter):

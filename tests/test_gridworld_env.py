@@ -68,3 +68,27 @@ def test_safe_distances_match_reference():
         assert mdp.safe_distances()[mdp.start] == train
         tmdp = GridMDP(lay.transfer_layout())
         assert [tmdp.safe_distances()[tmdp.state(c)] for c in lay.transfer_starts] == transfer
+
+
+def test_compiled_value_iteration_is_the_numpy_loop_bit_for_bit():
+    """``GridMDP.value_iteration`` runs compiled (``envs.value_iteration_jit``); the NumPy loop (``engine="numpy"``)
+    is the reference: the same values to the last bit, with and without allowed moves, states left with no move,
+    on every setting and its transfer layout."""
+    import numpy as np
+    import pytest
+
+    from envs.gridworld import SETTINGS, GridMDP, get_layout
+
+    rng = np.random.default_rng(0)
+    for name in SETTINGS:
+        for layout in (get_layout(name), get_layout(name).transfer_layout()):
+            mdp = GridMDP(layout)
+            for k in range(8):
+                flagged = rng.random(mdp.n_states) < k / 10
+                allowed = ~flagged[mdp.next_state] & (mdp.next_state != np.arange(mdp.n_states)[:, None])
+                moves = None if k == 0 else allowed
+                a = mdp.value_iteration(mdp.reward, gamma=0.99, moves=moves, engine="numpy")
+                b = mdp.value_iteration(mdp.reward, gamma=0.99, moves=moves)
+                assert a.tobytes() == b.tobytes()
+    with pytest.raises(ValueError, match="engine 'fast'"):
+        mdp.value_iteration(mdp.reward, engine="fast")
