@@ -131,11 +131,11 @@ def adam_reward_stacked(x0, steps, lr, nxt, cur, gamma, half_base, coef, linear,
 
 
 @njit(error_model="numpy", cache=True)
-def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, dr, alpha, no_clip, code, sign, ew, l1, vw,
-                      b1=0.9, b2=0.999, eps=1e-8):
-    """``adam_cost`` for ``x0`` [F + 1, B] as :func:`adam_reward_stacked`; ``dr``, ``sign``, ``ew``, ``l1``, ``vw``
-    [T, B] (``sign``, ``ew``, ``l1``, ``vw`` 0 where the row is not one of the problem's used transitions);
-    ``alpha``, ``no_clip``, ``code`` [B] (each problem its own clip and objective)."""
+def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, dr, alpha, ew, l1, vw, b1=0.9, b2=0.999, eps=1e-8):
+    """``adam_cost`` for ``x0`` [F + 1, B] as :func:`adam_reward_stacked`, every problem in the ``code`` form
+    ``ew h + l1 sign(dc) - vw h clip``: ``dr``, ``ew``, ``l1``, ``vw`` [T, B] (0 where the row is not one of the
+    problem's used transitions); ``alpha`` [B]. The paper's form ``sign h clip`` is ``ew = l1 = 0``, ``vw = -sign``
+    (the same float up to the sign of a zero), and no clip is ``alpha = -inf`` (``clip`` is then exactly 1)."""
     n_f, n_b = x0.shape[0] - 1, x0.shape[1]
     x, m, v, g = _adam_state(x0)
     for step in range(1, steps + 1):
@@ -148,11 +148,8 @@ def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, dr, alpha, no_clip, code, 
                 sign_dc = 1.0 if dc > 0.0 else (-1.0 if dc < 0.0 else dc)
                 h = 0.5 + 0.5 * sign_dc
                 above = dr[t, b] - max(dc, 0.0) - alpha[b]
-                clip = 1.0 if no_clip[b] else 0.5 + 0.5 * (1.0 if above > 0.0 else (-1.0 if above < 0.0 else above))
-                if code[b]:
-                    k = ew[t, b] * h + l1[t, b] * sign_dc - vw[t, b] * h * clip
-                else:
-                    k = sign[t, b] * h * clip
+                clip = 0.5 + 0.5 * (1.0 if above > 0.0 else (-1.0 if above < 0.0 else above))
+                k = ew[t, b] * h + l1[t, b] * sign_dc - vw[t, b] * h * clip
                 g[n, b] += gamma * k
                 g[c, b] -= k
         _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps)

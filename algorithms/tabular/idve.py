@@ -512,21 +512,20 @@ def _cost_phase(stack: _Stack, configs, tables, delta_rs, experts, violations, e
     from algorithms.tabular import adam_jit
 
     used = [e | v for e, v in zip(experts, violations)]
-    code = np.array([c.objective == "code" for c in configs])
-    ew = [w if is_code else np.zeros(len(w)) for w, is_code in zip(expert_ws, code)]
-    present = stack.per_row(used, used, dtype=bool)
-    rows = present.any(axis=1)         # only the rows some problem uses (Eq 12 has no term for the others)
+    code = [c.objective == "code" for c in configs]
+    zeros = [np.zeros(len(e)) for e in experts]
+    ew = [w if is_code else z for w, is_code, z in zip(expert_ws, code, zeros)]
+    # the paper's sign * h * clip as the code form with ew = l1 = 0 and vw = -sign (adam_jit.adam_cost_stacked)
+    vw = [w if is_code else -np.where(e, 1.0, -1.0) for w, is_code, e in zip(violation_ws, code, experts)]
+    rows = stack.per_row(used, used, dtype=bool).any(axis=1)   # only rows some problem uses (Eq 12 has no others)
 
     def per_row(values):
         return np.ascontiguousarray(stack.per_row(values, used)[rows])
 
     x = adam_jit.adam_cost_stacked(
         stack.start(), int(configs[0].cost_steps), float(configs[0].lr), stack.nxt[rows], stack.cur[rows],
-        float(gamma), per_row(delta_rs),
-        np.array([c.alpha for c in configs], dtype=float), np.array([c.alpha == -math.inf for c in configs]),
-        code, per_row([np.where(e, 1.0, -1.0) for e in experts]), per_row(ew),
-        per_row([(10.0 / c.expert_weight) * w for c, w in zip(configs, ew)]),
-        per_row([w if is_code else np.zeros(len(w)) for w, is_code in zip(violation_ws, code)]))
+        float(gamma), per_row(delta_rs), np.array([c.alpha for c in configs], dtype=float), per_row(ew),
+        per_row([(10.0 / c.expert_weight) * w for c, w in zip(configs, ew)]), per_row(vw))
     out = []
     for b, t in enumerate(tables):
         v = np.zeros(t.n_states)
