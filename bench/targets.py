@@ -217,8 +217,8 @@ TARGETS: dict[str, Target] = {
             "table1",
             "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 5 methods "
             "(f-DVL, IDVE w/o S, idve, idve_code, idve_gap)",
-            "~3 min beside other work (the Adam-solved IDVE runs of a layout as one stacked problem: 167 s vs "
-            "288 s one by one, same load)",
+            "~40 s (the Adam-solved IDVE runs of a layout as one stacked problem; 56 s from scratch against 113 s "
+            "one by one, load ~3)",
             table1,
             table_runs(TABLE1_METHODS, TABLE1_FRACTIONS),
         ),
@@ -247,7 +247,7 @@ TARGETS: dict[str, Target] = {
         Target(
             "fig4",
             "Figure 4: V^c of idve over a lambda x alpha grid (setting 1)",
-            "~1.5 min beside other work (100 idve runs, two stacks)",
+            "~20 s (100 idve runs, two stacks)",
             fig4,
             _fig4_runs,
         ),
@@ -255,14 +255,14 @@ TARGETS: dict[str, Target] = {
         Target(
             "fig8",
             "Figure 8: transfer success rate vs expert fraction, one line per alpha",
-            "~10 min beside other work (1,000 idve runs, stacked per layout)",
+            "~3 min (1,000 idve runs, stacked per layout; 164 s measured beside other work)",
             fig8,
             _fig89_runs,
         ),
         Target(
             "fig9",
             "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
-            "~10 min; ~2 s after fig8",
+            "~3 min; ~2 s after fig8",
             fig9,
             _fig89_runs,
         ),
@@ -323,7 +323,7 @@ TARGETS: dict[str, Target] = {
             "all",
             "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
             "targets take hours and run on their own)",
-            "~14 min from scratch beside other work (fig8's sweep most of it); ~15 s once recorded",
+            "~5 min from scratch (fig8's sweep most of it); ~15 s once recorded",
             all_targets,
         ),
     ]
