@@ -34,6 +34,11 @@ class Method:
     private: tuple = ()         # config fields that shared overrides leave alone (``bench.config``)
     # its own per-task (deep) defaults, ((task, ((field, value), ...)), ...), applied after the half's ENV_OVERRIDES
     task_overrides: tuple = ()
+    # tabular: runs whose configs give the same ``stack_key(config)`` (not None), on one layout, may be trained
+    # together by ``train_stacked(configs, datasets) -> [TabularResult]``, the same numbers as one by one
+    # (``bench.gridworld.stacks``); names of attributes of ``module`` or the callables
+    stack_key: str | Callable | None = None
+    train_stacked: str | Callable | None = None
 
     def __post_init__(self):
         if self.half not in HALVES:
@@ -45,6 +50,13 @@ class Method:
     def entry_point(self):
         """The train function (tabular) or the agent class (deep)."""
         return self._resolve(self.entry)
+
+    def stack_key_of(self, config):
+        """The key that groups this method's runs into one stacked solve (None: not stackable)."""
+        return None if self.stack_key is None else self._resolve(self.stack_key)(config)
+
+    def stacked_entry_point(self):
+        return self._resolve(self.train_stacked)
 
     def agent_class(self):
         """The deep half's name for ``entry_point``: the ``StackedAgent`` subclass."""

@@ -39,6 +39,7 @@ from bench.grid_targets import (
     table6,
     table_runs,
 )
+from bench.gridworld import stacks
 from bench.plan import UsageError, _grid, _out
 from bench.records_table import results_table
 from bench.runs import (
@@ -109,7 +110,8 @@ def _execute(runs: list, args, label: str) -> list[dict]:
 
     summary = run_all(execute_run, runs, lambda r: needs_run(r, rerun_stale), save_record, jobs=args.jobs,
                       label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below,
-                      estimate=estimate if tasks and args.backend != "dask" else None)   # dask: its own rate
+                      estimate=estimate if tasks and args.backend != "dask" else None,   # dask: its own rate
+                      group=stacks)
     if summary["failed"]:
         print_failures(runs, label)
     if summary["busy"]:
@@ -305,7 +307,8 @@ TARGETS: dict[str, Target] = {
             "table1",
             "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 5 methods "
             "(f-DVL, IDVE w/o S, idve, idve_code, idve_gap)",
-            "~2 min (an Adam-solved IDVE run takes ~0.6 s, compiled)",
+            "~40 s (the Adam-solved IDVE runs of a layout as one stacked problem; 56 s from scratch against 113 s "
+            "one by one, load ~3)",
             table1,
             table_runs(TABLE1_METHODS, TABLE1_FRACTIONS),
         ),
@@ -334,7 +337,7 @@ TARGETS: dict[str, Target] = {
         Target(
             "fig4",
             "Figure 4: V^c of each IDVE variant (idve, idve_code, idve_gap) over a lambda x alpha grid (setting 1)",
-            "~1.5 min (300 runs: 100 per variant)",
+            "~1 min (300 runs: 100 per variant, stacked)",
             fig4,
             _fig4_runs,
         ),
@@ -342,14 +345,14 @@ TARGETS: dict[str, Target] = {
         Target(
             "fig8",
             "Figure 8: transfer success rate vs expert fraction, one line per alpha, per IDVE variant",
-            "~10 min (3,000 runs: 1,000 per variant)",
+            "~8 min (3,000 runs: 1,000 per variant, stacked per layout)",
             fig8,
             _fig89_runs,
         ),
         Target(
             "fig9",
             "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
-            "~10 min; ~2 s after fig8",
+            "as fig8; ~2 s after fig8",
             fig9,
             _fig89_runs,
         ),
@@ -410,7 +413,7 @@ TARGETS: dict[str, Target] = {
             "all",
             "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
             "targets take hours and run on their own)",
-            "~15 min from scratch (fig8's sweep most of it); ~15 s once recorded",
+            "~5 min from scratch (estimated from its parts; fig8's sweep most of it); ~15 s once recorded",
             all_targets,
         ),
     ]

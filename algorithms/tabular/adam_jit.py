@@ -99,3 +99,79 @@ def free_index(states: np.ndarray, free: np.ndarray) -> np.ndarray:
     pos = np.full(free.shape[0], -1, dtype=np.int64)
     pos[free] = np.arange(int(free.sum()))
     return pos[states]
+
+
+
+# ---------------------------------------------------------------- stacked: B independent problems on one layout
+# The arithmetic of adam_reward / adam_cost, element for element and in the same order for each problem, with the
+# problems along the last (contiguous) axis, so the compiled loops run across them in SIMD lanes. Rows are the union of
+# the problems' transitions in the tables' own order (by state, then action); a row a problem lacks has weight 0 there,
+# so it adds +-0.0 to that problem's gradient, which leaves every float as it is: a gradient entry starts at +0.0 or at
+# a linear term that is never -0.0, and a sum is -0.0 only when both terms are, so it is never -0.0 and x + 0.0 = x.
+# Terminals point at an extra last row of x held at +0.0 (gamma * 0.0 and - 0.0 change nothing either), so the loops
+# have no branch. error_model="numpy" drops the divide-by-zero check that keeps a loop from vectorising (no divisor
+# here can be 0). Each problem's result is bit for bit its own adam_reward / adam_cost result
+# (tests/test_tabular_stacked.py).
+@njit(error_model="numpy", cache=True)
+def adam_reward_stacked(x0, steps, lr, nxt, cur, gamma, half_base, coef, linear, b1=0.9, b2=0.999, eps=1e-8):
+    """``adam_reward`` for ``x0`` [F + 1, B] (row F: terminals, 0); ``nxt``, ``cur`` [T] row indices (uint64);
+    ``half_base``, ``coef`` [T, B] (``coef`` 0 where a problem lacks the row); ``linear`` [F, B]."""
+    n_f, n_b = x0.shape[0] - 1, x0.shape[1]
+    x, m, v, g = _adam_state(x0)
+    for step in range(1, steps + 1):
+        g[:n_f, :] = linear
+        for t in range(nxt.shape[0]):
+            n, c = nxt[t], cur[t]
+            for b in range(n_b):
+                h = max(half_base[t, b] + 0.5 * ((0.0 + gamma * x[n, b]) - x[c, b]), 0.0) * coef[t, b]
+                g[n, b] += gamma * h
+                g[c, b] -= h
+        _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps)
+    return x
+
+
+@njit(error_model="numpy", cache=True)
+def adam_cost_stacked(x0, steps, lr, nxt, cur, gamma, dr, alpha, ew, l1, vw, b1=0.9, b2=0.999, eps=1e-8):
+    """``adam_cost`` for ``x0`` [F + 1, B] as :func:`adam_reward_stacked`, every problem in the ``code`` form
+    ``ew h + l1 sign(dc) - vw h clip``: ``dr``, ``ew``, ``l1``, ``vw`` [T, B] (0 where the row is not one of the
+    problem's used transitions); ``alpha`` [B]. The paper's form ``sign h clip`` is ``ew = l1 = 0``, ``vw = -sign``
+    (the same float up to the sign of a zero), and no clip is ``alpha = -inf`` (``clip`` is then exactly 1)."""
+    n_f, n_b = x0.shape[0] - 1, x0.shape[1]
+    x, m, v, g = _adam_state(x0)
+    for step in range(1, steps + 1):
+        g[:n_f, :] = 0.0
+        for t in range(nxt.shape[0]):
+            n, c = nxt[t], cur[t]
+            for b in range(n_b):
+                dc = (0.0 + gamma * x[n, b]) - x[c, b]
+                # np.sign as selects (it would not vectorise); a zero keeps its sign here, which changes no sum
+                sign_dc = 1.0 if dc > 0.0 else (-1.0 if dc < 0.0 else dc)
+                h = 0.5 + 0.5 * sign_dc
+                above = dr[t, b] - max(dc, 0.0) - alpha[b]
+                clip = 0.5 + 0.5 * (1.0 if above > 0.0 else (-1.0 if above < 0.0 else above))
+                k = ew[t, b] * h + l1[t, b] * sign_dc - vw[t, b] * h * clip
+                g[n, b] += gamma * k
+                g[c, b] -= k
+        _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps)
+    return x
+
+
+@njit(cache=True)
+def _adam_state(x0):
+    """x (a copy of x0), Adam's m and v, the gradient g: zeros like x0."""
+    return x0.copy(), np.zeros_like(x0), np.zeros_like(x0), np.zeros_like(x0)
+
+
+@njit(error_model="numpy", inline="always", cache=True)
+def _adam_rows(x, m, v, g, n_f, lr, step, b1, b2, eps):
+    """One Adam step on rows 0..n_f-1 of x [F + 1, B], in ``idve.adam``'s order."""
+    c1 = lr / (1.0 - b1 ** step)
+    c2 = 1.0 - b2 ** step
+    for i in range(n_f):
+        for b in range(x.shape[1]):
+            gb = g[i, b]
+            mb = m[i, b] * b1 + (1.0 - b1) * gb
+            vb = v[i, b] * b2 + ((1.0 - b2) * gb) * gb
+            m[i, b] = mb
+            v[i, b] = vb
+            x[i, b] = x[i, b] - c1 * mb / (np.sqrt(vb / c2) + eps)
