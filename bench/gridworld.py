@@ -159,7 +159,7 @@ def stacks(runs: list, workers: int = 1) -> list:
         if key is None:
             single.append(run)
         else:
-            groups.setdefault((method.name, run.layout, run.layout_json, key), []).append(run)
+            groups.setdefault((method.stacked_entry_point(), run.layout, run.layout_json, key), []).append(run)
     sizes = {k: -(-len(g) // MAX_STACK) for k, g in groups.items()}      # chunks per group
     while groups and sum(sizes.values()) < workers:
         k = max(groups, key=lambda k: len(groups[k]) / sizes[k])

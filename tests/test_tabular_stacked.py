@@ -52,7 +52,7 @@ def one_by_one(config, dataset):
 
 
 def _short(method, **extra):
-    return dataclasses.replace(get_method(method).config, **{**SHORT, **extra})
+    return dataclasses.replace(get_method(method).default_config(), **{**SHORT, **extra})
 
 
 # the paper's objective with and without the clip, the authors' code, w/o A, another lambda; data sets with different
@@ -85,7 +85,7 @@ def test_stacks_need_one_schedule_and_one_layout():
     with pytest.raises(ValueError, match="one schedule"):
         idve.train_stacked([_short("idve"), _short("idve", cost_steps=7)], [ds1, ds1])
     with pytest.raises(ValueError, match="one schedule"):
-        idve.train_stacked([get_method("idve_gap").config], [ds1])
+        idve.train_stacked([get_method("idve_gap").default_config()], [ds1])
     with pytest.raises(ValueError, match="one layout"):
         idve.train_stacked([_short("idve")] * 2, [ds1, make_dataset(get_layout("setting2"), 0.5, 1)])
 
