@@ -64,14 +64,13 @@ def _level(records, part, metric, side, boundary, name, task, method, cid, claim
     iv = vd.mean_interval(list(vals.values()))
     out = vd.judge(iv, side, boundary)
     def shown(x):
-        if metric.endswith("rate"):
-            return f"{100 * x:.0f}%"
-        return f"{x:.1f}" + (" (-inf: never reached, counted as -MAX_STEPS)" if metric == "reward" and x <=
-                             -MAX_STEPS else "")
+        return f"{100 * x:.0f}%" if metric.endswith("rate") else f"{x:.1f}"
 
     return vd.Verdict(cid, claim, where, method, task, out, iv.value - boundary, (iv.low - boundary,
                       iv.high - boundary), None, {"method": list(vals)}, budget_of(records), "",
-                      f"{name} {shown(iv.value)} [{shown(iv.low)}, {shown(iv.high)}] {side} {shown(boundary)}")
+                      f"{name} {shown(iv.value)} [{shown(iv.low)}, {shown(iv.high)}] {side} {shown(boundary)}"
+                      + (f" (-{MAX_STEPS}: a seed never reached the target, reward -inf)"
+                         if metric == "reward" and iv.low <= -MAX_STEPS else ""))
 
 
 def _diff(a_recs, b_recs, part, metric, side, name, task, method, cid, claim, where, baseline="") -> vd.Verdict:

@@ -142,7 +142,7 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
              "## How a verdict is read", "",
              "Each verdict is computed from per-seed scores, never typed: the difference of the means (or a level), "
              f"a seeded percentile-bootstrap 95% interval over seeds ({vd.DRAWS:,} draws, each method's seeds "
-             "resampled independently) and the probability of improvement P(IDVE > baseline).",
+             "resampled independently) and the probability of improvement in the claimed direction (ties half).",
              "**holds**: the interval lies entirely on the claimed side; **does not**: entirely on the other side; "
              "**inconclusive**: it spans the boundary; **untestable**: the claim's precondition fails (named); "
              "**fails (degenerate)**: the method is degenerate on more than half its seeds there (counts as not "
