@@ -48,10 +48,6 @@ def load_weights(path: str | Path, map_location=None):
     import pickle
 
     try:
-        check_regular_file(path, "checkpoint", MAX_CHECKPOINT_BYTES)
-    except InputFileError as exc:
-        raise CheckpointError(str(exc)) from None
-    try:
         return torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
         needs = [
@@ -67,6 +63,17 @@ def load_weights(path: str | Path, map_location=None):
     except (RuntimeError, EOFError, ValueError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise CheckpointError(f"{path}: damaged or not a torch checkpoint: {reason}") from None
+
+
+def load_checked(path: str | Path, map_location=None):
+    """:func:`load_weights` of a regular file of at most ``MAX_CHECKPOINT_BYTES`` (a FIFO, a device or an endless
+    file is a one-line :class:`CheckpointError`, never read). Kept apart from ``load_weights``, which the continuous
+    methods' code hash covers (``bench.runs``): its callers in bench check the file themselves."""
+    try:
+        check_regular_file(path, "checkpoint", MAX_CHECKPOINT_BYTES)
+    except InputFileError as exc:
+        raise CheckpointError(str(exc)) from None
+    return load_weights(path, map_location)
 
 
 def _json_default(obj):
@@ -640,7 +647,7 @@ class Trainer:
             return False
         path = self.dir / "state.pt"
         try:
-            blob = unpack_state(load_weights(path), path)
+            blob = unpack_state(load_checked(path), path)
         except CheckpointError as exc:
             if "refused to load" not in str(exc):
                 raise
@@ -765,7 +772,7 @@ def load_actor(path: str | Path, device: str = "cpu") -> Actor:
 
     import envs  # noqa: F401
 
-    blob = load_weights(path, map_location=device)
+    blob = load_checked(path, map_location=device)
     if not isinstance(blob, dict) or not {"env_id", "obs_dim", "act_dim", "hidden", "actor"} <= set(blob):
         raise CheckpointError(f"{path}: not an actor checkpoint (needs env_id, obs_dim, act_dim, hidden, actor)")
     space = gym.make(blob["env_id"], **blob.get("env_kwargs", {})).action_space

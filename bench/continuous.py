@@ -329,17 +329,25 @@ def _final_diagnostics(run: ContinuousRun, expert: dict, sub: dict) -> dict:
         return {"final_diagnostics_error": f"{type(exc).__name__}: {exc}"}
 
 
+def load_checkpoint_checked(path: Path, device) -> dict:
+    """``algorithms.deep.common.load_checkpoint`` of a regular file of bounded size (``algorithms.sac.load_checked``:
+    else a one-line ``CheckpointError``); the check lives outside ``algorithms.deep``, whose code the committed
+    records' hash covers."""
+    from algorithms.sac import load_checked
+
+    return load_checked(path, map_location=device)
+
+
 def discard_damaged_checkpoint(run: ContinuousRun, cfg, data, device) -> bool:
     """Whether the run's checkpoint was there and did not load into a fresh agent (damaged, crafted, of other
     shapes): then it is deleted with its timing and one ``warning:`` line, and the run starts from scratch (it is the
     only state kept). A checkpoint that does not load would otherwise fail the run at every retry."""
-    from algorithms.deep.common import load_checkpoint
 
     ckpt = run.checkpoint()
     if not ckpt.exists():
         return False
     try:
-        state = load_checkpoint(ckpt, device)
+        state = load_checkpoint_checked(ckpt, device)
         agent = get_method(run.method).agent_class()(cfg, data.obs_dim, data.act_dim, run.seeds(), device)
         agent.load_state_dict(state["agent"])
         list(state["history"])
@@ -371,9 +379,8 @@ FIGURE_MODULES = {"idve": ("actor", "qc", "vc"), "iqlearn": ("actor", "q")}
 
 def saved_networks(path: Path, device) -> dict:
     """``{"step", "seeds", "modules", ...}`` from a checkpoint (its agent part), ``weights.pt`` or ``figure.pt``."""
-    from algorithms.deep.common import load_checkpoint
 
-    saved = load_checkpoint(path, device)
+    saved = load_checkpoint_checked(path, device)
     return saved.get("agent", saved)
 
 
@@ -417,7 +424,6 @@ def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
     checkpoint, ``weights.pt`` or ``figure.pt``, whichever is there first and holds them all, into a freshly
     seeded agent, so that a figure's sampling is the same from every source (the other networks stay
     untrained: call only what ``needs`` covers)."""
-    from algorithms.deep.common import load_checkpoint
     from core.runtime import pick_device
 
     device = pick_device()
@@ -425,7 +431,7 @@ def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
     cls = run.passport().entry_point()
     agent = cls(run.config(), expert["observations"].shape[1], expert["actions"].shape[1], run.seeds(), device)
     if needs is None and run.checkpoint().exists():
-        agent.load_state_dict(load_checkpoint(run.checkpoint(), device)["agent"])
+        agent.load_state_dict(load_checkpoint_checked(run.checkpoint(), device)["agent"])
         return agent
     sources = [run.weights()] if needs is None else [run.checkpoint(), run.weights(), run.figure_weights()]
     for source in sources:

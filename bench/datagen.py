@@ -305,7 +305,7 @@ def train_expert(task: str, steps: int | None = None, seed: int | None = None, o
 
 def evaluate_expert(task: str, episodes: int = 10, actor_path: Path | None = None,
                     episode_steps: int | None = None) -> dict:
-    from algorithms.sac import evaluate, load_actor, load_weights
+    from algorithms.sac import evaluate, load_actor, load_checked
 
     limit_threads(1)
     t = mujoco_task(task)
@@ -315,7 +315,7 @@ def evaluate_expert(task: str, episodes: int = 10, actor_path: Path | None = Non
     ret = np.array([e["return"] for e in eps])
     cost = np.array([e["cost"] for e in eps])
 
-    step = load_weights(actor_path).get("step")
+    step = load_checked(actor_path).get("step")
     return {"task": t.name, "actor_step": step, "episodes": episodes, "return_mean": float(ret.mean()),
             "return_std": float(ret.std()), "cost_mean": float(cost.mean()), "cost_std": float(cost.std()),
             "violation_rate": float(np.mean([e["violation"] for e in eps])),
