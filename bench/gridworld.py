@@ -142,7 +142,23 @@ class GridStack:
     runs: tuple
 
     def execute(self) -> list[dict]:
-        return execute_stack(self.runs)
+        """The stack's records: the runs this process can lock are solved together; a run another process computes
+        now (it holds its ``run.lock``) is waited for and its record taken, as :func:`execute` does for one run."""
+        locks = [try_lock(r.folder()) for r in self.runs]
+        mine = [i for i, lock in enumerate(locks) if lock is not None]
+        records: list = [None] * len(self.runs)
+        try:
+            if mine:
+                for i, rec in zip(mine, execute_stack(tuple(self.runs[i] for i in mine))):
+                    records[i] = rec
+        finally:
+            for lock in locks:
+                if lock is not None:
+                    lock.close()
+        for i, rec in enumerate(records):
+            if rec is None:
+                records[i] = execute(self.runs[i])
+        return records
 
 
 MAX_STACK = 64     # problems per stacked solve: more gain nothing (the per-problem step is flat from ~16 up)

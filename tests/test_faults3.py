@@ -127,8 +127,8 @@ def test_a_fifo_as_layout_or_config_is_one_line(what, tmp_path):
 
 def test_an_endless_manifest_dataset_or_checkpoint_is_one_line(tmp_path, monkeypatch):
     torch = pytest.importorskip("torch")
-    from algorithms.deep.common import load_checkpoint
     from algorithms.sac import CheckpointError
+    from bench.continuous import load_checkpoint_checked
     from offline_data.mujoco import DataError, read_dataset, read_manifest, stored_metadata
 
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(tmp_path))
@@ -142,7 +142,7 @@ def test_an_endless_manifest_dataset_or_checkpoint_is_one_line(tmp_path, monkeyp
         assert stored_metadata(npz) is None
     ckpt = _endless("fifo", tmp_path / "checkpoint.pt")
     with within(10), pytest.raises(CheckpointError, match="is a FIFO"):
-        load_checkpoint(ckpt, torch.device("cpu"))
+        load_checkpoint_checked(ckpt, torch.device("cpu"))
 
 
 def test_an_endless_study_file_is_one_line_before_optuna_opens_it(tmp_path):
@@ -162,7 +162,10 @@ def _failing_method(monkeypatch, method="idve", reason="boom at step 3"):
     """Make every ``method`` run of this process fail with ``reason`` (the runs of a small target stay in it)."""
     import bench.gridworld as gw
 
-    real = gw.get_method
+    real = gw.GridRun.passport
+
+    def fail(*_):
+        raise FloatingPointError(reason)
 
     class Failing:
         def __init__(self, spec):
@@ -171,10 +174,13 @@ def _failing_method(monkeypatch, method="idve", reason="boom at step 3"):
         def __getattr__(self, name):
             return getattr(self._spec, name)
 
-        def train(self, cfg, dataset):
-            raise FloatingPointError(reason)
+        def entry_point(self):
+            return fail
 
-    monkeypatch.setattr(gw, "get_method", lambda name: Failing(real(name)) if name == method else real(name))
+        def stacked_entry_point(self):
+            return fail
+
+    monkeypatch.setattr(gw.GridRun, "passport", lambda run: Failing(real(run)) if run.method == method else real(run))
 
 
 @pytest.mark.parametrize("target", ["gridworld", "fig1"])
@@ -217,7 +223,7 @@ def test_bounds_hold_every_default_and_profile_config():
     from bench import config as config_mod
     from bench.continuous import PROFILES
 
-    configs = [(n, m.config) for n, m in GRID.items()] + [(n, m.default_config()) for n, m in DEEP.items()]
+    configs = [(n, m.default_config()) for n, m in GRID.items()] + [(n, m.default_config()) for n, m in DEEP.items()]
     for name, cfg in configs:
         for field in config_mod.field_types(cfg):
             value = getattr(cfg, field)
@@ -514,7 +520,8 @@ def test_ctrl_c_is_one_line_and_exit_code_130(tmp_path):
 
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
     p = subprocess.Popen([sys.executable, "-m", "bench.run", "gridworld", "--layout", "setting1", "--methods", "idve",
-                          "--seeds", "1", "--set", "reward_warmup_steps=2000000", "--results", str(tmp_path)],
+                          "--seeds", "1", "--set", "rounds=1000", "--set", "cost_threshold=-1.0", "--results",
+                          str(tmp_path)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     lines = []
     t0 = time.monotonic()

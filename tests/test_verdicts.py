@@ -179,24 +179,27 @@ def test_gridworld_two_part_claim_needs_both_parts():
     assert v.outcome == vd.HOLDS
 
 
-def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_records():
+def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_records(monkeypatch):
     """paper/verdicts.json's Table 2 outcomes are what the committed records give today."""
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))     # the run keys name the shipped data
     from bench.reference_policies import load
     from bench.run import build_parser
     from bench.runs import load_records
     from bench.targets import _cont_runs
 
     committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
-    args = build_parser().parse_args(["table2", "--speed", "off"])
+    args = build_parser().parse_args(["table2", "--speed", "off", "--results", str(ROOT / "results")])
     args.overrides = None
     records = load_records(_cont_runs(args))
     assert len(records) == 32
-    recomputed = {(c["claim_id"], c["method"], c["task"]): c["outcome"] for v in
-                  table2_verdicts(records, load("standard"), committed["last_k"]) for c in
-                  [v.to_json(), *[p.to_json() for p in v.parts]]}
-    written = {(c["claim_id"], c["method"], c["task"]): c["outcome"] for c in committed["comparisons"]
+    from bench.report import comparisons
+
+    recomputed = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"]) for c in
+                  comparisons(table2_verdicts(records, load("standard"), committed["last_k"]))}
+    written = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"]) for c in committed["comparisons"]
                if c["where"].startswith("Table 2")}
-    assert written and all(recomputed[k] == o for k, o in written.items())
+    assert written and written == recomputed
     for c in committed["comparisons"]:
         assert c["outcome"] in vd.OUTCOMES and {"claim_id", "claim", "method", "task", "difference", "ci", "seeds",
                                                  "budget"} <= set(c)
