@@ -25,6 +25,7 @@ from algorithms.deep.registry import ENV_OVERRIDES, get_method
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.passport import label_of, tagged
 from bench import config as config_mod
+from bench.cont_scores import degenerate_seeds as detect_degenerate
 from bench.runs import (  # noqa: F401
     BUSY,
     RunBase,
@@ -230,9 +231,7 @@ def degenerate_seeds(history: list[dict], seeds: list[int]) -> list[dict]:
     """The seeds of a run whose actor stopped learning or whose learned constraint forbids the expert, from its
     history alone (``bench.cont_scores``, whose detectors the tables and verdicts read with the rest of the
     record)."""
-    from bench.cont_scores import degenerate_seeds as detect
-
-    return detect({"history": history, "seeds": seeds}, learns_cost=False)
+    return detect_degenerate({"history": history, "seeds": seeds}, learns_cost=False)
 
 
 def execute(run: ContinuousRun, on_eval=None) -> dict:
@@ -288,8 +287,7 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
         if out["status"] == "ok":
             record["final"] = out["final"]
             record.update(_final_diagnostics(run, expert, sub))
-        record["degenerate_seeds"] = degenerate_seeds(out["history"], run.seeds()) if "final_diagnostics" not in \
-            record else cont_degenerate(record)
+        record["degenerate_seeds"] = detect_degenerate(record)    # its final_diagnostics where they were measured
         record["degenerate"] = bool(record["degenerate_seeds"])
         if out["status"] == "ok":
             try:           # the figures' copy of the networks: its failure does not fail a finished run
@@ -309,12 +307,6 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
     if record.get("status") == "ok":
         record["train_wall_s"] = before + record["wall_s"]      # every piece of a resumed run
     return record
-
-
-def cont_degenerate(record: dict) -> list[dict]:
-    from bench.cont_scores import degenerate_seeds as detect
-
-    return detect(record)
 
 
 def _final_diagnostics(run: ContinuousRun, expert: dict, sub: dict) -> dict:
