@@ -522,22 +522,16 @@ def test_ctrl_c_is_one_line_and_exit_code_130(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "bench.run", "gridworld", "--layout", "setting1", "--methods", "idve",
                           "--seeds", "1", "--set", "rounds=1000", "--set", "cost_threshold=-1.0", "--results",
                           str(tmp_path)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env,
+                         # a suite started in the background by a shell inherits SIGINT ignored; a terminal's is not
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines = []
     t0 = time.monotonic()
     while not any("runs 0/1" in ln for ln in lines) and time.monotonic() - t0 < 120:
         lines.append(p.stderr.readline())
     time.sleep(1.0)
-    # once more every 2 s while it runs: a first Ctrl-C that lands while numba compiles can be lost on a fresh clone
-    for _ in range(30):
-        p.send_signal(signal.SIGINT)
-        try:
-            _, rest = p.communicate(timeout=2)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    else:
-        _, rest = p.communicate(timeout=120)
+    p.send_signal(signal.SIGINT)
+    _, rest = p.communicate(timeout=120)
     err = "".join(lines) + rest
     assert p.returncode == 130, err
     assert "Traceback" not in err and [ln for ln in err.splitlines() if ln.startswith("interrupted:")], err
