@@ -68,9 +68,10 @@ def mean_interval(a, draws: int = DRAWS, level: float = LEVEL, seed: int = SEED)
 
 
 def poi(a, b) -> float:
-    """P(A > B) + 0.5 P(A = B) over all pairs of seeds (the Mann-Whitney statistic)."""
-    x, y = np.asarray(a, float)[:, None], np.asarray(b, float)[None, :]
-    return float(((x > y) + 0.5 * (x == y)).mean())
+    """P(A > B) + 0.5 P(A = B) over all pairs of seeds (the Mann-Whitney statistic; ``bench.stats``'s)."""
+    from bench.stats import _poi
+
+    return float(_poi(np.asarray(a, float), np.asarray(b, float)))
 
 
 def difference(a, b, scale: float = 1.0, draws: int = DRAWS, level: float = LEVEL, seed: int = SEED) -> Interval:
