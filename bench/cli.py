@@ -108,7 +108,24 @@ INTERRUPTED_RC = 130     # the shell's code for a command ended by SIGINT
 def interrupted(what: str = "the runs recorded so far are kept; the same command resumes") -> int:
     """Ctrl-C: one line on stderr (no traceback), exit code 130."""
     print(f"interrupted: {what}", file=sys.stderr, flush=True)
+    forget_unhandled_interrupt()
     return INTERRUPTED_RC
+
+
+def forget_unhandled_interrupt() -> None:
+    """Clear CPython's "unhandled KeyboardInterrupt" flag after we handled the interrupt.
+
+    CPython 3.11 sets it when a KeyboardInterrupt leaves code run by ``exec(text, globals, locals)``
+    (``dataclasses`` builds every ``__init__`` so: a Ctrl-C landing in an import sets it) even when an
+    outer ``except`` handles it; ``python -m`` then ends the process by SIGINT (``returncode`` -2)
+    instead of the exit code asked for. Without the flag (other versions) this does nothing.
+    """
+    try:
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (AttributeError, ValueError, OSError, ImportError):
+        pass
 
 
 class OneLineParser(argparse.ArgumentParser):

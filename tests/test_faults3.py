@@ -599,3 +599,18 @@ def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
     md = Path(write_table2(recs, tmp_path, "standard")["md"]).read_text()
     rows = [ln for ln in md.splitlines() if ln.startswith("|") and "---" not in ln][1:]
     assert len(rows) == 2, md
+
+
+def test_a_handled_ctrl_c_exits_130_even_after_an_exec_it_passed_through(tmp_path):
+    """CPython 3.11 marks a KeyboardInterrupt leaving exec(text, g, l) (dataclasses, in an import) as unhandled and
+    `python -m` then dies by SIGINT (-2) whatever exit code was asked; bench.cli.interrupted clears the mark."""
+    import subprocess
+    import sys
+
+    (tmp_path / "ctrl_c_in_exec.py").write_text(
+        "import sys\nfrom bench import cli\ntry:\n    exec('raise KeyboardInterrupt', {}, {})\n"
+        "except KeyboardInterrupt:\n    sys.exit(cli.interrupted())\n")
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp_path}"}
+    p = subprocess.run([sys.executable, "-m", "ctrl_c_in_exec"], capture_output=True, text=True, env=env, timeout=60)
+    assert p.returncode == 130, (p.returncode, p.stderr)
+    assert p.stderr.startswith("interrupted:")
