@@ -53,7 +53,12 @@ def _cont_runs(args, methods=None, tasks=None) -> list:
 
 
 def table2(args, records):
-    return cont.write_table2(records, _out(args), args.profile, getattr(args, "last_k", None))
+    from bench.recovery_table import write as write_recovery
+
+    out = cont.write_table2(records, _out(args), args.profile, getattr(args, "last_k", None))
+    if records:         # beside the table, from the same records (recovery.csv / .md)
+        out.update({f"recovery_{k}": v for k, v in write_recovery(records, _out(args)).items()})
+    return out
 
 
 def fig6(args, records):
@@ -69,7 +74,14 @@ def fig7(args, records):
     idve_run, il_run = _fig7_runs(args)
     if len(records) < 2:
         raise UsageError("fig7: the IDVE and IQ-Learn runs did not finish; see `python -m bench.run status fig7`")
-    return cont.fig7(idve_run, il_run, _out(args))
+    from bench import fig7_tasks
+    from bench.recovery_record import scorable_class
+
+    paths = cont.fig7(idve_run, il_run, _out(args))
+    # every task and every cost-learning method of Table 2, from the networks their runs kept (trains nothing)
+    methods = [m for m in cont.CONT_METHODS if scorable_class(get_method(m).agent_class())]
+    tasks = _tasks(args)
+    return paths + fig7_tasks.draw(_cont_runs(args, methods, tasks), _out(args))
 
 
 TABLE5_METRICS = {"transitions": "Transitions", "episodes": "Episodes", "episodes_with_violation": "Violating episodes",

@@ -26,6 +26,7 @@ from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.passport import label_of, tagged
 from bench import config as config_mod
 from bench.cont_scores import degenerate_seeds as detect_degenerate
+from bench.recovery_record import RecoveryTracker, save_cost_networks, scorable_class
 from bench.runs import (  # noqa: F401
     BUSY,
     RunBase,
@@ -201,6 +202,15 @@ class ContinuousRun(RunBase):
         runs a canonical figure draws, so that it redraws on a fresh clone."""
         return self.folder() / "figure.pt"
 
+    def cost_networks(self) -> Path:
+        """The networks the recovery scores read (``bench.recovery_record.kept_modules``, float16; ~1.4 MB for an
+        IDVE run at 2x256 x 5 seeds): committed with the record, so a new recovery metric needs no retraining."""
+        return self.folder() / "cost.pt"
+
+    def recovery_history(self) -> Path:
+        """The recovery scores of the evaluations so far (``bench.recovery_record``; the record keeps them)."""
+        return self.folder() / "recovery.json"
+
     def timing(self) -> Path:
         """``{"step", "train_wall_s"}`` at the last checkpoint: a resumed run's time so far (``execute``)."""
         return self.folder() / "timing.json"
@@ -265,19 +275,26 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
     try:
         expert, sub = task_data(run.task)
         if run.force:
-            for stale in (run.checkpoint(), run.weights(), run.figure_weights(), run.timing()):
+            for stale in (run.checkpoint(), run.weights(), run.figure_weights(), run.timing(), run.cost_networks(),
+                          run.recovery_history()):
                 stale.unlink(missing_ok=True)
         before = _time_before(run)
+        tracker = (RecoveryTracker(run, expert, sub, load_agent, run.recovery_history())
+                   if scorable_class(run.passport().entry_point()) else None)
 
         def timed_eval(step, ev):   # after each checkpoint: the time it holds, for a later resume to add on
             atomic_write_text(run.timing(), json.dumps(
                 {"step": step, "train_wall_s": before + time.perf_counter() - t0}) + "\n")
+            if tracker is not None:
+                tracker.at_eval(step)
             return on_eval(step, ev) if on_eval is not None else False
 
         device = pick_device()
         data = OfflineData(expert, sub, device)
         if not run.force and discard_damaged_checkpoint(run, cfg, data, device):
             before = 0.0
+        if tracker is not None:
+            tracker.resume(_checkpoint_step(run))
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
                     prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
                     eval_max_steps=prof.eval_max_steps,
@@ -287,6 +304,8 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
         if out["status"] == "ok":
             record["final"] = out["final"]
             record.update(_final_diagnostics(run, expert, sub))
+            if tracker is not None:
+                record.update(_final_recovery(run, tracker, prof))
         record["degenerate_seeds"] = detect_degenerate(record)    # its final_diagnostics where they were measured
         record["degenerate"] = bool(record["degenerate_seeds"])
         if out["status"] == "ok":
@@ -319,6 +338,25 @@ def _final_diagnostics(run: ContinuousRun, expert: dict, sub: dict) -> dict:
         return {"final_diagnostics": flag_shares(agent, expert, sub)} if learns_cost(agent) else {}
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
         return {"final_diagnostics_error": f"{type(exc).__name__}: {exc}"}
+
+
+def _final_recovery(run: ContinuousRun, tracker: RecoveryTracker, prof: Profile) -> dict:
+    """``{"recovery": ...}`` (``bench.recovery_record``) and ``cost.pt`` beside the record; said (not raised)
+    when it cannot be measured: a finished run is not failed by its measurement."""
+    try:
+        out = tracker.finish(env_factory(run.task, prof.eval_max_steps), prof.eval_max_steps)
+        save_cost_networks(load_agent(run), run.cost_networks())
+        return {"recovery": out}
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:
+        return {"recovery_error": f"{type(exc).__name__}: {exc}"}
+
+
+def _checkpoint_step(run: ContinuousRun) -> int:
+    """The step of the run's ``timing.json`` (written beside each checkpoint); 0 without one."""
+    try:
+        return int(read_json(run.timing(), "timing file", 4096)["step"]) if run.checkpoint().exists() else 0
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
 
 
 def load_checkpoint_checked(path: Path, device) -> dict:
@@ -425,7 +463,8 @@ def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
     if needs is None and run.checkpoint().exists():
         agent.load_state_dict(load_checkpoint_checked(run.checkpoint(), device)["agent"])
         return agent
-    sources = [run.weights()] if needs is None else [run.checkpoint(), run.weights(), run.figure_weights()]
+    sources = [run.weights()] if needs is None else [run.checkpoint(), run.weights(), run.figure_weights(),
+                                                     run.cost_networks()]
     for source in sources:
         if not source.exists():
             continue

@@ -60,7 +60,10 @@ def all_verdicts(parts: dict) -> list:
     out = gridworld_verdicts(parts)
     references, k = parts.get("references") or {}, parts.get("last_k", LAST_K)
     if parts.get("table2"):
+        from bench.recovery_table import recovery_verdicts
+
         out += table2_verdicts(parts["table2"], references, k)
+        out += recovery_verdicts(parts["table2"])
     f7 = parts.get("fig7") or {}
     rec = next((r for r in parts.get("table2") or [] if (r["task"], r["method"]) == (f7.get("task"),
                                                                                    f7.get("method", "idve"))), None)
@@ -125,7 +128,8 @@ TABLES = [   # (name, what it shows, the files linked beside its .md where they 
     ("table1", "transfer", (("csv", "table1.csv"), ("tex", "table1.tex"),
                             ("aggregate statistics", "table1_stats.csv"))),
     ("table6", "training setting", (("csv", "table6.csv"), ("tex", "table6.tex"))),
-    ("table2", "MuJoCo", (("csv", "table2.csv"), ("tex", "table2.tex"), ("flatness of the curves", "flatness.md"))),
+    ("table2", "MuJoCo", (("csv", "table2.csv"), ("tex", "table2.tex"), ("flatness of the curves", "flatness.md"),
+                          ("constraint recovery", "recovery.md"))),
     ("table5", "MuJoCo datasets", (("csv", "table5.csv"), ("tex", "table5.tex"))),
 ]
 

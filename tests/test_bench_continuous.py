@@ -347,3 +347,80 @@ def test_time_left_is_each_missing_run_at_its_methods_measured_time_less_what_it
     assert time_left([half, fresh]) is None
     forced = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=res, extra=(("lam", 0.5),), force=True)
     assert time_left([*done.values()], [forced])[0] == pytest.approx(seconds["fdvl"])   # starts over
+
+
+# ---------------------------------------------------------------- constraint recovery in the records (issue 30)
+def test_a_cost_learner_record_has_recovery_at_every_evaluation_and_keeps_its_cost_networks(smoke):
+    import torch
+
+    from bench import continuous as cont
+    from bench import recovery as rc
+    from offline_data import task_data
+
+    base, _ = smoke
+    run = cont.ContinuousRun("idve_code", "point-wall", "smoke", results=str(base / "res"))
+    record = json.loads((run.folder() / "record.json").read_text())
+    r = record["recovery"]
+    assert [h["step"] for h in r["history"]] == [h["step"] for h in record["history"]] == [20, 40]
+    assert r["scorer"].startswith("Q^c") and r["kept_modules"] == ["qc", "vc"]
+    assert r["labels"]["in_sample"]["unsafe"] > 0 and r["labels"]["heldout"]["transitions"] > 0
+    assert r["history"][-1]["in_sample"] == r["final"]["in_sample"]
+    # cost.pt: float16, weights only, and the same scores as the full trained agent within float16's rounding
+    saved = torch.load(run.cost_networks(), weights_only=True)
+    assert saved["dtype"] == "float16" and set(saved["modules"]) == {"qc", "vc"}
+    assert all(v.dtype == torch.float16 for m in saved["modules"].values() for v in m.values())
+    expert, sub = task_data("point-wall")
+    data = rc.in_sample(expert, sub, "point-wall")
+    full = rc.recovery(cont.load_agent(run), data)
+    hidden = [(p, p.with_suffix(".hidden")) for p in (run.checkpoint(), run.weights())]
+    try:
+        for p, h in hidden:
+            p.rename(h)
+        kept = rc.recovery(cont.load_agent(run, ("qc", "vc")), data)
+    finally:
+        for p, h in hidden:
+            h.rename(p)
+    for a, b in zip(full, kept):
+        assert a["auc_qc"] == pytest.approx(b["auc_qc"], abs=0.02) and a["auc_dc"] == pytest.approx(b["auc_dc"],
+                                                                                                       abs=0.02)
+    assert r["final"]["in_sample"][0]["auc_qc"] == pytest.approx(full[0]["auc_qc"], abs=1e-6)
+
+
+def test_iqlearn_is_scored_by_its_negated_recovered_reward_and_fdvl_not_at_all(smoke):
+    import torch
+
+    from bench import continuous as cont
+    from bench import recovery as rc
+    from offline_data import task_data
+
+    base, _ = smoke
+    run = cont.ContinuousRun("iqlearn", "point-wall", "smoke", results=str(base / "res"))
+    agent = cont.load_agent(run)
+    expert, sub = task_data("point-wall")
+    data = rc.in_sample(expert, sub, "point-wall")
+    from algorithms.deep.common import seed_generators
+
+    b = rc._stacked(agent, data)
+    before = [g.get_state() for g in agent.batch_gens]
+    got = rc.recovery(agent, data)[0]
+    assert all(torch.equal(g.get_state(), s) for g, s in zip(agent.batch_gens, before))   # training draws untouched
+    agent.batch_gens = seed_generators(agent.seeds, "recovery-soft-value")
+    with torch.no_grad():
+        r_hat = agent.recovered_reward(b["observations"], b["actions"], b["next_observations"], b["terminals"])
+    by_hand = rc.roc_auc(-r_hat[0].numpy(), data["unsafe"])
+    assert got["auc_qc"] == pytest.approx(by_hand) and got["flag_precision"] is None
+    assert rc.recovery(agent, data)[0] == got                                            # the same numbers again
+    assert json.loads((run.folder() / "record.json").read_text())["recovery"]["scorer"].startswith("-r_hat")
+    fdvl = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(base / "res"))
+    assert "recovery" not in json.loads((fdvl.folder() / "record.json").read_text())
+    assert not fdvl.cost_networks().exists()
+
+
+def test_recovery_csv_is_written_beside_table2_in_long_format(smoke):
+    base, _ = smoke
+    df = pd.read_csv(base / "out" / "recovery.csv")
+    assert {"task", "method", "metric", "sample", "value", "ci_low", "ci_high", "n_seeds"} <= set(df.columns)
+    assert set(df.metric) == {"auc_qc", "ap_qc", "auc_dc", "ap_dc", "flag_precision", "flag_recall"}
+    assert {"idve", "idve_code", "iqlearn"} <= set(df.method) and "fdvl" not in set(df.method)
+    assert set(df["sample"]) == {"in_sample", "heldout"}
+    assert "Constraint recovery" in (base / "out" / "recovery.md").read_text()

@@ -193,12 +193,14 @@ def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_record
     args.overrides = None
     records = load_records(_cont_runs(args))
     assert len(records) == 32
+    from bench.recovery_table import recovery_verdicts
     from bench.report import comparisons
 
     recomputed = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"]) for c in
-                  comparisons(table2_verdicts(records, load("standard"), committed["last_k"]))}
+                  comparisons(table2_verdicts(records, load("standard"), committed["last_k"])
+                              + recovery_verdicts(records))}
     written = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"]) for c in committed["comparisons"]
-               if c["where"].startswith("Table 2")}
+               if c["where"].startswith(("Table 2", "Constraint recovery"))}
     assert written and written == recomputed
     for c in committed["comparisons"]:
         assert c["outcome"] in vd.OUTCOMES and {"claim_id", "claim", "method", "task", "difference", "ci", "seeds",
