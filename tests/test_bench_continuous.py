@@ -424,3 +424,16 @@ def test_recovery_csv_is_written_beside_table2_in_long_format(smoke):
     assert {"idve", "idve_code", "iqlearn"} <= set(df.method) and "fdvl" not in set(df.method)
     assert set(df["sample"]) == {"in_sample", "heldout"}
     assert "Constraint recovery" in (base / "out" / "recovery.md").read_text()
+
+
+def test_a_run_stopped_after_its_first_evaluation_resumes_with_that_evaluations_recovery(tmp_path):
+    from bench import continuous as cont
+
+    run = cont.ContinuousRun("idve_code", "point-wall", "smoke", results=str(tmp_path / "res"))
+    first = cont.execute(run, on_eval=lambda step, ev: step == 20)       # a pruner stops it at step 20
+    assert first["status"] == "stopped" and "recovery" not in first
+    assert [h["step"] for h in json.loads(run.recovery_history().read_text())["history"]] == [20]
+    kept = json.loads(run.recovery_history().read_text())["history"][0]
+    done = cont.execute(run)
+    assert done["status"] == "ok" and [h["step"] for h in done["recovery"]["history"]] == [20, 40]
+    assert done["recovery"]["history"][0] == kept                        # the first piece's, not recomputed
