@@ -1,0 +1,190 @@
+"""Rerun Table 2's records in pieces that fit sessions, committing each record as it finishes.
+
+The standard Table 2 is ~14.6 h of both cores, longer than a session: this runs the (method, task) records that are
+missing or stale, ``--jobs`` at a time (one process and one torch thread each), and after each one finishes it
+commits that record's folder (``record.json`` and the networks it keeps: ``cost.pt``) and removes, in the same
+commit, the folders of that (method, task, seeds) that the new record supersedes (another run key: an older
+config). A record left half-way resumes from its checkpoint when the same command runs again on the same machine
+(checkpoints are not committed: on a fresh machine a half-done record starts over). ``--until HH:MM`` (UTC)
+starts no record whose projected time (its previous record's measured training time, else the median of the
+others) would end after it, so a session's last minutes are not spent on a record that cannot finish.
+
+    python benchmarks/rerun_table2.py --dry-run                      # the plan and its projected hours
+    python benchmarks/rerun_table2.py --until 06:20                  # run, commit each record
+    python benchmarks/rerun_table2.py --methods idve_code --tasks blocked-walker --no-commit
+
+Progress (done / total, ETA) goes to stderr. Exit code 0 when every record of the plan is done, 3 when records
+were left for later (``--until``), 1 when one failed (its record says why; the others still run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+LEFT_FOR_LATER = 3
+
+
+def plan(profile: str, methods: str | None, tasks: str | None, results: str) -> list[dict]:
+    """The records of the plan that need a run (missing, failed, corrupt or stale), each with its projected
+    seconds of one worker."""
+    from bench.run import build_parser
+    from bench.runs import is_stale, read_record, run_state
+    from bench.targets import _cont_runs
+
+    argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
+    argv += ["--methods", methods] if methods else []
+    argv += ["--tasks", tasks] if tasks else []
+    args = build_parser().parse_args(argv)
+    args.overrides = None
+    todo = []
+    for run in _cont_runs(args):
+        state = run_state(run)
+        if state == "done" and not is_stale(run, read_record(run.path())):
+            continue
+        todo.append({"method": run.method, "task": run.task, "state": "stale" if state == "done" else state,
+                     "folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
+                     "projected_s": _previous_time(run.folder().parent)})
+    known = [t["projected_s"] for t in todo if t["projected_s"]]
+    fallback = statistics.median(known) if known else None
+    for t in todo:
+        t["projected_s"] = t["projected_s"] or fallback
+    return todo
+
+
+def _previous_time(seeds_folder: Path) -> float | None:
+    """The measured training time of a record of the same (method, task, seeds) under another key, if any."""
+    times = []
+    for rec_path in sorted(Path(seeds_folder).glob("*/record.json")):
+        try:
+            rec = json.loads(rec_path.read_text()[:4_000_000])
+        except (OSError, ValueError):
+            continue
+        if isinstance(rec, dict) and isinstance(rec.get("train_wall_s"), (int, float)):
+            times.append(float(rec["train_wall_s"]))
+    return max(times) if times else None
+
+
+def _command(item: dict, profile: str, results: str, out: Path) -> list[str]:
+    return [sys.executable, "-m", "bench.run", "table2", "--profile", profile, "--methods", item["method"],
+            "--tasks", item["task"], "--rerun-stale", "--jobs", "1", "--speed", "off", "--results", results,
+            "--out", str(out / f"{item['method']}-{item['task']}")]
+
+
+def commit(item: dict, done_of: str) -> None:
+    """``git add`` the new record's folder, ``git rm`` the superseded folders of its (method, task, seeds), one
+    commit."""
+    new = Path(item["folder"])
+    superseded = [p for p in sorted(Path(item["seeds_folder"]).iterdir()) if p.is_dir() and p != new]
+    files = [p for p in (new / "record.json", new / "cost.pt", new / "figure.pt") if p.exists()]
+    subprocess.run(["git", "add", "--", *map(str, files)], cwd=ROOT, check=True)
+    for old in superseded:
+        tracked = subprocess.run(["git", "ls-files", "--", str(old)], cwd=ROOT, capture_output=True, text=True,
+                                 check=True).stdout.split()
+        if tracked:
+            subprocess.run(["git", "rm", "-q", "-r", "--", str(old)], cwd=ROOT, check=True)
+    subprocess.run(["git", "commit", "-q", "-m", f"Table 2 rerun: {item['method']} on {item['task']} ({done_of}; "
+                    f"benchmarks/rerun_table2.py)"], cwd=ROOT, check=True)
+
+
+def _deadline(text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        hh, mm = (int(x) for x in text.split(":"))
+        now = dt.datetime.now(dt.UTC)
+        at = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    except ValueError:
+        raise ValueError(f"--until {text!r}: use HH:MM (UTC, 24 h)") from None
+    if at <= now:
+        at += dt.timedelta(days=1)
+    return time.time() + (at - now).total_seconds()
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python benchmarks/rerun_table2.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--profile", default="standard")
+    p.add_argument("--methods", help="comma-separated (default: Table 2's)")
+    p.add_argument("--tasks", help="comma-separated (default: the four MuJoCo tasks)")
+    p.add_argument("--results", default="results")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--until", help="HH:MM UTC: start no record projected to end after it")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and its projected time; run nothing")
+    p.add_argument("--no-commit", action="store_true", help="run, but commit nothing (a test or a trial)")
+    p.add_argument("--out", default="/tmp/idve-rerun-table2", help="where each piece's non-canonical tables go")
+    args = p.parse_args(argv)
+    if args.jobs < 1:
+        print(f"error: --jobs {args.jobs}: use 1 or more", file=sys.stderr)
+        return 2
+    try:
+        deadline = _deadline(args.until)
+        todo = plan(args.profile, args.methods, args.tasks, args.results)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    total_s = sum(t["projected_s"] or 0 for t in todo)
+    print(f"{len(todo)} record(s) to run, projected {total_s / 3600:.1f} h of one worker "
+          f"(~{total_s / 3600 / args.jobs:.1f} h with {args.jobs} workers)", file=sys.stderr)
+    if args.dry_run:
+        for t in todo:
+            proj = f"{t['projected_s'] / 60:.0f} min" if t["projected_s"] else "unknown"
+            print(f"  {t['method']:<12} {t['task']:<24} {t['state']:<8} {proj}")
+        return 0
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    queue, running, done, failed, left = list(todo), [], 0, 0, 0
+    t0 = time.time()
+    while queue or running:
+        while queue and len(running) < args.jobs:
+            item = queue.pop(0)
+            if deadline is not None and item["projected_s"] and time.time() + item["projected_s"] > deadline:
+                left += 1
+                print(f"left for later (projected {item['projected_s'] / 60:.0f} min, past --until): "
+                      f"{item['method']} on {item['task']}", file=sys.stderr)
+                continue
+            log = Path(args.out) / f"{item['method']}-{item['task']}.log"
+            log.parent.mkdir(parents=True, exist_ok=True)
+            with open(log, "w") as fh:
+                proc = subprocess.Popen(_command(item, args.profile, args.results, Path(args.out)), cwd=ROOT,
+                                        env=env, stdout=fh, stderr=subprocess.STDOUT)
+            running.append((proc, item, log))
+            print(f"started {item['method']} on {item['task']} (log {log})", file=sys.stderr)
+        time.sleep(2.0)
+        for proc, item, log in list(running):
+            if proc.poll() is None:
+                continue
+            running.remove((proc, item, log))
+            ok = proc.returncode == 0 and not plan(args.profile, item["method"], item["task"], args.results)
+            if ok:
+                done += 1
+                if not args.no_commit:
+                    commit(item, f"{done} of {len(todo)}")
+            else:
+                failed += 1
+                print(f"failed: {item['method']} on {item['task']} (exit {proc.returncode}; see {log})",
+                      file=sys.stderr)
+            finished = done + failed
+            rate = (time.time() - t0) / max(finished, 1)
+            eta = rate * (len(todo) - finished - left) / max(args.jobs, 1)
+            print(f"[rerun] {finished}/{len(todo)} done ({failed} failed, {left} left for later)  "
+                  f"elapsed {(time.time() - t0) / 60:.0f} min  ETA {eta / 60:.0f} min", file=sys.stderr)
+    if failed:
+        return 1
+    return LEFT_FOR_LATER if left else 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("interrupted: the records committed so far are kept; the same command resumes", file=sys.stderr)
+        sys.exit(130)

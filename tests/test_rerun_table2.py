@@ -1,0 +1,65 @@
+"""benchmarks/rerun_table2.py: the plan, a run of its pieces, the per-record commit, and bad input."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("rerun_table2", ROOT / "benchmarks" / "rerun_table2.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_plan_runs_to_empty_and_a_bad_deadline_is_one_line(tmp_path, capsys):
+    mod = _module()
+    res = str(tmp_path / "res")
+    todo = mod.plan("smoke", "idve_code", "point-wall", res)
+    assert [(t["method"], t["state"]) for t in todo] == [("idve_code", "missing")]
+    assert mod.main(["--profile", "smoke", "--methods", "idve_code", "--tasks", "point-wall", "--results", res,
+                     "--out", str(tmp_path / "out"), "--no-commit", "--jobs", "1"]) == 0
+    assert mod.plan("smoke", "idve_code", "point-wall", res) == []
+    assert mod.main(["--until", "25:00", "--dry-run"]) == 2
+    assert "--until '25:00'" in capsys.readouterr().err
+
+
+def test_a_deadline_leaves_a_record_that_cannot_finish_for_later(tmp_path, monkeypatch):
+    mod = _module()
+    monkeypatch.setattr(mod, "plan", lambda *a: [{"method": "m", "task": "t", "state": "missing", "folder": "x",
+                                                  "seeds_folder": "y", "projected_s": 10 * 3600.0}])
+    import datetime as dt
+
+    soon = (dt.datetime.now(dt.UTC) + dt.timedelta(minutes=2)).strftime("%H:%M")
+    assert mod.main(["--until", soon, "--no-commit"]) == mod.LEFT_FOR_LATER     # 10 h projected, 2 min left
+
+
+def test_commit_adds_the_new_record_and_removes_the_superseded_one(tmp_path, monkeypatch):
+    mod = _module()
+    repo = tmp_path / "repo"
+    seeds = repo / "results" / "continuous" / "m" / "t" / "seeds1-5"
+    old, new = seeds / "old", seeds / "new"
+    for d in (old, new):
+        d.mkdir(parents=True)
+        (d / "record.json").write_text(json.dumps({"d": d.name}))
+    (new / "cost.pt").write_bytes(b"x")
+    (new / "checkpoint.pt").write_bytes(b"not committed")
+    git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    subprocess.run([*git, "-C", str(repo), "add", "results/continuous/m/t/seeds1-5/old/record.json"], check=True)
+    subprocess.run([*git, "-C", str(repo), "commit", "-q", "-m", "old"], check=True)
+    monkeypatch.setattr(mod, "ROOT", repo)
+    monkeypatch.setenv("GIT_AUTHOR_NAME", "t")
+    monkeypatch.setenv("GIT_AUTHOR_EMAIL", "t@t")
+    monkeypatch.setenv("GIT_COMMITTER_NAME", "t")
+    monkeypatch.setenv("GIT_COMMITTER_EMAIL", "t@t")
+    mod.commit({"method": "m", "task": "t", "folder": str(new), "seeds_folder": str(seeds)}, "1 of 1")
+    files = subprocess.run(["git", "-C", str(repo), "ls-files"], capture_output=True, text=True).stdout.split()
+    assert files == ["results/continuous/m/t/seeds1-5/new/cost.pt", "results/continuous/m/t/seeds1-5/new/record.json"]
+    log = subprocess.run(["git", "-C", str(repo), "log", "-1", "--format=%s"], capture_output=True, text=True).stdout
+    assert "m on t (1 of 1" in log
