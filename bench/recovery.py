@@ -16,8 +16,9 @@ indicator costs; for Limit Arm, whose constraint is a budget over the episode, t
 (DEVIATIONS.md). IQ-Learn learns no cost: its negated recovered reward -r_hat(s, a) is scored in both roles
 (the paper's Figure 7 comparison), with no flag rule.
 
-Where: ``in_sample`` is a fixed, stratified sample of the task's data (``SAMPLE_SIZE``, half expert; what the
-networks were trained on, as Figure 7 reads it), scored at every evaluation; ``heldout`` is transitions no network
+Where: ``in_sample`` is a fixed, stratified sample of the task's data (``SAMPLE_SIZE``, half expert, plus every
+entering move: ``sample``'s ``rare_entering``; what the networks were trained on, as Figure 7 reads it), scored at
+every evaluation; ``heldout`` is transitions no network
 saw, fresh rollouts of the final policies (``HELDOUT_EPISODES`` per seed, Gaussian action noise
 ``HELDOUT_NOISE``, so that both labels occur), pooled over the seeds and scored once at the end.
 """
@@ -70,15 +71,25 @@ def entering_labels(data: dict, threshold: float = 0.0) -> np.ndarray:
     return cost & ~before
 
 
-def sample(expert: dict, suboptimal: dict, n: int, rng: np.random.Generator, threshold: float = 0.0) -> dict:
+def sample(expert: dict, suboptimal: dict, n: int, rng: np.random.Generator, threshold: float = 0.0,
+           rare_entering: bool = False) -> dict:
     """A fixed sample of about ``n`` transitions, half from each part (all of a part that is smaller), with the
-    two labels; keys as in the data plus ``unsafe``, ``entering`` and ``expert`` (which part a row is from)."""
+    two labels; keys as in the data plus ``unsafe``, ``entering`` and ``expert`` (which part a row is from).
+    ``rare_entering``: every entering move of a part also joins (at most ``n // 4`` per part, drawn at random
+    beyond that): they are rare (41 of Blocked Walker's 100k sub-optimal transitions), so a random 10k would hold a
+    handful; the AUCs do not depend on the share of positives, the average precisions are at the sample's."""
     out: dict = {}
     for is_expert, part in ((True, expert), (False, suboptimal)):
         labels = {"unsafe": unsafe_labels(part, threshold), "entering": entering_labels(part, threshold),
                   "expert": np.full(len(part["costs"]), is_expert)}
         m = len(part["costs"])
-        take = np.sort(rng.choice(m, size=min(m, n // 2), replace=False))
+        take = rng.choice(m, size=min(m, n // 2), replace=False)
+        if rare_entering:
+            extra = np.setdiff1d(np.flatnonzero(labels["entering"]), take)
+            if len(extra) > n // 4:
+                extra = rng.choice(extra, size=n // 4, replace=False)
+            take = np.concatenate([take, extra])
+        take = np.sort(take)
         for key in ("observations", "actions", "next_observations", "terminals", "costs"):
             out.setdefault(key, []).append(np.asarray(part[key])[take])
         for key, v in labels.items():
@@ -213,7 +224,8 @@ def in_sample(expert: dict, suboptimal: dict, task: str) -> dict:
     from core.seeding import make_rng
     from envs.constraint_variables import step_cost_threshold
 
-    return sample(expert, suboptimal, SAMPLE_SIZE, make_rng(0, "recovery-sample"), step_cost_threshold(task))
+    return sample(expert, suboptimal, SAMPLE_SIZE, make_rng(0, "recovery-sample"), step_cost_threshold(task),
+                  rare_entering=True)
 
 
 def heldout(agent, env_fn, task: str, episodes: int = HELDOUT_EPISODES, noise: float = HELDOUT_NOISE,

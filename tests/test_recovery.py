@@ -72,3 +72,15 @@ def test_the_oracle_on_the_point_wall_toy(tmp_path, monkeypatch):
     monkeypatch.setattr(idve_module, "behavioural_gap_loss", lambda *a, **k: -gap_loss(*a, **k))
     mutant, _ = _trained(method, tmp_path / "mutant")
     assert np.mean([s["auc_qc"] for s in recovery(mutant, data)]) < 0.6
+
+
+def test_every_rare_entering_move_joins_the_sample():
+    from core.seeding import make_rng
+    from offline_data import task_data
+
+    expert, sub = task_data("point-wall")
+    every = int(entering_labels(sub).sum())
+    few = sample(expert, sub, 200, make_rng(0, "t"))
+    all_of_them = sample(expert, sub, 200, make_rng(0, "t"), rare_entering=True)
+    assert every == 23 and few["entering"].sum() < every and all_of_them["entering"].sum() == every
+    assert len(all_of_them["costs"]) == 200 + every - few["entering"].sum()
