@@ -234,9 +234,10 @@ def degenerate_seeds(history: list[dict], seeds: list[int]) -> list[dict]:
     return detect_degenerate({"history": history, "seeds": seeds}, learns_cost=False)
 
 
-def execute(run: ContinuousRun, on_eval=None) -> dict:
+def execute(run: ContinuousRun, on_eval=None, trainer=None) -> dict:
     """Train (resuming from the run's checkpoint), evaluate, and return the record; status ``busy`` (saved by
-    no one) while another process holds the run's lock, i.e. trains it now."""
+    no one) while another process holds the run's lock, i.e. trains it now. ``trainer(run, on_eval) -> record``:
+    another kind of continuous run's training (default: Table 2's, ``_train``)."""
     lock, holder = None, None
     for _ in range(3):
         lock = try_lock(run.folder())
@@ -246,7 +247,7 @@ def execute(run: ContinuousRun, on_eval=None) -> dict:
     if lock is None:
         return {"method": run.method, "task": run.task, "status": BUSY, "holder": holder}
     with lock:
-        return _train(run, on_eval)
+        return (trainer or _train)(run, on_eval)
 
 
 def _train(run: ContinuousRun, on_eval=None) -> dict:

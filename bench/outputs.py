@@ -19,12 +19,13 @@ COMMITTED_PROFILE = "standard"     # the continuous profile whose records are co
 DEFAULT_SEEDS = 5
 CONTINUOUS_TARGETS = ("table2", "fig6", "fig7", "table5")
 REPORT_TARGETS = ("report", "all")   # they judge Table 2 from the records of --profile / --tasks
+ARENA_TARGET = "table1c"           # the continuous Table 1 (bench.arena): its own profiles, 5 seeds each
 
 _STAMP: dict | None = None        # the provenance of the target being rendered (None: canonical)
 
 
 def _kind(target: str) -> str:
-    return "continuous" if target in CONTINUOUS_TARGETS else "gridworld"
+    return "continuous" if target in (*CONTINUOUS_TARGETS, ARENA_TARGET) else "gridworld"
 
 
 def deviations(args) -> dict:
@@ -40,6 +41,12 @@ def deviations(args) -> dict:
             out[name] = getattr(args, name)
     if getattr(args, "methods", None):
         out["methods"] = args.methods
+    if target == ARENA_TARGET:           # canonical: the standard profile, the four settings, every method, 5 seeds
+        if getattr(args, "profile", COMMITTED_PROFILE) != COMMITTED_PROFILE:
+            out["profile"] = args.profile
+        if getattr(args, "layout", None):
+            out["layout"] = str(args.layout)
+        return out
     if _kind(target) == "continuous" or target in REPORT_TARGETS:
         if target != "table5" and getattr(args, "profile", COMMITTED_PROFILE) != COMMITTED_PROFILE:
             out["profile"] = args.profile

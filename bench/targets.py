@@ -13,9 +13,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from bench import arena, outputs
 from bench import config as config_mod
 from bench import continuous as cont
-from bench import outputs
 from bench.cont_targets import _cont_runs, _fig7_runs, fig6, fig7, table2, table5
 from bench.grid_targets import (
     FIG3_METHODS,
@@ -379,6 +379,15 @@ TARGETS: dict[str, Target] = {
             "as table2 for 2 runs",
             fig7,
             _fig7_runs,
+        ),
+        Target(
+            "table1c",
+            "Table 1 in continuous space: transfer of the learned constraint on a 2-D point robot in each "
+            "setting's arena, 5 methods x 4 settings x 5 seeds, and fig_arena (the learned constraint over the "
+            "arena); --profile standard (canonical), double or smoke; --layout FILE for one layout",
+            "standard: ~50 min with --jobs 2 (projected from measured pieces, docs/arena.md); smoke: ~1 min",
+            lambda args, records: arena.table1c(args, records),
+            lambda args: arena.table1c_runs(args),
         ),
         Target(
             "table5",

@@ -1,8 +1,9 @@
 """Environments of idve-bench (this layer holds environments only; their data live in ``offline_data``).
 
 Importing ``envs`` registers the gymnasium ids ``idve/Gridworld-v0`` (``gymnasium.make(
-"idve/Gridworld-v0", layout="setting1")``), ``idve/PointWall-v0`` (a 1-D toy with a wall) and the
-four MuJoCo tasks of ``MUJOCO_TASKS`` (``gymnasium.make("idve/BlockedHalfCheetah-v0", wall_x=-3.0)``);
+"idve/Gridworld-v0", layout="setting1")``), ``idve/PointWall-v0`` (a 1-D toy with a wall),
+``idve/PointArena-v0`` (a 2-D point in a gridworld layout's arena, ``envs.arena``) and the four MuJoCo
+tasks of ``MUJOCO_TASKS`` (``gymnasium.make("idve/BlockedHalfCheetah-v0", wall_x=-3.0)``);
 registration is the only effect of the import, and it does not import mujoco (entry points are
 strings, loaded on ``make``).
 """
@@ -21,6 +22,9 @@ from envs.gridworld import (  # noqa: F401
 
 GRIDWORLD_ID = "idve/Gridworld-v0"
 POINT_WALL_ID = "idve/PointWall-v0"
+# the continuous Table 1 (``bench.arena``): a 2-D point in a gridworld layout's arena (``envs.arena``);
+# ``gymnasium.make(POINT_ARENA_ID, layout="setting2", transfer=True)``
+POINT_ARENA_ID = "idve/PointArena-v0"
 
 
 @dataclass(frozen=True)
@@ -116,6 +120,8 @@ def _register() -> None:
         if t.env_id not in gymnasium.registry:
             gymnasium.register(id=t.env_id, entry_point=t.entry_point, max_episode_steps=t.max_episode_steps,
                                kwargs=dict(t.kwargs))
+    if POINT_ARENA_ID not in gymnasium.registry:      # its horizon is its own (envs.arena.HORIZON)
+        gymnasium.register(id=POINT_ARENA_ID, entry_point="envs.arena:PointArenaEnv", kwargs={"layout": "setting1"})
 
 
 _register()
