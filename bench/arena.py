@@ -49,16 +49,20 @@ class ArenaProfile(Profile):
 
 
 def _overrides(steps: int, hidden=(64, 64), batch=256) -> tuple:
+    # reward_scale: f-DVL's recipe for every method that has the field (IDVE's paper config reads the rewards as
+    # recorded): with -1 a step, chi2 actor weights stay near 1 and the actor clones the random walks (measured on
+    # setting 2's transfer with the true cost frozen, 2 seeds, 4k updates: 50% success unscaled, 100% scaled)
     return (("hidden", hidden), ("batch_size", batch), ("warmup_steps", steps // 5), ("refresh_every", 100),
-            ("candidates", 256), ("violation_k", 64), ("buffer_size", 4096), ("total_steps", steps))
+            ("candidates", 256), ("violation_k", 64), ("buffer_size", 4096), ("total_steps", steps),
+            ("reward_scale", "return_range"))
 
 
 ARENA_PROFILES = {
     # canonical: chosen so that the whole table (4 settings x 5 methods x 5 seeds) fits 1 h on 2 cores
-    "standard": ArenaProfile("standard", 3000, 1500, 10, 5, _overrides(3000), transfer_steps=2000,
-                             expected="3k + 2k updates x 5 seeds, 2x64 networks"),
+    "standard": ArenaProfile("standard", 4000, 2000, 10, 5, _overrides(4000), transfer_steps=4000,
+                             expected="4k + 4k (transfer) updates x 5 seeds, 2x64 networks"),
     # the doubling check of the canonical budget (issue 31 item 6)
-    "double": ArenaProfile("double", 6000, 3000, 10, 5, _overrides(6000), transfer_steps=4000,
+    "double": ArenaProfile("double", 8000, 4000, 10, 5, _overrides(8000), transfer_steps=8000,
                            expected="twice the standard profile's updates"),
     "smoke": ArenaProfile("smoke", 40, 20, 1, 1, (("hidden", (16, 16)), ("batch_size", 32), ("warmup_steps", 20),
                                                   ("refresh_every", 10), ("candidates", 64), ("violation_k", 16),

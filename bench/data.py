@@ -1,6 +1,7 @@
 """``python -m bench.data``: make, inspect and check the MuJoCo offline datasets; train their experts.
 
     python -m bench.data make --task NAME|all [--kind expert|suboptimal|all] [--force] [--keep-run]
+    python -m bench.data make --task arena|arena-SETTING [--force]    (the point-arena data, datasets/arena)
     python -m bench.data info --task NAME|all [--json]
     python -m bench.data verify [--task NAME|all] [--json]      (shipped files against datasets/mujoco/manifest.json)
     python -m bench.data ship --task NAME|all [--kind K]        (promote made files into datasets/mujoco)
@@ -76,10 +77,52 @@ def info_rows(tasks, kinds, root=None) -> list[dict]:
     return rows
 
 
+def arena_settings(name: str) -> list[str] | None:
+    """``--task arena`` (every built-in setting) or ``arena-SETTING``: the point-arena settings; None for any other
+    task."""
+    from envs import SETTINGS
+
+    if name == "arena":
+        return list(SETTINGS)
+    if name.startswith("arena-"):
+        setting = name.removeprefix("arena-")
+        if setting not in SETTINGS:
+            raise ValueError(f"unknown task {name!r}: use arena or arena-SETTING with SETTING one of "
+                             f"{', '.join(SETTINGS)}")
+        return [setting]
+    return None
+
+
+def cmd_make_arena(args, settings: list[str]) -> int:
+    """The point-arena data (``offline_data.arena``): a few seconds a setting; skipped when present and checked."""
+    from offline_data.arena import KINDS, read_arena_file, write_dataset
+
+    root = Path(args.data_dir) if args.data_dir else None
+    for i, setting in enumerate(settings, 1):
+        if not args.force:
+            try:
+                for kind in KINDS:
+                    read_arena_file(setting, kind, root)
+                print(f"[make {i}/{len(settings)}] arena-{setting}: present and checked, skipped (--force remakes "
+                      "it)", file=sys.stderr)
+                continue
+            except ValueError as exc:
+                print(f"[make {i}/{len(settings)}] {exc}; remaking", file=sys.stderr)
+        t0 = time.perf_counter()
+        entries = write_dataset(setting, root=root)
+        sizes = ", ".join(f"{k.split('/')[1]} {e['transitions']} transitions" for k, e in entries.items())
+        print(f"[make {i}/{len(settings)}] arena-{setting}: {sizes} in {time.perf_counter() - t0:.1f}s",
+              file=sys.stderr)
+    return 0
+
+
 def cmd_make(args) -> int:
     from bench.datagen import make_dataset
     from offline_data.mujoco import DataError, data_path, dataset_path, read_dataset
 
+    settings = arena_settings(args.task)
+    if settings is not None:
+        return cmd_make_arena(args, settings)
     cfg = _config(args)
     root = Path(args.data_dir) if args.data_dir else None
     jobs = [(t, k) for t in _tasks(args.task) for k in _kinds(args.kind)]
@@ -359,7 +402,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=cli.OneLineParser)
 
     def common(q, all_ok=True):
-        q.add_argument("--task", required=True, help=f"one of {names}" + (" or all" if all_ok else ""))
+        q.add_argument("--task", required=True, help=f"one of {names}" + (" or all" if all_ok else "")
+                       + ("; make: also arena or arena-SETTING (the point arena)" if all_ok else ""))
         q.add_argument("--data-dir", default=None, help="data folder (default $IDVE_DATA or .cache/mujoco-data)")
         q.add_argument("--episode-steps", dest="episode_steps", type=cli.positive_int, default=None,
                        help="shorter episodes than the task's own (tiny test budgets only)")

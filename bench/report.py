@@ -67,6 +67,10 @@ def all_verdicts(parts: dict) -> list:
     f7 = fig7_verdict(f7, degenerate_seeds(rec, reference_of(references.get(rec["task"])), k) if rec else None)
     if f7 is not None:
         out.append(f7)
+    if parts.get("table1c"):
+        from bench.arena import table1c_verdicts
+
+        out += table1c_verdicts(parts["table1c"])
     return out
 
 
@@ -180,6 +184,7 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     if parts.get("table2_note"):
         lines += [parts["table2_note"], ""]
     lines += _training_length(parts)
+    lines += _arena(parts, out_dir)
     for title, variants, cont_part in (("gridworld", VARIANTS, False), ("MuJoCo", CONT_VARIANTS, True)):
         table = {key: val for key, val in variant_verdicts(verdicts, variants).items()
                  if key[0].startswith("Table 2") == cont_part}
@@ -224,6 +229,20 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     if json_file:
         out["json"] = str(json_file)
     return out
+
+
+def _arena(parts: dict, out_dir: Path) -> list[str]:
+    """Section 6.2 in continuous space (``bench.arena``), where its records exist (the report never starts them)."""
+    if not parts.get("table1c"):
+        return [parts["table1c_note"], ""] if parts.get("table1c_note") else []
+    lines = ["### Section 6.2 in continuous space: Table 1 on a 2-D point robot", "",
+             "The gridworld's settings as a continuous arena (`python -m bench.run table1c`): the learned cost frozen, "
+             "the reward side and actor retrained offline on the data relabelled with the transfer goal's reward. "
+             "Its verdicts are the rows marked `Table 1 (continuous)` above.", ""]
+    for name, what in (("table1c.md", "the table"), ("fig_arena.png", "the learned constraint over the arena")):
+        if (Path(out_dir) / name).exists():
+            lines.append(f"- [{what}]({name})")
+    return [*lines, ""]
 
 
 def _training_length(parts: dict) -> list[str]:

@@ -204,6 +204,7 @@ def report(args, records):
     if not parts["references"]:
         missing.append(f"reference returns of the {args.profile} profile (`python -m bench.reference_policies "
                        f"--profile {args.profile}`)")
+    parts["table1c"], parts["table1c_note"] = _arena_part(args)
     parts["last_k"] = args.last_k
     parts["training_length"] = _training_length_rows(args.results)
     paper = {Path(outputs.PAPER_DIR).resolve(), (Path(__file__).resolve().parent.parent / outputs.PAPER_DIR)}
@@ -211,6 +212,19 @@ def report(args, records):
         raise UsageError(f"report: not written to {_out(args)}/ while inputs are missing: {', '.join(missing)}; run "
                          f"`python -m bench.run all` (or the targets named) first, or write elsewhere with --out DIR")
     return write_report(parts, _out(args), args)
+
+
+def _arena_part(args) -> tuple[list, str]:
+    """The continuous Table 1's records for the report's Section 6.2-in-continuous-space verdicts (never started
+    here, and not required: without every record, none, and a note naming the command)."""
+    if args.profile not in arena.ARENA_PROFILES:
+        return [], ""
+    runs = arena.table1c_runs(args)
+    recs = load_records(runs)
+    if len(recs) == len(runs):
+        return recs, ""
+    return [], (f"Table 1 in continuous space not judged: {len(runs) - len(recs)} of {len(runs)} records missing; "
+                f"run `python -m bench.run table1c --profile {args.profile}`.")
 
 
 def _training_length_rows(results) -> list[dict]:
