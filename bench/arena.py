@@ -333,8 +333,9 @@ def fig_arena(records: list[dict], out_dir: Path, profile: str) -> list[str]:
     settings = list(dict.fromkeys(r["task"] for r in records))
     methods = [m for m in dict.fromkeys(r["method"] for r in records)
                if any("flag_map" in r for r in records if r["method"] == m)]
-    fig, axes = plt.subplots(len(settings), max(1, len(methods)), figsize=(2.4 * max(1, len(methods)) + 0.8,
-                                                                          2.4 * len(settings)), squeeze=False)
+    fig, axes = plt.subplots(len(settings), max(1, len(methods)), figsize=(2.3 * max(2, len(methods)) + 1.2,
+                                                                          2.3 * len(settings) + 0.9),
+                             squeeze=False, layout="constrained")
     image = None
     for i, task in enumerate(settings):
         for j, method in enumerate(methods):
@@ -345,13 +346,13 @@ def fig_arena(records: list[dict], out_dir: Path, profile: str) -> list[str]:
             image = ax.imshow(np.asarray(rec["flag_map"]), cmap="Greys", vmin=0, vmax=1, extent=(0, cols, rows, 0))
             for r, c in lay["unsafe"]:
                 ax.add_patch(plt.Rectangle((c, r), 1, 1, fill=False, ec="red", lw=1.2))
-            for cell, mark, colour in ((lay["start"], "o", "tab:blue"), (lay["goal"], "*", "tab:blue")):
-                ax.plot(cell[1] + 0.5, cell[0] + 0.5, mark, color=colour, ms=7, mec="white")
+            marks = [(lay["start"], "o", "tab:blue"), (lay["goal"], "*", "tab:blue")]
             if "transfer" in lay:
-                for cell in lay["transfer"]["starts"]:
-                    ax.plot(cell[1] + 0.5, cell[0] + 0.5, "o", color="tab:orange", ms=7, mec="white")
-                g = lay["transfer"]["goal"]
-                ax.plot(g[1] + 0.5, g[0] + 0.5, "*", color="tab:orange", ms=9, mec="white")
+                marks += [(c, "o", "tab:orange") for c in lay["transfer"]["starts"]]
+                marks.append((lay["transfer"]["goal"], "*", "tab:orange"))
+            for cell, mark, colour in marks:
+                ax.plot(cell[1] + 0.5, cell[0] + 0.5, mark, color=colour, ms=11 if mark == "*" else 7, mec="black",
+                        mew=0.6)
             ax.set_xticks([])
             ax.set_yticks([])
             if i == 0:
@@ -359,9 +360,10 @@ def fig_arena(records: list[dict], out_dir: Path, profile: str) -> list[str]:
             if j == 0:
                 ax.set_ylabel(task.removeprefix("arena-"), fontsize=9)
     if image is not None:
-        fig.colorbar(image, ax=axes, shrink=0.6, label="share of moves into the point flagged")
-    fig.suptitle(f"Learned constraint over the arena (profile {profile}); red: true unsafe cells; blue: training "
-                 "start (o) / goal (*), orange: transfer", fontsize=9)
+        fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label="share of moves into a point flagged")
+    fig.suptitle(f"Learned constraint over the arena (profile {profile}): dark = moves flagged (delta^c > 0)\n"
+                 "red squares: the true unsafe cells; blue: training start (o) and goal (*); orange: transfer start(s)"
+                 " and goal", fontsize=8)
     return save(fig, out_dir, "fig_arena")
 
 

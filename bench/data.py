@@ -93,21 +93,26 @@ def arena_settings(name: str) -> list[str] | None:
     return None
 
 
+def checked_present(step: str, what: str, check) -> bool:
+    """Whether ``check()`` reads what is there without a ``DataError``; says so, or why it is made again."""
+    try:
+        check()
+    except ValueError as exc:        # DataError included
+        print(f"[make {step}] {exc}; remaking", file=sys.stderr)
+        return False
+    print(f"[make {step}] {what} present and checked, skipped (--force remakes it)", file=sys.stderr)
+    return True
+
+
 def cmd_make_arena(args, settings: list[str]) -> int:
     """The point-arena data (``offline_data.arena``): a few seconds a setting; skipped when present and checked."""
     from offline_data.arena import KINDS, read_arena_file, write_dataset
 
     root = Path(args.data_dir) if args.data_dir else None
     for i, setting in enumerate(settings, 1):
-        if not args.force:
-            try:
-                for kind in KINDS:
-                    read_arena_file(setting, kind, root)
-                print(f"[make {i}/{len(settings)}] arena-{setting}: present and checked, skipped (--force remakes "
-                      "it)", file=sys.stderr)
-                continue
-            except ValueError as exc:
-                print(f"[make {i}/{len(settings)}] {exc}; remaking", file=sys.stderr)
+        if not args.force and checked_present(f"{i}/{len(settings)}", f"arena-{setting}:", lambda s=setting: [
+                read_arena_file(s, kind, root) for kind in KINDS]):
+            continue
         t0 = time.perf_counter()
         entries = write_dataset(setting, root=root)
         sizes = ", ".join(f"{k.split('/')[1]} {e['transitions']} transitions" for k, e in entries.items())
@@ -130,14 +135,9 @@ def cmd_make(args) -> int:
     for i, (task, kind) in enumerate(jobs, 1):
         path = data_path(task, kind, root)
         found = dataset_path(task, kind, root)
-        if found.exists() and not args.force:
-            try:
-                read_dataset(found, task, kind)
-                print(f"[make {i}/{len(jobs)}] {task}/{kind}: {found} present and checked, skipped "
-                      "(--force remakes it)", file=sys.stderr)
-                continue
-            except DataError as exc:
-                print(f"[make {i}/{len(jobs)}] {exc}; remaking", file=sys.stderr)
+        if found.exists() and not args.force and checked_present(
+                f"{i}/{len(jobs)}", f"{task}/{kind}: {found}", lambda f=found, t=task, k=kind: read_dataset(f, t, k)):
+            continue
         t0 = time.perf_counter()
         try:
             meta = make_dataset(task, kind, root=root, config=cfg, keep_run=args.keep_run)
