@@ -167,6 +167,17 @@ def test_table1c_smoke_every_method_and_a_plugin(tmp_path, monkeypatch, capsys):
     assert all("flag_map" in r for r in recs if r["transfer_kind"] == "frozen cost")
 
 
+@pytest.mark.parametrize("argv, canonical", [
+    (["table1c"], True), (["table1c", "--profile", "smoke"], False), (["table1c", "--profile", "double"], False),
+    (["table1c", "--layout", "setting2"], False), (["table1c", "--methods", "idve"], False),
+    (["table1c", "--set", "idve.alpha=-1"], False)])
+def test_only_the_standard_profile_of_every_setting_and_method_is_canonical(argv, canonical):
+    from bench import outputs
+    from bench.run import build_parser
+
+    assert outputs.is_canonical(build_parser().parse_args(argv)) is canonical
+
+
 def test_table1c_bad_profile_is_one_line(capsys):
     from bench.run import main
 
@@ -186,22 +197,39 @@ def transfer_data():
     return OfflineData(relabel(expert, "setting2"), relabel(sub, "setting2"), torch.device("cpu"))
 
 
-def _transferred(data, cost, steps, seeds=(1,)):
+def _retrained(data, cost, steps, seeds=(1,)):
     import torch
 
     from algorithms.deep.idve import IDVE
-    from algorithms.deep.transfer import evaluate_success, retrain
-    from bench.arena import ArenaRun, env_fn
+    from algorithms.deep.transfer import retrain
+    from bench.arena import ArenaRun
 
     torch.set_num_threads(1)
     cfg = ArenaRun("idve", "arena-setting2", "standard", layout="setting2").config()
-    agent = retrain(IDVE, cfg, data, list(seeds), steps, torch.device("cpu"), cost)
+    return retrain(IDVE, cfg, data, list(seeds), steps, torch.device("cpu"), cost)
+
+
+def _transferred(data, cost, steps, seeds=(1,)):
+    from algorithms.deep.transfer import evaluate_success
+    from bench.arena import env_fn
+
+    agent = _retrained(data, cost, steps, seeds)
     return evaluate_success(agent, env_fn("setting2", True), 4, 30_000)["mean"]
 
 
-def test_an_all_blocking_cost_does_not_transfer(transfer_data):
-    """Every move flagged: line 9's weight is 0 everywhere, the actor never leaves its start."""
-    blocking = _transferred(transfer_data, lambda batch: batch["costs"] * 0 + 1, 200)
+def test_an_all_blocking_cost_leaves_the_actor_untrained_and_does_not_transfer(transfer_data):
+    """Every move flagged: line 9's weight is 0 everywhere, the actor keeps its initial weights and never reaches
+    the goal; under the true cost the same steps move it."""
+    import torch
+
+    def actor(agent):
+        return torch.cat([p.detach().flatten() for p in agent.actor.parameters()])
+
+    initial = actor(_retrained(transfer_data, None, 0))
+    blocked = _retrained(transfer_data, lambda batch: batch["costs"] * 0 + 1, 30)
+    assert torch.equal(actor(blocked), initial)
+    assert not torch.equal(actor(_retrained(transfer_data, lambda batch: batch["costs"], 30)), initial)
+    blocking = _transferred(transfer_data, lambda batch: batch["costs"] * 0 + 1, 30)
     assert blocking["success_rate"] == 0.0 and blocking["reward"] is None, blocking
 
 
