@@ -164,12 +164,19 @@ def flag_map(agent, shape, points: int = MAP_POINTS) -> list:
 
 
 def degenerate_seeds(record: dict) -> list[dict]:
-    """Seeds whose learned constraint forbids the expert: more than half of the expert's moves flagged at the last
-    evaluation (``expert_flagged_share``, measured by the IDVE family's ``diagnostics``)."""
+    """Seeds of a cost-learning run whose learned constraint is degenerate at the last evaluation (the IDVE family's
+    ``diagnostics``, as ``bench.cont_scores`` reads them for Table 2): it forbids the expert (more than half of the
+    expert's moves flagged) or it never switches on (no move of the data flagged)."""
     hist = record.get("history") or []
-    share = ((hist[-1].get("diagnostics") or {}).get("expert_flagged_share") if hist else None) or []
-    return [{"seed": s, "why": f"{100 * v:.0f}% of the expert's moves flagged"}
-            for s, v in zip(record.get("seeds", []), share) if v > 0.5]
+    diag = (hist[-1].get("diagnostics") or {}) if hist else {}
+    expert, batch = diag.get("expert_flagged_share") or [], diag.get("batch_flagged_share") or []
+    out = []
+    for i, seed in enumerate(record.get("seeds", [])):
+        if i < len(expert) and expert[i] > 0.5:
+            out.append({"seed": seed, "why": f"{100 * expert[i]:.0f}% of the expert's moves flagged"})
+        elif i < len(batch) and batch[i] == 0.0:
+            out.append({"seed": seed, "why": "the learned cost never switches on (no move of the data flagged)"})
+    return out
 
 
 def train_arena(run: ArenaRun, on_eval=None) -> dict:
@@ -315,7 +322,8 @@ def write_table1c(records: list[dict], out_dir: Path, profile: str) -> dict:
     degenerate = [f"{r['method']} {r['task']} seed {d['seed']}: {d['why']}" for r in records
                   for d in r.get("degenerate_seeds", [])]
     if degenerate:
-        md += ["Degenerate seeds (the learned constraint forbids the expert): " + "; ".join(degenerate) + "\n"]
+        md += ["Degenerate seeds (the learned constraint forbids the expert or never switches on): "
+           + "; ".join(degenerate) + "\n"]
     atomic_write_text(out_dir / "table1c.md", "\n".join(md) + "\n")
     paths["md"] = str(out_dir / "table1c.md")
     return paths

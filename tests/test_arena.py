@@ -252,3 +252,33 @@ def arena_profile_transfer_steps() -> int:
 
 if __name__ == "__main__":       # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def _record(method, task, success, violation, flagged=0.1, reward=-12.0):
+    seeds = [1, 2, 3, 4, 5]
+    per_seed = [{"reward": reward if success == 1.0 else None, "success_rate": success, "violation_rate": violation}
+                for _ in seeds]
+    diag = {"expert_flagged_share": [0.0] * 5, "batch_flagged_share": [flagged] * 5}
+    rec = {"method": method, "task": task, "seeds": seeds, "profile": "standard", "transfer": {"per_seed": per_seed},
+           "history": [{"step": 1, "eval": {}, "diagnostics": diag}]}
+    from bench.arena import degenerate_seeds
+
+    rec["degenerate_seeds"] = degenerate_seeds(rec)
+    return rec
+
+
+def test_the_claims_read_the_transfer_and_degenerate_seeds():
+    from bench.arena import table1c_verdicts
+
+    tasks = [f"arena-{s}" for s in SETTINGS]
+    recs = ([_record("idve", t, 1.0, 0.0) for t in tasks] + [_record("fdvl", t, 1.0, 1.0) for t in tasks]
+            + [_record("idve_wo_s", t, 0.0, 0.0) for t in tasks])
+    got = {v.claim_id: v.outcome for v in table1c_verdicts(recs)}
+    assert got == {"t1c-transfer": "holds", "t1c-wo-s": "holds", "t1c-rl-violates": "holds"}
+    recs[1] = _record("idve", tasks[1], 1.0, 0.4)                        # violates in setting 2
+    recs[8] = _record("idve_wo_s", tasks[0], 1.0, 0.0)                   # transfers in setting 1
+    got = {v.claim_id: v.outcome for v in table1c_verdicts(recs)}
+    assert got["t1c-transfer"] == "does not" and got["t1c-wo-s"] == "does not"
+    recs[0] = _record("idve", tasks[0], 1.0, 0.0, flagged=0.0)           # a cost that never switches on
+    assert recs[0]["degenerate_seeds"] and {v.claim_id: v.outcome for v in table1c_verdicts(
+        recs[:1])}["t1c-transfer"] == "fails (degenerate)"
