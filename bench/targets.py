@@ -13,9 +13,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from bench import arena, outputs
 from bench import config as config_mod
 from bench import continuous as cont
-from bench import outputs
 from bench.cont_targets import _cont_runs, _fig7_runs, fig6, fig7, table2, table5
 from bench.grid_targets import (
     FIG3_METHODS,
@@ -204,6 +204,7 @@ def report(args, records):
     if not parts["references"]:
         missing.append(f"reference returns of the {args.profile} profile (`python -m bench.reference_policies "
                        f"--profile {args.profile}`)")
+    parts["table1c"], parts["table1c_note"] = _arena_part(args)
     parts["last_k"] = args.last_k
     parts["training_length"] = _training_length_rows(args.results)
     paper = {Path(outputs.PAPER_DIR).resolve(), (Path(__file__).resolve().parent.parent / outputs.PAPER_DIR)}
@@ -211,6 +212,19 @@ def report(args, records):
         raise UsageError(f"report: not written to {_out(args)}/ while inputs are missing: {', '.join(missing)}; run "
                          f"`python -m bench.run all` (or the targets named) first, or write elsewhere with --out DIR")
     return write_report(parts, _out(args), args)
+
+
+def _arena_part(args) -> tuple[list, str]:
+    """The continuous Table 1's records for the report's Section 6.2-in-continuous-space verdicts (never started
+    here, and not required: without every record, none, and a note naming the command)."""
+    if args.profile not in arena.ARENA_PROFILES:
+        return [], ""
+    runs = arena.table1c_runs(args)
+    recs = load_records(runs)
+    if len(recs) == len(runs):
+        return recs, ""
+    return [], (f"Table 1 in continuous space not judged: {len(runs) - len(recs)} of {len(runs)} records missing; "
+                f"run `python -m bench.run table1c --profile {args.profile}`.")
 
 
 def _training_length_rows(results) -> list[dict]:
@@ -379,6 +393,16 @@ TARGETS: dict[str, Target] = {
             "as table2 for 2 runs",
             fig7,
             _fig7_runs,
+        ),
+        Target(
+            "table1c",
+            "Table 1 in continuous space: transfer of the learned constraint on a 2-D point robot in each "
+            "setting's arena, 5 methods x 4 settings x 5 seeds, and fig_arena (the learned constraint over the "
+            "arena); --profile standard (canonical), double or smoke; --layout FILE for one layout",
+            "standard: ~1 h with --jobs 2 on free cores (projected from measured pieces, not yet run: "
+            "docs/arena.md); smoke: ~20-60 s",
+            lambda args, records: arena.table1c(args, records),
+            lambda args: arena.table1c_runs(args),
         ),
         Target(
             "table5",
