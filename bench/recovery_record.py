@@ -30,11 +30,12 @@ def scorable_class(cls) -> bool:
 
 
 def kept_modules(agent) -> tuple[str, ...]:
-    """The networks the recovery scores read: ``agent.cost_modules`` where a method names them, else Q^c and
-    V^c (and a Q^c target) of a cost learner, Q and the actor of a reward recoverer (r_hat reads the soft V)."""
+    """The networks the recovery scores read: ``agent.cost_modules`` where a method names them (one whose
+    ``reward_side_cost`` reads others), else Q^c and V^c of a cost learner, Q and the actor of a reward recoverer
+    (r_hat reads the soft V)."""
     names = getattr(agent, "cost_modules", None)
     if names is None:
-        wanted = ("qc", "vc", "qc_target") if rc.learns_cost(agent) else ("q", "actor")
+        wanted = ("qc", "vc") if rc.learns_cost(agent) else ("q", "actor")
         names = tuple(n for n in wanted if n in agent.modules())
     return tuple(names)
 
