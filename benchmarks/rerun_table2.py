@@ -12,6 +12,7 @@ others) would end after it, so a session's last minutes are not spent on a recor
     python benchmarks/rerun_table2.py --dry-run                      # the plan and its projected hours
     python benchmarks/rerun_table2.py --until 06:20                  # run, commit each record
     python benchmarks/rerun_table2.py --methods idve_code --tasks blocked-walker --no-commit
+    python benchmarks/rerun_table2.py --refresh-recovery --until 06:20  # also records made before recovery metrics
 
 Progress (done / total, ETA) goes to stderr. Exit code 0 when every record of the plan is done, 3 when records
 were left for later (``--until``), 1 when one failed (its record says why; the others still run).
@@ -35,9 +36,12 @@ sys.path.insert(0, str(ROOT))
 LEFT_FOR_LATER = 3
 
 
-def plan(profile: str, methods: str | None, tasks: str | None, results: str) -> list[dict]:
-    """The records of the plan that need a run (missing, failed, corrupt or stale), each with its projected
-    seconds of one worker."""
+def plan(profile: str, methods: str | None, tasks: str | None, results: str, refresh_recovery: bool = False
+         ) -> list[dict]:
+    """The records of the plan that need a run (missing, failed, corrupt or stale; with ``refresh_recovery`` also
+    a current record of a method that learns a cost or recovers a reward but has no ``recovery`` entry: made
+    before those metrics existed), each with its projected seconds of one worker."""
+    from bench.recovery_record import scorable_class
     from bench.run import build_parser
     from bench.runs import is_stale, read_record, run_state
     from bench.targets import _cont_runs
@@ -51,8 +55,13 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str) -> 
     for run in _cont_runs(args):
         state = run_state(run)
         if state == "done" and not is_stale(run, read_record(run.path())):
-            continue
-        todo.append({"method": run.method, "task": run.task, "state": "stale" if state == "done" else state,
+            if not (refresh_recovery and "recovery" not in read_record(run.path())
+                    and scorable_class(run.passport().entry_point())):
+                continue
+            state = "no-recovery"
+        elif state == "done":
+            state = "stale"
+        todo.append({"method": run.method, "task": run.task, "state": state,
                      "folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
                      "projected_s": _previous_time(run.folder().parent)})
     known = [t["projected_s"] for t in todo if t["projected_s"]]
@@ -121,6 +130,8 @@ def main(argv=None) -> int:
     p.add_argument("--until", help="HH:MM UTC: start no record projected to end after it")
     p.add_argument("--dry-run", action="store_true", help="print the plan and its projected time; run nothing")
     p.add_argument("--no-commit", action="store_true", help="run, but commit nothing (a test or a trial)")
+    p.add_argument("--refresh-recovery", action="store_true",
+                   help="also rerun current records of cost learners that lack recovery metrics (issue 30)")
     p.add_argument("--out", default="/tmp/idve-rerun-table2", help="where each piece's non-canonical tables go")
     args = p.parse_args(argv)
     if args.jobs < 1:
@@ -128,7 +139,7 @@ def main(argv=None) -> int:
         return 2
     try:
         deadline = _deadline(args.until)
-        todo = plan(args.profile, args.methods, args.tasks, args.results)
+        todo = plan(args.profile, args.methods, args.tasks, args.results, args.refresh_recovery)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -151,6 +162,8 @@ def main(argv=None) -> int:
                 print(f"left for later (projected {item['projected_s'] / 60:.0f} min, past --until): "
                       f"{item['method']} on {item['task']}", file=sys.stderr)
                 continue
+            if item["state"] == "no-recovery":     # its record goes (git keeps it); the run then resumes as missing
+                (Path(item["folder"]) / "record.json").unlink(missing_ok=True)
             log = Path(args.out) / f"{item['method']}-{item['task']}.log"
             log.parent.mkdir(parents=True, exist_ok=True)
             with open(log, "w") as fh:

@@ -63,3 +63,20 @@ def test_commit_adds_the_new_record_and_removes_the_superseded_one(tmp_path, mon
     assert files == ["results/continuous/m/t/seeds1-5/new/cost.pt", "results/continuous/m/t/seeds1-5/new/record.json"]
     log = subprocess.run(["git", "-C", str(repo), "log", "-1", "--format=%s"], capture_output=True, text=True).stdout
     assert "m on t (1 of 1" in log
+
+
+def test_refresh_recovery_reruns_a_current_record_made_before_the_metrics(tmp_path):
+    mod = _module()
+    res, out = str(tmp_path / "res"), str(tmp_path / "out")
+    common = ["--profile", "smoke", "--methods", "idve,fdvl", "--tasks", "point-wall", "--results", res, "--out", out,
+              "--no-commit", "--jobs", "1"]
+    assert mod.main(common) == 0
+    assert mod.plan("smoke", "idve,fdvl", "point-wall", res, refresh_recovery=True) == []   # current, with metrics
+    path = next(Path(res).glob("continuous/idve/point-wall/*/*/record.json"))
+    old = json.loads(path.read_text())
+    path.write_text(json.dumps({k: v for k, v in old.items() if k != "recovery"}))   # as a record of before
+    todo = mod.plan("smoke", "idve,fdvl", "point-wall", res, refresh_recovery=True)
+    assert [(t["method"], t["state"]) for t in todo] == [("idve", "no-recovery")]    # fdvl learns no cost
+    assert mod.main([*common, "--refresh-recovery"]) == 0
+    assert json.loads(path.read_text())["recovery"]["final"] == old["recovery"]["final"]   # same seeds, same numbers
+    assert mod.plan("smoke", "idve,fdvl", "point-wall", res, refresh_recovery=True) == []
