@@ -322,7 +322,7 @@ def tune(args, method: str = "idve") -> int:
                 rec = cont.execute(run, on_eval=on_eval)
             if rec["status"] != cont.BUSY:
                 cont.save_record(run, rec)
-        rec = Store(args.results).load(run.path())
+        rec = Store(args.results).load(run.path()) or {"error": f"{run.path()} is missing or unreadable"}
         if rec.get("status") != "ok":
             raise optuna.TrialPruned(rec.get("error", "run failed"))
         final = rec["final"]["mean"]
@@ -339,7 +339,7 @@ def tune(args, method: str = "idve") -> int:
                           results=args.results, layout_json=layout_json)
             if needs_run(run):
                 save_record(run, execute(run))
-            rec = Store(args.results).load(run.path())
+            rec = Store(args.results).load(run.path()) or {"error": f"{run.path()} is missing or unreadable"}
             if rec.get("status") != "ok":
                 raise optuna.TrialPruned(f"run failed: {rec.get('error')}")
             scores.append(rec["metrics"][part]["safe_success_rate"])
