@@ -39,6 +39,7 @@ import torch
 from core.io import read_json
 
 OBS_DIM, ACT_DIM = 17, 6
+HIDDEN = (256, 256)      # the networks measured (the paper's and the standard profile's)
 
 
 def machine_id(device) -> dict:
@@ -76,8 +77,9 @@ def choose(device, results: str | Path = "results", seconds: float = 1.0, log=la
     path = cache_path(results, device)
     try:
         cached = read_json(path, "speed cache", 2**20)
-        if cached.get("threads", 1) == 1:       # the runs use one thread each
-            best = max((c for c in cached["all_configs"] if c["precision"] == "fp32"),
+        # the runs use one thread each, and the benchmark's networks (a cache of other widths is a test's)
+        if cached.get("threads", 1) == 1 and tuple(cached.get("hidden", HIDDEN)) == HIDDEN:
+            best = max((c for c in cached["all_configs"] if c["precision"] == "fp32" and not c.get("compiled")),
                        key=lambda c: c["aggregate_updates_per_s"])
             return {"fused_adam": bool(best["fused_adam"])}
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
@@ -113,11 +115,30 @@ def synthetic(device, n=20_000, seed=0):
     return OfflineData(part(), part(), device)
 
 
-def make_agent(k, precision, fused, device):
+def make_agent(k, precision, fused, device, compiled: str = "", hidden=HIDDEN):
+    """``compiled``: a torch.compile backend for the compiled whole update (``algorithms.deep.compiled_update``),
+    "" for the eager update."""
     from algorithms.deep.idve import IDVE, IDVEConfig
 
-    cfg = IDVEConfig(warmup_steps=0, precision=precision, fused_adam=fused, refresh_every=10**9)
-    return IDVE(cfg, OBS_DIM, ACT_DIM, list(range(1, k + 1)), device)
+    cfg = IDVEConfig(warmup_steps=0, precision=precision, fused_adam=fused, refresh_every=10**9, hidden=hidden)
+    agent = IDVE(cfg, OBS_DIM, ACT_DIM, list(range(1, k + 1)), device)
+    if compiled:
+        from algorithms.deep.compiled_update import compile_update
+
+        compile_update(agent, compiled)
+    return agent
+
+
+def quick_rates(device, data, seconds: float, backend: str, repeats: int = 3) -> dict:
+    """The ``quick`` profile's update (2x64 networks, batch 256, its 3 seeds), eager and compiled, measured in
+    turn ``repeats`` times: updates/s of each and their ratios (the spread is the machine's noise)."""
+    eager = make_agent(3, "fp32", False, device, hidden=(64, 64))
+    compiled = make_agent(3, "fp32", False, device, backend, hidden=(64, 64))
+    rates = [(updates_per_s(eager, data, seconds), updates_per_s(compiled, data, seconds)) for _ in range(repeats)]
+    ratios = [c / e for e, c in rates]
+    return {"quick_eager_updates_per_s": [e for e, _ in rates], "quick_compiled_updates_per_s": [c for _, c in rates],
+            "quick_compiled_over_eager": float(np.median(ratios)),
+            "quick_compiled_over_eager_range": [min(ratios), max(ratios)]}
 
 
 def updates_per_s(agent, data, seconds: float) -> float:
@@ -163,22 +184,37 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=3.0, help="time per measurement (default 3 s)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--ks", default="5,10,20", help="stack sizes tried for the best configuration")
+    p.add_argument("--hidden", default=",".join(map(str, HIDDEN)),
+                   help="hidden layer widths of the networks measured (default 256,256; smaller: the tests)")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     p.add_argument("--results", default="results", help="the result is cached in RESULTS/speed/ (default results)")
     p.add_argument("--no-cache", action="store_true", help="do not write the per-machine cache")
+    p.add_argument("--compiled", action="store_true",
+                   help="also the compiled whole update (fp32, each K) and the quick profile's update eager against "
+                        "compiled (compiling takes minutes on a CPU)")
+    p.add_argument("--compile-backend", default="inductor", help="torch.compile backend of --compiled "
+                   "(default inductor; eager: the graph traced, no code generated)")
     args = p.parse_args(argv)
     from core.runtime import pick_device
 
+    try:
+        hidden = tuple(int(w) for w in args.hidden.split(","))
+        if not hidden or min(hidden) < 1:
+            raise ValueError
+    except ValueError:
+        print(f"error: --hidden {args.hidden!r}: use positive widths separated by commas, e.g. 256,256",
+              file=sys.stderr)
+        return 2
     torch.set_num_threads(args.threads)
     device = pick_device(args.device)
     data = synthetic(device)
     log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
 
-    plain_agent = make_agent(1, "fp32", False, device)
+    plain_agent = make_agent(1, "fp32", False, device, hidden=hidden)
     plain = updates_per_s(plain_agent, data, args.seconds)
     plain_flops = flops_per_update(plain_agent, data)
     log(f"plain (1 seed, fp32, eager): {plain:.1f} updates/s")
-    stacked_agent = make_agent(5, "fp32", False, device)
+    stacked_agent = make_agent(5, "fp32", False, device, hidden=hidden)
     stacked = 5 * updates_per_s(stacked_agent, data, args.seconds)
     log(f"stacked K=5: {stacked:.1f} aggregate updates/s ({stacked / plain:.2f}x plain)")
 
@@ -187,7 +223,7 @@ def main(argv=None) -> int:
         for precision in ("fp32", "bf16"):
             for fused in (False, True):
                 try:
-                    agent = make_agent(k, precision, fused, device)
+                    agent = make_agent(k, precision, fused, device, hidden=hidden)
                     rate = k * updates_per_s(agent, data, args.seconds)
                     flops = flops_per_update(agent, data) / k
                 except (RuntimeError, ValueError) as exc:  # e.g. fused Adam unsupported here
@@ -196,8 +232,21 @@ def main(argv=None) -> int:
                 configs.append({"k": k, "precision": precision, "fused_adam": fused, "aggregate_updates_per_s": rate,
                                 "flops_per_seed_update": flops})
                 log(f"  K={k:<3} {precision} fused={fused!s:<5}: {rate:8.1f} aggregate updates/s")
+        if args.compiled:
+            agent = make_agent(k, "fp32", False, device, args.compile_backend, hidden)
+            rate = k * updates_per_s(agent, data, args.seconds)
+            # the FLOPs of the same update, counted on the eager one
+            flops = flops_per_update(make_agent(k, "fp32", False, device, hidden=hidden), data) / k
+            configs.append({"k": k, "precision": "fp32", "fused_adam": False, "compiled": True,
+                            "aggregate_updates_per_s": rate, "flops_per_seed_update": flops})
+            log(f"  K={k:<3} fp32 compiled    : {rate:8.1f} aggregate updates/s")
     best = max(configs, key=lambda c: c["aggregate_updates_per_s"])
-    peak = {dt: matmul_rate(best["k"], dt, device, args.seconds)
+    quick = quick_rates(device, data, args.seconds, args.compile_backend) if args.compiled else {}
+    if quick:
+        low, high = quick["quick_compiled_over_eager_range"]
+        log(f"quick profile (2x64, 3 seeds): compiled {quick['quick_compiled_over_eager']:.2f}x eager "
+            f"(range {low:.2f}-{high:.2f})")
+    peak = {dt: matmul_rate(best["k"], dt, device, args.seconds, width=hidden[0])
             for dt in (torch.float32, torch.bfloat16)}
     peak_named = {"fp32": peak[torch.float32], "bf16": peak[torch.bfloat16]}
     achieved = best["aggregate_updates_per_s"] * best["flops_per_seed_update"]
@@ -205,7 +254,8 @@ def main(argv=None) -> int:
         "plain_updates_per_s": plain,
         "stacked_aggregate_updates_per_s": stacked,
         "stacked_over_plain": stacked / plain,
-        "best_config": {k: best[k] for k in ("k", "precision", "fused_adam")},
+        "best_config": {"k": best["k"], "precision": best["precision"], "fused_adam": best["fused_adam"],
+                        "compiled": bool(best.get("compiled"))},
         "best_aggregate_updates_per_s": best["aggregate_updates_per_s"],
         "best_over_plain": best["aggregate_updates_per_s"] / plain,
         "peak_fraction": achieved / peak_named[best["precision"]],
@@ -214,7 +264,9 @@ def main(argv=None) -> int:
         "achieved_gflops": achieved / 1e9,
         "peak_gflops": {k: v / 1e9 for k, v in peak_named.items()},
         "flops_per_seed_update": best["flops_per_seed_update"],
-        "device": str(device), "threads": args.threads, "all_configs": configs, "machine": machine_id(device),
+        "device": str(device), "threads": args.threads, "hidden": list(hidden), "all_configs": configs,
+        "machine": machine_id(device),
+        **quick,
     }
     if not args.no_cache:
         write_cache(cache_path(args.results, device), out)

@@ -98,6 +98,7 @@ def main(argv=None) -> int:
     p.add_argument("--speed-seconds", type=positive(float), default=2.0,
                    help="bench.speed's time per measurement (default 2)")
     p.add_argument("--speed-ks", default="5,10,20", help="bench.speed's stack sizes (default 5,10,20)")
+    p.add_argument("--speed-hidden", default="256,256", help="bench.speed's network widths (default 256,256)")
     p.add_argument("--results", default="results", help="the JSON goes to RESULTS/speed/ (default results)")
     args = p.parse_args(argv)
     import torch
@@ -116,7 +117,8 @@ def main(argv=None) -> int:
     out_dir = Path(args.results) / "speed"
     t_start = time.perf_counter()
     speed = subprocess.run([sys.executable, "-m", "bench.speed", "--device", args.device, "--json", "--seconds",
-                            str(args.speed_seconds), "--ks", args.speed_ks, "--results", str(args.results)],
+                            str(args.speed_seconds), "--ks", args.speed_ks, "--hidden", args.speed_hidden,
+                            "--results", str(args.results)],
                            cwd=ROOT, capture_output=True, text=True)
     if speed.returncode != 0:
         print(f"error: bench.speed failed (exit {speed.returncode}): {speed.stderr.strip().splitlines()[-1:]}",
@@ -134,7 +136,7 @@ def main(argv=None) -> int:
     result = {"device": args.device, "machine": machine, "bench_speed": json.loads(speed.stdout), "rates": rates,
               "projection": proj, "wall_s": time.perf_counter() - t_start,
               "settings": {"updates": args.updates, "warm": args.warm, "speed_seconds": args.speed_seconds,
-                           "speed_ks": args.speed_ks}}
+                           "speed_ks": args.speed_ks, "speed_hidden": args.speed_hidden}}
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"gpu_check-{args.device}-{machine['id']}.json"
     atomic_write_text(path, json.dumps(result, indent=1) + "\n")

@@ -11,7 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "benchmarks" / "gpu_check.sh"
-TINY = ["--updates", "3", "--warm", "1", "--speed-seconds", "0.05", "--speed-ks", "1"]
+# bench.speed on 2x16 networks (its 2x256 grid, bf16 included, is test_speed's and the benchmark's)
+TINY = ["--updates", "3", "--warm", "1", "--speed-seconds", "0.05", "--speed-ks", "1", "--speed-hidden", "16,16"]
 
 
 def check(*args, timeout=600):
@@ -33,6 +34,7 @@ def test_gpu_check_on_the_cpu_writes_rates_and_the_projection(tmp_path):
     expected = sum(4 * 1e6 / out["rates"][src]["updates_per_s"] / 3600 for src in proj["rate_of"].values())
     assert proj["table2_hours"] == pytest.approx(expected)
     assert out["bench_speed"]["device"] == "cpu" and out["bench_speed"]["best_aggregate_updates_per_s"] > 0
+    assert out["bench_speed"]["hidden"] == [16, 16]
     assert "fdvl:" in r.stdout and "idve_code:" in r.stdout and "updates/s" in r.stdout
     assert f"{proj['table2_hours']:.1f} h of training" in r.stdout
 

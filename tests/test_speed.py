@@ -41,8 +41,11 @@ def test_choose_measures_and_caches_when_there_is_no_cache(tmp_path):
 
 
 def test_the_benchmark_reports_the_issue_keys_consistently(tmp_path, capsys):
-    assert speed.main(["--json", "--seconds", "0.05", "--ks", "1", "--results", str(tmp_path)]) == 0
+    # 2x16 networks: the same grid (fp32 and bf16, fused Adam on and off) at a test's cost
+    args = ["--json", "--seconds", "0.05", "--ks", "1", "--hidden", "16,16", "--results", str(tmp_path)]
+    assert speed.main(args) == 0
     out = json.loads(capsys.readouterr().out)
+    assert out["hidden"] == [16, 16] and {c["precision"] for c in out["all_configs"]} == {"fp32", "bf16"}
     for key in ("plain_updates_per_s", "best_aggregate_updates_per_s", "best_over_plain", "peak_fraction",
                 "best_config", "fp32_ceiling_over_plain"):
         assert key in out
