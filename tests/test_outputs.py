@@ -60,13 +60,16 @@ def test_paper_is_refused_to_a_non_canonical_run(tmp_path):
 
 
 def test_a_non_canonical_table_lands_under_results_and_names_its_source(tmp_path, capsys):
-    assert main(["table6", "--seeds", "1", "--lam", "0.45", "--results", str(tmp_path)]) == 0
+    # the gridworld IDVE variants on a short Adam schedule (this is about where the table goes, not its numbers)
+    short = ["reward_warmup_steps=2000", "cost_steps=1000", "reward_steps=500"]
+    assert main(["table6", "--seeds", "1", "--lam", "0.45", "--results", str(tmp_path),
+                 *[a for s in short for a in ("--set", s)]]) == 0
     (folder,) = (tmp_path / "outputs").iterdir()
     assert folder.name.startswith("gridworld-")
     md = (folder / "table6.md").read_text()
     assert "Not the canonical run" in md and "lam=0.45" in md
     prov = json.loads((folder / "provenance.json").read_text())["files"]
-    assert prov["table6.csv"]["choices"] == {"lam": 0.45, "seeds": 1}
+    assert prov["table6.csv"]["choices"] == {"lam": 0.45, "seeds": 1, "set": short}
     # the CSV keeps its columns
     assert list(pd.read_csv(folder / "table6.csv").columns)[:3] == ["setting", "expert_fraction", "method"]
 
