@@ -107,8 +107,16 @@ def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_p
     assert all(r.config().fused_adam is False for r in status_runs)
 
 
+@pytest.fixture
+def small_networks(monkeypatch):
+    """choose's measurement on 2x16 networks (what these tests check is which cache it trusts; the measurement at
+    the benchmark's 2x256 is test_choose_measures_and_caches_when_there_is_no_cache's)."""
+    make = speed.make_agent
+    monkeypatch.setattr(speed, "make_agent", lambda *a, **kw: make(*a, **{**kw, "hidden": (16, 16)}))
+
+
 @pytest.mark.parametrize("content", ["[]", "null", "{not json", '{"all_configs": [{"k": 5}]}'])
-def test_an_unreadable_cache_is_measured_again_not_a_traceback(tmp_path, content):
+def test_an_unreadable_cache_is_measured_again_not_a_traceback(tmp_path, content, small_networks):
     path = speed.cache_path(tmp_path, torch.device("cpu"))
     path.parent.mkdir(parents=True)
     path.write_text(content)
@@ -116,7 +124,7 @@ def test_an_unreadable_cache_is_measured_again_not_a_traceback(tmp_path, content
     assert json.loads(path.read_text())["threads"] == 1        # replaced by a fresh measurement
 
 
-def test_a_cache_measured_with_other_threads_is_not_used(tmp_path):
+def test_a_cache_measured_with_other_threads_is_not_used(tmp_path, small_networks):
     _cache(tmp_path, [{"k": 5, "precision": "fp32", "fused_adam": True, "aggregate_updates_per_s": 44.0}])
     path = speed.cache_path(tmp_path, torch.device("cpu"))
     path.write_text(json.dumps({**json.loads(path.read_text()), "threads": 2}))
