@@ -235,8 +235,10 @@ def main(argv=None) -> int:
         if args.compiled:
             agent = make_agent(k, "fp32", False, device, args.compile_backend, hidden)
             rate = k * updates_per_s(agent, data, args.seconds)
-            # the FLOPs of the same update, counted on the eager one
-            flops = flops_per_update(make_agent(k, "fp32", False, device, hidden=hidden), data) / k
+            # the FLOPs of the same update, counted on the eager one past its first (which refreshes the buffer)
+            eager = make_agent(k, "fp32", False, device, hidden=hidden)
+            eager.update(data)
+            flops = flops_per_update(eager, data) / k
             configs.append({"k": k, "precision": "fp32", "fused_adam": False, "compiled": True,
                             "aggregate_updates_per_s": rate, "flops_per_seed_update": flops})
             log(f"  K={k:<3} fp32 compiled    : {rate:8.1f} aggregate updates/s")
