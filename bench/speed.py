@@ -15,7 +15,11 @@ Threads: one torch thread by default (``--threads``), as one joblib worker would
 
 ``fp32_ceiling_over_plain`` is the most any fp32 configuration could reach: the measured fp32 peak over the FLOP/s
 plain achieves. Tried and left out of the grid: ``torch.compile`` of each network's forward (inductor, CPU, torch
-2.13) ran slower than eager (35 vs 47 aggregate updates/s at K=5 on an AMD EPYC core).
+2.13) ran slower than eager (35 vs 47 aggregate updates/s at K=5 on an AMD EPYC core). ``--compiled`` adds the
+compiled whole update (``algorithms.deep.compiled_update``: losses, gradients and Adam in one graph) at each K, and
+the ``quick`` profile's update (2x64, 3 seeds) eager against compiled, in turn, three times (``quick_*`` keys).
+``--hidden`` measures other networks than the benchmark's 2x256 (the tests: 2x16); ``choose`` trusts only a cache of
+2x256 and eager configurations.
 
 The result is cached per machine (``results/speed/<machine>.json``, ``machine_id``); ``choose`` reads it (or
 measures, briefly) for ``bench.run --speed auto``: the execution settings that do not change what a run learns
