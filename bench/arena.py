@@ -384,16 +384,23 @@ def table1c_verdicts(records: list[dict]) -> list:
 
     where = "Table 1 (continuous)"
 
+    def budget(rec):
+        prof = ARENA_PROFILES.get(rec["profile"])
+        if prof is None:
+            return f"profile {rec['profile']}, {len(rec['seeds'])} seeds"
+        return (f"{prof.steps / 1000:g}k training + {prof.transfer_steps / 1000:g}k transfer updates, "
+                f"{len(rec['seeds'])} seeds (profile {rec['profile']})")
+
     def level(rec, metric, side, boundary, cid, name):
         if len(rec.get("degenerate_seeds", [])) * 2 > len(rec["seeds"]):
-            return vd.Verdict(cid, "", where, rec["method"], rec["task"], vd.DEGENERATE,
+            return vd.Verdict(cid, "", where, rec["method"], rec["task"], vd.DEGENERATE, budget=budget(rec),
                               evidence=f"{len(rec['degenerate_seeds'])} of {len(rec['seeds'])} seeds degenerate")
         vals = seed_values(rec, "transfer", metric)
         iv = vd.mean_interval(vals)
         shown = (lambda x: f"{100 * x:.0f}%") if metric.endswith("rate") else (lambda x: f"{x:.1f}")
         return vd.Verdict(cid, "", where, rec["method"], rec["task"], vd.judge(iv, side, boundary),
                           iv.value - boundary, (iv.low - boundary, iv.high - boundary), None,
-                          {"method": rec["seeds"]}, f"profile {rec['profile']}, {len(vals)} seeds", "",
+                          {"method": rec["seeds"]}, budget(rec), "",
                           f"{name} {shown(iv.value)} [{shown(iv.low)}, {shown(iv.high)}] {side} {shown(boundary)}")
 
     def combine(cid, claim, method, task, parts, how=vd.every):
