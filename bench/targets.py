@@ -399,8 +399,8 @@ TARGETS: dict[str, Target] = {
             "Table 1 in continuous space: transfer of the learned constraint on a 2-D point robot in each "
             "setting's arena, 5 methods x 4 settings x 5 seeds, and fig_arena (the learned constraint over the "
             "arena); --profile standard (canonical), double or smoke; --layout FILE for one layout",
-            "standard: ~1 h with --jobs 2 on free cores (projected from measured pieces, not yet run: "
-            "docs/arena.md); smoke: ~20-60 s",
+            "standard: 36 min with --jobs 2 (measured 2026-12-18 beside CI and other work: docs/arena.md); "
+            "smoke: ~20-60 s",
             lambda args, records: arena.table1c(args, records),
             lambda args: arena.table1c_runs(args),
         ),
