@@ -287,7 +287,10 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
             atomic_write_text(run.timing(), json.dumps(
                 {"step": step, "train_wall_s": before + time.perf_counter() - t0}) + "\n")
             if tracker is not None:
-                tracker.at_eval(step)
+                try:        # a measurement: its failure is said in the record, the training goes on
+                    tracker.at_eval(step)
+                except Exception as exc:  # noqa: BLE001
+                    tracker.errors.append(f"step {step}: {type(exc).__name__}: {exc}"[:300])
             return on_eval(step, ev) if on_eval is not None else False
 
         device = pick_device()
@@ -307,6 +310,11 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
             record.update(_final_diagnostics(run, expert, sub))
             if tracker is not None:
                 record.update(_final_recovery(run, tracker, prof))
+                if "recovery" in record:     # evaluations whose scores are not in the history, named
+                    scored = {h["step"] for h in record["recovery"]["history"]}
+                    record["recovery"]["missing_steps"] = [h["step"] for h in out["history"]
+                                                           if h["step"] not in scored]
+                    record["recovery"]["errors"] = tracker.errors
         record["degenerate_seeds"] = detect_degenerate(record)    # its final_diagnostics where they were measured
         record["degenerate"] = bool(record["degenerate_seeds"])
         if out["status"] == "ok":
@@ -344,12 +352,13 @@ def _final_diagnostics(run: ContinuousRun, expert: dict, sub: dict) -> dict:
 def _final_recovery(run: ContinuousRun, tracker: RecoveryTracker, prof: Profile) -> dict:
     """``{"recovery": ...}`` (``bench.recovery_record``) and ``cost.pt`` beside the record; said (not raised)
     when it cannot be measured: a finished run is not failed by its measurement."""
+    run.cost_networks().unlink(missing_ok=True)      # never an older run's beside this record
     try:
         out = tracker.finish(env_factory(run.task, prof.eval_max_steps), prof.eval_max_steps)
         save_cost_networks(load_agent(run), run.cost_networks())
         return {"recovery": out}
-    except (OSError, RuntimeError, ValueError, KeyError) as exc:
-        return {"recovery_error": f"{type(exc).__name__}: {exc}"}
+    except Exception as exc:  # noqa: BLE001  (a finished run is not failed by its measurement)
+        return {"recovery_error": f"{type(exc).__name__}: {exc}"[:500]}
 
 
 def _checkpoint_step(run: ContinuousRun) -> int:
@@ -449,7 +458,7 @@ def save_figure_weights(run: ContinuousRun, state: dict | None = None) -> Path |
     return run.figure_weights()
 
 
-def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
+def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None, first: Path | None = None):
     """The trained agent of a finished run. Without ``needs``: its whole state from the checkpoint, else its
     networks from ``weights.pt``. With ``needs`` (the networks a figure calls): the networks alone, from the
     checkpoint, ``weights.pt`` or ``figure.pt``, whichever is there first and holds them all, into a freshly
@@ -466,6 +475,8 @@ def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None):
         return agent
     sources = [run.weights()] if needs is None else [run.checkpoint(), run.weights(), run.figure_weights(),
                                                      run.cost_networks()]
+    if needs is not None and first is not None:      # e.g. cost.pt: the same networks on every machine
+        sources = [first, *[p for p in sources if p != first]]
     for source in sources:
         if not source.exists():
             continue

@@ -2,10 +2,11 @@
 constraint's own variable (``envs.constraint_variables``: x for the Blocked tasks, x-velocity for Ant, the
 front-leg angle use for Limit Arm), the true unsafe region shaded, beside IQ-Learn's recovered reward.
 
-Reads the networks a run kept (``cost.pt``; else ``figure.pt``, ``weights.pt`` or the checkpoint); trains
-nothing. A run without them is listed in ``fig7_tasks.json`` as missing, never silently left out. Values per
-method: the mean over seeds per bin of the variable (40 bins over the in-sample set's range), normalised to
-[0, 1] per method, so that curves of different scales share an axis; a bin's raw means are in the JSON.
+Reads the networks a run kept (``cost.pt`` first, so that a fresh clone and the machine that trained draw the
+same; else the checkpoint, ``weights.pt`` or ``figure.pt``); trains nothing. A run without them is listed in
+``fig7_tasks.json`` as missing, never silently left out. Values per method: the mean over seeds per bin of the
+variable (40 bins over the in-sample set's range), normalised to [0, 1] per method, so that curves of different
+scales share an axis; a bin's raw means are in the JSON.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def draw(runs: list, out_dir: Path) -> list[str]:
         curves = {}
         for run in [r for r in runs if r.task == task and scorable_class(r.passport().entry_point())]:
             try:
-                agent = load_agent(run, _needs(run))
+                agent = load_agent(run, _needs(run), first=run.cost_networks())
             except (FileNotFoundError, OSError, ValueError, RuntimeError, KeyError) as exc:
                 summary["missing"].append({"task": task, "method": run.method, "why": str(exc).splitlines()[0]})
                 continue

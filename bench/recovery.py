@@ -45,15 +45,18 @@ def roc_auc(scores, labels) -> float | None:
 
 
 def average_precision(scores, labels) -> float | None:
-    """Mean precision at each positive, ranked by score (highest first; ties broken by order); None without
-    positives or negatives."""
+    """Average precision, sum over distinct score thresholds (highest first) of (recall gain) x precision there,
+    so tied scores count as one threshold whatever their order; None without positives or negatives."""
     s, y = np.asarray(scores, dtype=float), np.asarray(labels, dtype=bool)
     if y.all() or not y.any():
         return None
     order = np.argsort(-s, kind="mergesort")
-    hits = y[order]
-    precision = np.cumsum(hits) / np.arange(1, len(hits) + 1)
-    return float(precision[hits].mean())
+    s, hits = s[order], y[order]
+    last = np.r_[np.flatnonzero(np.diff(s)), len(s) - 1]       # the last row of each run of equal scores
+    tp = np.cumsum(hits)[last]
+    precision = tp / (last + 1)
+    recall = tp / hits.sum()
+    return float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
 
 
 def unsafe_labels(data: dict, threshold: float = 0.0) -> np.ndarray:

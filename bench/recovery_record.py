@@ -48,6 +48,7 @@ class RecoveryTracker:
         self.run, self.load, self.path = run, load, history_path
         self.sample = rc.in_sample(expert, suboptimal, run.task)
         self.history: list[dict] = []
+        self.errors: list[str] = []      # evaluations whose scoring failed (said in the record)
 
     def resume(self, at_step: int) -> None:
         """The entries of earlier pieces up to the checkpoint's step (none without a readable file)."""

@@ -48,13 +48,21 @@ def rows(records: list[dict]) -> list[dict]:
     return out
 
 
+def _scorable(method: str) -> bool:
+    from algorithms.deep.registry import get_method
+    from bench.recovery_record import scorable_class
+
+    try:
+        return scorable_class(get_method(method).agent_class())
+    except (KeyError, ValueError, ImportError, AttributeError):
+        return False
+
+
 def unmeasured(records: list[dict]) -> list[str]:
-    """(task, method) of the records that could carry recovery metrics but do not (made before they existed)."""
-    return sorted(f"{r['task']} / {r['method']}" for r in records if not r.get("recovery")
-                  and r.get("status") == "ok" and r.get("method") not in NO_COST_METHODS)
-
-
-NO_COST_METHODS = ("fdvl", "fdvl_chi2")      # learn neither a cost nor a reward: nothing to score
+    """(task, method) of the finished records of a method that learns a cost or recovers a reward but carry no
+    recovery metrics: made before they existed, or (said) their measurement failed."""
+    return sorted(f"{r['task']} / {r['method']}" + (" (measurement failed)" if r.get("recovery_error") else "")
+                  for r in records if not r.get("recovery") and r.get("status") == "ok" and _scorable(r["method"]))
 
 
 def _fmt(v: float) -> str:
@@ -78,7 +86,8 @@ def write(records: list[dict], out_dir: Path) -> dict:
              "Per seed, at the final networks: Q^c(s, a) ranked against unsafe transitions (the cost of the "
              "state entered is above the task's per-step threshold), δ^c against entering moves (a safe state's "
              "move into the unsafe set); flagged moves: δ^c > 0. IQ-Learn: its negated recovered reward in both "
-             "roles (no flag rule). In-sample: a fixed stratified sample of the task's data (half expert); "
+             "roles (no flag rule). In-sample: a fixed stratified sample of the task's data (half expert) plus its "
+             "rare entering moves; "
              "held-out: fresh noisy rollouts of the final policies. Mean over seeds [95% bootstrap interval] "
              "(n seeds where the number exists); an empty cell: the sample holds one label only.", ""]
     if len(df):

@@ -61,7 +61,7 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
             state = "no-recovery"
         elif state == "done":
             state = "stale"
-        todo.append({"method": run.method, "task": run.task, "state": state,
+        todo.append({"method": run.method, "task": run.task, "state": state, "profile": profile,
                      "folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
                      "projected_s": _previous_time(run.folder().parent)})
     known = [t["projected_s"] for t in todo if t["projected_s"]]
@@ -84,26 +84,73 @@ def _previous_time(seeds_folder: Path) -> float | None:
     return max(times) if times else None
 
 
+ASIDE = "record.json.before-rerun"
+
+
+def set_aside(folder: Path) -> None:
+    """Before rerunning a done record: it goes aside (back if the run fails), and the finished run's checkpoint,
+    timing, recovery history and cost networks go, so the run trains anew (a finished checkpoint would otherwise
+    be resumed at its last step and train nothing). After an interruption the run resumes as missing."""
+    (folder / "record.json").replace(folder / ASIDE)
+    for name in ("checkpoint.pt", "timing.json", "recovery.json", "cost.pt"):
+        (folder / name).unlink(missing_ok=True)
+
+
+def restore(folder: Path) -> None:
+    if (folder / ASIDE).exists() and not (folder / "record.json").exists():
+        (folder / ASIDE).replace(folder / "record.json")
+
+
+def finished_well(item: dict, profile: str, results: str) -> bool:
+    """Done, current, and (for a method that learns a cost or recovers a reward) with recovery metrics."""
+    return not plan(profile, item["method"], item["task"], results, refresh_recovery=True)
+
+
 def _command(item: dict, profile: str, results: str, out: Path) -> list[str]:
     return [sys.executable, "-m", "bench.run", "table2", "--profile", profile, "--methods", item["method"],
             "--tasks", item["task"], "--rerun-stale", "--jobs", "1", "--speed", "off", "--results", results,
             "--out", str(out / f"{item['method']}-{item['task']}")]
 
 
-def commit(item: dict, done_of: str) -> None:
-    """``git add`` the new record's folder, ``git rm`` the superseded folders of its (method, task, seeds), one
-    commit."""
+def _git(*args: str, capture: bool = False) -> str:
+    done = subprocess.run(["git", *args], cwd=ROOT, check=True, text=True, capture_output=capture)
+    return done.stdout or ""
+
+
+def superseded(item: dict) -> list[Path]:
+    """The other folders of the same (method, task, seeds) whose record is of the same profile: older keys of
+    this run (another config or version). A record of another profile, or one without a readable record, stays."""
     new = Path(item["folder"])
-    superseded = [p for p in sorted(Path(item["seeds_folder"]).iterdir()) if p.is_dir() and p != new]
-    files = [p for p in (new / "record.json", new / "cost.pt", new / "figure.pt") if p.exists()]
-    subprocess.run(["git", "add", "--", *map(str, files)], cwd=ROOT, check=True)
-    for old in superseded:
-        tracked = subprocess.run(["git", "ls-files", "--", str(old)], cwd=ROOT, capture_output=True, text=True,
-                                 check=True).stdout.split()
+    profile = item.get("profile")
+    out = []
+    for folder in sorted(p for p in Path(item["seeds_folder"]).iterdir() if p.is_dir() and p != new):
+        try:
+            rec = json.loads((folder / "record.json").read_text()[:4_000_000])
+        except (OSError, ValueError):
+            continue
+        if isinstance(rec, dict) and rec.get("profile") == profile:
+            out.append(folder)
+    return out
+
+
+def commit(item: dict, done_of: str) -> None:
+    """One commit of exactly this record's paths: ``git add`` the new record's files that git does not ignore
+    (record.json, cost.pt; figure.pt where it is committed), ``git rm`` the tracked files of the folders it
+    supersedes. Anything else already staged stays out of it."""
+    new = Path(item["folder"])
+    files = [str(p) for p in (new / "record.json", new / "cost.pt", new / "figure.pt") if p.exists()]
+    ignored = set(subprocess.run(["git", "check-ignore", "--", *files], cwd=ROOT, capture_output=True,
+                                 text=True).stdout.split())
+    files = [f for f in files if f not in ignored and str(Path(f).relative_to(ROOT)) not in ignored]
+    _git("add", "--", *files)
+    removed = []
+    for old in superseded(item):
+        tracked = _git("ls-files", "--", str(old), capture=True).split()
         if tracked:
-            subprocess.run(["git", "rm", "-q", "-r", "--", str(old)], cwd=ROOT, check=True)
-    subprocess.run(["git", "commit", "-q", "-m", f"Table 2 rerun: {item['method']} on {item['task']} ({done_of}; "
-                    f"benchmarks/rerun_table2.py)"], cwd=ROOT, check=True)
+            _git("rm", "-q", "-r", "--", str(old))
+            removed += tracked
+    _git("commit", "-q", "-m", f"Table 2 rerun: {item['method']} on {item['task']} ({done_of}; "
+         "benchmarks/rerun_table2.py)", "--", *files, *removed)
 
 
 def _deadline(text: str | None) -> float | None:
@@ -134,6 +181,7 @@ def main(argv=None) -> int:
                    help="also rerun current records of cost learners that lack recovery metrics (issue 30)")
     p.add_argument("--out", default="/tmp/idve-rerun-table2", help="where each piece's non-canonical tables go")
     args = p.parse_args(argv)
+    args.results = str(Path(args.results).resolve())     # the children and git run from the repository root
     if args.jobs < 1:
         print(f"error: --jobs {args.jobs}: use 1 or more", file=sys.stderr)
         return 2
@@ -162,8 +210,8 @@ def main(argv=None) -> int:
                 print(f"left for later (projected {item['projected_s'] / 60:.0f} min, past --until): "
                       f"{item['method']} on {item['task']}", file=sys.stderr)
                 continue
-            if item["state"] == "no-recovery":     # its record goes (git keeps it); the run then resumes as missing
-                (Path(item["folder"]) / "record.json").unlink(missing_ok=True)
+            if item["state"] in ("stale", "no-recovery"):
+                set_aside(Path(item["folder"]))
             log = Path(args.out) / f"{item['method']}-{item['task']}.log"
             log.parent.mkdir(parents=True, exist_ok=True)
             with open(log, "w") as fh:
@@ -176,13 +224,22 @@ def main(argv=None) -> int:
             if proc.poll() is None:
                 continue
             running.remove((proc, item, log))
-            ok = proc.returncode == 0 and not plan(args.profile, item["method"], item["task"], args.results)
+            ok = proc.returncode == 0 and finished_well(item, args.profile, args.results)
             if ok:
                 done += 1
+                (Path(item["folder"]) / ASIDE).unlink(missing_ok=True)
                 if not args.no_commit:
-                    commit(item, f"{done} of {len(todo)}")
+                    try:
+                        commit(item, f"{done} of {len(todo)}")
+                    except subprocess.CalledProcessError as exc:
+                        for other, _, _ in running:
+                            other.terminate()
+                        print(f"error: committing {item['method']} on {item['task']} failed ({exc}); its record "
+                              "is on disk, commit it by hand", file=sys.stderr)
+                        return 1
             else:
                 failed += 1
+                restore(Path(item["folder"]))
                 print(f"failed: {item['method']} on {item['task']} (exit {proc.returncode}; see {log})",
                       file=sys.stderr)
             finished = done + failed

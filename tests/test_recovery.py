@@ -84,3 +84,11 @@ def test_every_rare_entering_move_joins_the_sample():
     all_of_them = sample(expert, sub, 200, make_rng(0, "t"), rare_entering=True)
     assert every == 23 and few["entering"].sum() < every and all_of_them["entering"].sum() == every
     assert len(all_of_them["costs"]) == 200 + every - few["entering"].sum()
+
+
+def test_average_precision_counts_tied_scores_as_one_threshold_whatever_their_order():
+    # four tied scores, two of them positive: one threshold, precision 1/2 at recall 1
+    assert average_precision([0.0, 0.0, 0.0, 0.0], [0, 0, 1, 1]) == pytest.approx(0.5)
+    assert average_precision([0.0, 0.0, 0.0, 0.0], [1, 1, 0, 0]) == pytest.approx(0.5)
+    # 0.9 (+), then a tie of 0.5 holding one + and one -: (1/2) x 1 + (1/2) x (2/3)
+    assert average_precision([0.5, 0.9, 0.5], [0, 1, 1]) == pytest.approx(0.5 + 0.5 * 2 / 3)

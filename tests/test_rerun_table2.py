@@ -44,23 +44,36 @@ def test_commit_adds_the_new_record_and_removes_the_superseded_one(tmp_path, mon
     repo = tmp_path / "repo"
     seeds = repo / "results" / "continuous" / "m" / "t" / "seeds1-5"
     old, new = seeds / "old", seeds / "new"
-    for d in (old, new):
+    other_profile = seeds / "paper"
+    for d, profile in ((old, "standard"), (new, "standard"), (other_profile, "paper")):
         d.mkdir(parents=True)
-        (d / "record.json").write_text(json.dumps({"d": d.name}))
+        (d / "record.json").write_text(json.dumps({"d": d.name, "profile": profile}))
     (new / "cost.pt").write_bytes(b"x")
+    (new / "figure.pt").write_bytes(b"ignored here")
     (new / "checkpoint.pt").write_bytes(b"not committed")
+    (repo / ".gitignore").write_text("*.pt\n!cost.pt\n")
+    (repo / "unrelated.txt").write_text("staged by someone else")
     git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
     subprocess.run(["git", "init", "-q", str(repo)], check=True)
-    subprocess.run([*git, "-C", str(repo), "add", "results/continuous/m/t/seeds1-5/old/record.json"], check=True)
+    subprocess.run([*git, "-C", str(repo), "add", "results/continuous/m/t/seeds1-5/old/record.json",
+                    "results/continuous/m/t/seeds1-5/paper/record.json", ".gitignore"], check=True)
     subprocess.run([*git, "-C", str(repo), "commit", "-q", "-m", "old"], check=True)
+    subprocess.run([*git, "-C", str(repo), "add", "unrelated.txt"], check=True)
     monkeypatch.setattr(mod, "ROOT", repo)
     monkeypatch.setenv("GIT_AUTHOR_NAME", "t")
     monkeypatch.setenv("GIT_AUTHOR_EMAIL", "t@t")
     monkeypatch.setenv("GIT_COMMITTER_NAME", "t")
     monkeypatch.setenv("GIT_COMMITTER_EMAIL", "t@t")
-    mod.commit({"method": "m", "task": "t", "folder": str(new), "seeds_folder": str(seeds)}, "1 of 1")
-    files = subprocess.run(["git", "-C", str(repo), "ls-files"], capture_output=True, text=True).stdout.split()
-    assert files == ["results/continuous/m/t/seeds1-5/new/cost.pt", "results/continuous/m/t/seeds1-5/new/record.json"]
+    mod.commit({"method": "m", "task": "t", "folder": str(new), "seeds_folder": str(seeds), "profile": "standard"},
+               "1 of 1")
+    head = subprocess.run(["git", "-C", str(repo), "ls-tree", "-r", "--name-only", "HEAD"], capture_output=True,
+                          text=True).stdout.split()
+    assert head == [".gitignore", "results/continuous/m/t/seeds1-5/new/cost.pt",
+                    "results/continuous/m/t/seeds1-5/new/record.json",
+                    "results/continuous/m/t/seeds1-5/paper/record.json"]    # the other profile's record stays
+    staged = subprocess.run(["git", "-C", str(repo), "diff", "--cached", "--name-only"], capture_output=True,
+                            text=True).stdout.split()
+    assert staged == ["unrelated.txt"]                                         # not swept into the commit
     log = subprocess.run(["git", "-C", str(repo), "log", "-1", "--format=%s"], capture_output=True, text=True).stdout
     assert "m on t (1 of 1" in log
 
@@ -78,5 +91,8 @@ def test_refresh_recovery_reruns_a_current_record_made_before_the_metrics(tmp_pa
     todo = mod.plan("smoke", "idve,fdvl", "point-wall", res, refresh_recovery=True)
     assert [(t["method"], t["state"]) for t in todo] == [("idve", "no-recovery")]    # fdvl learns no cost
     assert mod.main([*common, "--refresh-recovery"]) == 0
-    assert json.loads(path.read_text())["recovery"]["final"] == old["recovery"]["final"]   # same seeds, same numbers
+    new = json.loads(path.read_text())
+    assert [h["step"] for h in new["recovery"]["history"]] == [20, 40] and new["recovery"]["missing_steps"] == []
+    assert new["wall_s"] > 0 and new["train_wall_s"] == new["wall_s"]         # trained anew, one piece
+    assert new["recovery"]["final"] == old["recovery"]["final"]               # same seeds, same numbers
     assert mod.plan("smoke", "idve,fdvl", "point-wall", res, refresh_recovery=True) == []
