@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
 import statistics
 import subprocess
@@ -73,12 +72,11 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
 
 def _previous_time(seeds_folder: Path) -> float | None:
     """The measured training time of a record of the same (method, task, seeds) under another key, if any."""
+    from bench.runs import read_record  # a regular file of bounded size, else None (a FIFO never hangs us)
+
     times = []
     for rec_path in sorted(Path(seeds_folder).glob("*/record.json")):
-        try:
-            rec = json.loads(rec_path.read_text()[:4_000_000])
-        except (OSError, ValueError):
-            continue
+        rec = read_record(rec_path)
         if isinstance(rec, dict) and isinstance(rec.get("train_wall_s"), (int, float)):
             times.append(float(rec["train_wall_s"]))
     return max(times) if times else None
@@ -120,14 +118,13 @@ def _git(*args: str, capture: bool = False) -> str:
 def superseded(item: dict) -> list[Path]:
     """The other folders of the same (method, task, seeds) whose record is of the same profile: older keys of
     this run (another config or version). A record of another profile, or one without a readable record, stays."""
+    from bench.runs import read_record
+
     new = Path(item["folder"])
     profile = item.get("profile")
     out = []
     for folder in sorted(p for p in Path(item["seeds_folder"]).iterdir() if p.is_dir() and p != new):
-        try:
-            rec = json.loads((folder / "record.json").read_text()[:4_000_000])
-        except (OSError, ValueError):
-            continue
+        rec = read_record(folder / "record.json")
         if isinstance(rec, dict) and rec.get("profile") == profile:
             out.append(folder)
     return out

@@ -96,3 +96,24 @@ def test_refresh_recovery_reruns_a_current_record_made_before_the_metrics(tmp_pa
     assert new["wall_s"] > 0 and new["train_wall_s"] == new["wall_s"]         # trained anew, one piece
     assert new["recovery"]["final"] == old["recovery"]["final"]               # same seeds, same numbers
     assert mod.plan("smoke", "idve,fdvl", "point-wall", res, refresh_recovery=True) == []
+
+
+def test_a_sibling_record_that_never_ends_is_not_read(tmp_path):
+    """Issue 33 item 1 on this script's inputs: a FIFO or a link to /dev/zero as the record of another key of the
+    same (method, task, seeds) hung ``--dry-run`` (FIFO) or grew without bound (``read_text`` of /dev/zero)."""
+    import os
+
+    from tests.test_faults3 import _endless, within
+
+    mod = _module()
+    seeds = tmp_path / "continuous" / "fdvl" / "point-wall" / "seeds1-1"
+    good = seeds / "aaaaaaaaaaaa"
+    good.mkdir(parents=True)
+    (good / "record.json").write_text(json.dumps({"train_wall_s": 12.0, "profile": "smoke"}))
+    _endless("fifo", seeds / "bbbbbbbbbbbb" / "record.json")
+    _endless("zero", seeds / "cccccccccccc" / "record.json")
+    item = {"folder": str(seeds / "dddddddddddd"), "seeds_folder": str(seeds), "profile": "smoke"}
+    with within(20):
+        assert mod._previous_time(seeds) == 12.0
+        assert mod.superseded(item) == [good]
+    assert os.path.exists(seeds / "bbbbbbbbbbbb" / "record.json")
