@@ -87,17 +87,66 @@ def _grid_ok(rec: dict) -> str | None:
     return None
 
 
+def _evaluation(block, where: str) -> str | None:
+    """``{per_seed: [{metric: number}], mean: {metric: number}}`` (None where a seed has no value), rates in [0, 1]."""
+    if not (isinstance(block, dict) and isinstance(block.get("per_seed"), list) and isinstance(block.get("mean"), dict)
+            and all(isinstance(s, dict) for s in block["per_seed"])):
+        return f"{where} is not an object with per_seed and mean"
+    if (p := _numbers([block["per_seed"], block["mean"]], where, allow_none=True)) is not None:
+        return p
+    for s in [*block["per_seed"], block["mean"]]:
+        for k in RATES:
+            if s.get(k) is not None and not 0.0 <= s[k] <= 1.0:
+                return f"{where}: {k} is {s[k]!r}, outside [0, 1]"
+    return None
+
+
+def recovery_history_problem(history) -> str | None:
+    """The recovery scores of the evaluations (``bench.recovery_record``: ``recovery.json`` and the record's)."""
+    if not (isinstance(history, list) and all(isinstance(h, dict) and _is_int(h.get("step"))
+                                              and isinstance(h.get("in_sample"), list) for h in history)):
+        return "recovery history is not a list of {step, in_sample} entries"
+    return _scores([s for h in history for s in h["in_sample"]], "recovery history")
+
+
+def _scores(per_seed, where: str) -> str | None:
+    if not (isinstance(per_seed, list) and all(isinstance(s, dict) and _is_int(s.get("seed")) for s in per_seed)):
+        return f"{where} is not a list of per-seed scores"
+    for s in per_seed:
+        for k, v in s.items():
+            if k != "seed" and v is not None and not (_finite(v) and 0.0 <= v <= 1.0):
+                return f"{where}: {k} is {v!r}, not a score in [0, 1]"
+    return None
+
+
+def _recovery(r) -> str | None:
+    if not (isinstance(r, dict) and isinstance(r.get("final"), dict) and isinstance(r.get("labels"), dict)):
+        return "recovery is not an object with final and labels"
+    for sample in ("in_sample", "heldout"):
+        if (p := _scores(r["final"].get(sample), f"recovery.final.{sample}")) is not None:
+            return p
+        labels = r["labels"].get(sample)
+        if not (isinstance(labels, dict) and all(_is_int(labels.get(k)) and labels[k] >= 0
+                                                 for k in ("transitions", "unsafe", "entering"))):
+            return f"recovery.labels.{sample} is not counts of transitions, unsafe and entering"
+    return recovery_history_problem(r.get("history", []))
+
+
 def _cont_ok(rec: dict) -> str | None:
-    final = rec.get("final")
-    if not isinstance(final, dict) or not isinstance(final.get("per_seed"), list) \
-            or not isinstance(final.get("mean"), dict):
-        return "final is not an object with per_seed and mean"
-    if (p := _numbers([final["per_seed"], final["mean"]], "final", allow_none=True)) is not None:
+    if (p := _evaluation(rec.get("final"), "final")) is not None:
         return p
     history = rec.get("history")
     if not isinstance(history, list) or not all(isinstance(h, dict) and _is_int(h.get("step"))
                                                 and isinstance(h.get("eval"), dict) for h in history):
         return "history is not a list of {step, eval} entries"
+    for h in history:
+        if (p := _evaluation(h["eval"], f"history step {h['step']}: eval")) is not None:
+            return p
+    if "recovery" in rec and (p := _recovery(rec["recovery"])) is not None:
+        return p
+    degenerate = rec.get("degenerate_seeds", [])
+    if not (isinstance(degenerate, list) and all(isinstance(d, dict) and _is_int(d.get("seed")) for d in degenerate)):
+        return "degenerate_seeds is not a list of {seed, why} entries"
     return None
 
 

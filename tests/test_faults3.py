@@ -281,6 +281,55 @@ def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field,
     assert run_state(run) == "done" and read_record(run.path())["seed"] == 1
 
 
+@pytest.fixture(scope="module")
+def one_idve_point_wall_store(tmp_path_factory):
+    """A store holding table2's smoke record of IDVE on point-wall (a cost learner: it has recovery metrics)."""
+    from bench.continuous import ContinuousRun
+    from bench.runs import save_record
+
+    root = tmp_path_factory.mktemp("cont-store")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(root))
+    save_record(run, run.execute())
+    return root
+
+
+def _set_field(rec: dict, field: str, value) -> None:
+    *parents, last = field.split(".")
+    node = rec
+    for k in parents:
+        node = node[int(k)] if isinstance(node, list) else node[k]
+    node[int(last) if isinstance(node, list) else last] = value
+
+
+@pytest.mark.parametrize("field, value", [
+    ("recovery", "x"), ("recovery.final.in_sample", "x"), ("recovery.final.heldout", [{"seed": 1, "auc_qc": 7.0}]),
+    ("recovery.labels.in_sample.unsafe", "many"), ("recovery.history.0.step", "20"),
+    ("history.-1.eval.mean", "high"), ("history.-1.eval.per_seed.0.reward", "high"),
+    ("history.-1.eval.mean.violation_rate", 3.0), ("degenerate_seeds", [{"seed": "x"}]),
+])
+def test_a_continuous_record_with_wrong_recovery_or_evaluation_fields_is_corrupt_and_rerun(
+        field, value, one_idve_point_wall_store, tmp_path):
+    """Issue 33 item 4 on Table 2's newer fields (issue 30's ``recovery``, the evaluations, the degenerate seeds):
+    such a record counted as done and broke ``table2`` with a traceback (``recovery`` a string: TypeError)."""
+    import shutil
+
+    from bench.continuous import ContinuousRun
+    from bench.run import main
+    from bench.runs import read_record, run_state
+    from core.io import dumps
+
+    shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    assert run_state(run) == "done"
+    rec = read_record(run.path())
+    _set_field(rec, field, value)
+    run.path().write_text(dumps(rec))
+    assert run_state(run) == "corrupt"
+    assert main(["table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "idve", "--speed", "off",
+                 "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 0
+    assert run_state(run) == "done"
+
+
 def test_every_committed_record_is_valid():
     from bench.record_schema import record_problem
     from bench.runs import read_record
