@@ -15,10 +15,12 @@ training is the same with it or without it (the rollouts draw from a generator o
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
 from bench import recovery as rc
+from bench.record_schema import recovery_history_problem
 from core.io import atomic_write_text, read_json
 
 HISTORY_CAP_BYTES = 8 << 20
@@ -54,10 +56,15 @@ class RecoveryTracker:
         """The entries of earlier pieces up to the checkpoint's step (none without a readable file)."""
         if not self.path.exists():
             return
-        try:
+        try:       # a file of other shape (crafted) would make every resumed record corrupt: it is discarded
             saved = read_json(self.path, "recovery history", HISTORY_CAP_BYTES)
-            self.history = [e for e in saved["history"] if int(e["step"]) <= at_step]
-        except (OSError, ValueError, KeyError, TypeError):
+            problem = recovery_history_problem(saved.get("history") if isinstance(saved, dict) else None)
+            if problem is not None:
+                raise ValueError(f"recovery history {str(self.path)!r}: {problem}")
+            self.history = [e for e in saved["history"] if e["step"] <= at_step]
+        except (OSError, ValueError) as exc:
+            print(f"warning: {str(exc).splitlines()[0][:300]}; its scores are discarded (the evaluations from here on "
+                  "are scored)", file=sys.stderr, flush=True)
             self.history = []
 
     def at_eval(self, step: int) -> None:

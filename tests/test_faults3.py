@@ -481,6 +481,33 @@ def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts
     assert ck.exists()                                     # a good checkpoint again
 
 
+@pytest.mark.parametrize("history", ["crafted", "fifo"])
+def test_a_crafted_or_endless_recovery_history_is_discarded_with_one_warning(history, one_idve_point_wall_store,
+                                                                             tmp_path, capsys):
+    """Item 7 for issue 30's ``recovery.json``: a crafted one (a step ``"5"``) was copied into the resumed run's
+    record, which the schema then calls corrupt, at every retry; a FIFO was dropped without a word."""
+    import shutil
+
+    from bench.continuous import ContinuousRun
+    from bench.record_schema import record_problem
+
+    shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    run.path().unlink()                                   # the run resumes from its (finished) checkpoint
+    run.recovery_history().unlink()
+    if history == "crafted":
+        run.recovery_history().write_text(json.dumps({"history": [{"step": "5", "in_sample": "x"}]}))
+    else:
+        _endless("fifo", run.recovery_history())
+    capsys.readouterr()
+    with within(60):
+        rec = run.execute()
+    err = capsys.readouterr().err
+    warnings = [ln for ln in err.splitlines() if ln.startswith("warning:")]
+    assert len(warnings) == 1 and str(run.recovery_history()) in warnings[0], err
+    assert rec["status"] == "ok" and record_problem(rec, run) is None, record_problem(rec, run)
+
+
 # ---------------------------------------------------------------- 6. one line where one line is promised
 def test_every_environment_variable_the_package_reads_is_documented_and_checked():
     import re
