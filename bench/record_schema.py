@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+from core.io import canonical_json
+
 RATES = ("success_rate", "violation_rate", "safe_success_rate")
 
 
@@ -150,6 +152,32 @@ def _cont_ok(rec: dict) -> str | None:
     return None
 
 
+def _cell(c) -> bool:
+    return isinstance(c, list) and len(c) == 2 and all(map(_is_int, c))
+
+
+def _arena_ok(rec: dict, run=None) -> str | None:
+    """What ``table1c`` and ``fig_arena`` read of an arena record (``bench.arena``)."""
+    layout = rec.get("layout")
+    if not (isinstance(layout, dict) and isinstance(layout.get("shape"), list) and len(layout["shape"]) == 2
+            and all(_is_int(n) and n > 0 for n in layout["shape"]) and isinstance(layout.get("unsafe"), list)
+            and all(map(_cell, layout["unsafe"])) and _cell(layout.get("start")) and _cell(layout.get("goal"))):
+        return "layout is not a layout (shape, unsafe, start, goal)"
+    if run is not None and hasattr(run, "layout_json") and canonical_json(layout) != canonical_json(run.layout_json()):
+        return "layout is not the run's layout"
+    for part in ("training", "transfer"):
+        if (p := _evaluation(rec.get(part), part)) is not None:
+            return p
+    planner = rec.get("planner")
+    if not (isinstance(planner, dict) and all(_finite(planner.get(k)) for k in ("training", "transfer"))):
+        return "planner is not an object of a training and a transfer reward"
+    flags = rec.get("flag_map", [])
+    if not (isinstance(flags, list) and all(isinstance(row, list) and all(_finite(v) and 0.0 <= v <= 1.0 for v in row)
+                                            for row in flags)):
+        return "flag_map is not rows of shares in [0, 1]"
+    return None
+
+
 def record_problem(rec: dict, run=None) -> str | None:
     """The first way ``rec`` is not a record a run writes (``run``: the run it should be), in one line; None if
     it is one."""
@@ -178,4 +206,8 @@ def record_problem(rec: dict, run=None) -> str | None:
         return None if isinstance(rec.get("error", ""), str) else "error is not a string"
     if not isinstance(rec.get("config"), dict):
         return "config is not an object"
-    return _cont_ok(rec) if continuous else _grid_ok(rec)
+    if not continuous:
+        return _grid_ok(rec)
+    if str(rec["task"]).startswith("arena-"):
+        return _cont_ok(rec) or _arena_ok(rec, run)
+    return _cont_ok(rec)

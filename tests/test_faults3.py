@@ -330,6 +330,44 @@ def test_a_continuous_record_with_wrong_recovery_or_evaluation_fields_is_corrupt
     assert run_state(run) == "done"
 
 
+@pytest.fixture(scope="module")
+def one_arena_store(tmp_path_factory):
+    """A store holding table1c's smoke record of IDVE on setting 1's arena (it has a flag map)."""
+    from bench.arena import ArenaRun
+    from bench.runs import save_record
+
+    root = tmp_path_factory.mktemp("arena-store")
+    run = ArenaRun("idve", "arena-setting1", "smoke", results=str(root), layout="setting1")
+    save_record(run, run.execute())
+    return root
+
+
+@pytest.mark.parametrize("field, value", [
+    ("transfer", "x"), ("training.per_seed", "x"), ("transfer.mean.success_rate", 3.0), ("planner.transfer", "far"),
+    ("flag_map", "x"), ("flag_map.0.0", 2.0), ("layout.shape", [1]), ("layout", "setting9"),
+])
+def test_an_arena_record_with_wrong_fields_is_corrupt_and_rerun(field, value, one_arena_store, tmp_path):
+    """Item 4 on issue 31's arena records: ``transfer`` a string counted as done and broke ``table1c`` with a
+    TypeError traceback (a flag map of strings: matplotlib's)."""
+    import shutil
+
+    from bench.arena import ArenaRun
+    from bench.run import main
+    from bench.runs import read_record, run_state
+    from core.io import dumps
+
+    shutil.copytree(one_arena_store, tmp_path / "res")
+    run = ArenaRun("idve", "arena-setting1", "smoke", results=str(tmp_path / "res"), layout="setting1")
+    assert run_state(run) == "done"
+    rec = read_record(run.path())
+    _set_field(rec, field, value)
+    run.path().write_text(dumps(rec))
+    assert run_state(run) == "corrupt"
+    assert main(["table1c", "--profile", "smoke", "--layout", "setting1", "--methods", "idve",
+                 "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 0
+    assert run_state(run) == "done"
+
+
 def test_every_committed_record_is_valid():
     from bench.record_schema import record_problem
     from bench.runs import read_record
