@@ -418,10 +418,16 @@ FIGURE_MODULES = {"idve": ("actor", "qc", "vc"), "iqlearn": ("actor", "q")}
 
 
 def saved_networks(path: Path, device) -> dict:
-    """``{"step", "seeds", "modules", ...}`` from a checkpoint (its agent part), ``weights.pt`` or ``figure.pt``."""
+    """``{"step", "seeds", "modules", ...}`` from a checkpoint (its agent part), ``weights.pt``, ``figure.pt`` or
+    ``cost.pt``; a file of another shape is a one-line ``CheckpointError``."""
+    from algorithms.sac import CheckpointError
 
     saved = load_checkpoint_checked(path, device)
-    return saved.get("agent", saved)
+    part = saved.get("agent", saved) if isinstance(saved, dict) else None
+    modules = part.get("modules") if isinstance(part, dict) else None
+    if not (isinstance(modules, dict) and all(isinstance(m, dict) for m in modules.values())):
+        raise CheckpointError(f"{path}: not a file of networks (no 'modules' of state dicts)")
+    return part
 
 
 def save_weights(run: ContinuousRun) -> Path | None:

@@ -546,6 +546,28 @@ def test_a_crafted_or_endless_recovery_history_is_discarded_with_one_warning(his
     assert rec["status"] == "ok" and record_problem(rec, run) is None, record_problem(rec, run)
 
 
+@pytest.mark.parametrize("content", ["modules a list", "not a dict"])
+def test_a_cost_pt_of_another_shape_is_named_missing_by_fig7_not_a_traceback(content, one_idve_point_wall_store,
+                                                                             tmp_path):
+    """Issue 30's ``cost.pt`` loads with ``weights_only=True``, but one of another shape (``modules`` a list, a
+    list at the top) broke ``fig7`` with a TypeError / AttributeError traceback."""
+    import shutil
+
+    torch = pytest.importorskip("torch")
+    from bench import fig7_tasks
+    from bench.continuous import ContinuousRun
+
+    shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    for other in (run.checkpoint(), run.weights(), run.figure_weights()):
+        other.unlink(missing_ok=True)                     # cost.pt is what is left
+    torch.save({"step": 0, "seeds": [1], "modules": ["qc", "vc"]} if content == "modules a list" else [1, 2],
+               run.cost_networks())
+    fig7_tasks.draw([run], tmp_path / "out")
+    missing = json.loads((tmp_path / "out" / "fig7_tasks.json").read_text())["missing"]
+    assert [m["method"] for m in missing] == ["idve"] and str(run.cost_networks()) in missing[0]["why"], missing
+
+
 # ---------------------------------------------------------------- 6. one line where one line is promised
 def test_every_environment_variable_the_package_reads_is_documented_and_checked():
     import re
