@@ -150,6 +150,19 @@ def commit(item: dict, done_of: str) -> None:
          "benchmarks/rerun_table2.py)", "--", *files, *removed)
 
 
+def _reason(log: Path) -> str:
+    """Why a piece failed: its target's ``failed: ...`` line (the run's error), else its last ``error:`` line,
+    from the last 64 KiB of its log."""
+    try:
+        with open(log, "rb") as fh:
+            fh.seek(max(0, fh.seek(0, os.SEEK_END) - 65536))
+            lines = fh.read().decode("utf-8", "replace").splitlines()
+    except OSError as exc:
+        return f"its log cannot be read ({exc.strerror or exc})"
+    said = [ln for ln in lines if "] failed: " in ln] or [ln for ln in lines if ln.startswith("error:")]
+    return said[0].strip()[:300] if said else "no reason in its log"
+
+
 def _deadline(text: str | None) -> float | None:
     if text is None:
         return None
@@ -237,8 +250,8 @@ def main(argv=None) -> int:
             else:
                 failed += 1
                 restore(Path(item["folder"]))
-                print(f"failed: {item['method']} on {item['task']} (exit {proc.returncode}; see {log})",
-                      file=sys.stderr)
+                print(f"failed: {item['method']} on {item['task']} (exit {proc.returncode}): {_reason(log)} "
+                      f"(log {log})", file=sys.stderr)
             finished = done + failed
             rate = (time.time() - t0) / max(finished, 1)
             eta = rate * (len(todo) - finished - left) / max(args.jobs, 1)

@@ -117,3 +117,22 @@ def test_a_sibling_record_that_never_ends_is_not_read(tmp_path):
         assert mod._previous_time(seeds) == 12.0
         assert mod.superseded(item) == [good]
     assert os.path.exists(seeds / "bbbbbbbbbbbb" / "record.json")
+
+
+def test_a_failed_piece_prints_its_reason_not_only_its_log(tmp_path, monkeypatch, capsys):
+    """Issue 33 item 5 on this script: a failed record said only ``see LOG``; its reason (the target's
+    ``[table2] failed: ...`` line) is printed on one line."""
+    import sys
+
+    mod = _module()
+    monkeypatch.setattr(mod, "plan", lambda *a: [{"method": "m", "task": "t", "state": "missing",
+                                                  "folder": str(tmp_path / "f"), "seeds_folder": str(tmp_path),
+                                                  "projected_s": 1.0}])
+    says = ("import sys; print('[t] step 3/40'); print('[table2] failed: m t 1: FloatingPointError: boom at step 3',"
+            " file=sys.stderr); print('error: table2: 1 of 1 runs have no finished record', file=sys.stderr); "
+            "sys.exit(2)")
+    monkeypatch.setattr(mod, "_command", lambda *a: [sys.executable, "-c", says])
+    assert mod.main(["--no-commit", "--jobs", "1", "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    failed = [ln for ln in err.splitlines() if ln.startswith("failed: m on t")]
+    assert len(failed) == 1 and "FloatingPointError: boom at step 3" in failed[0], err
