@@ -60,8 +60,8 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
             state = "no-recovery"
         elif state == "done":
             state = "stale"
-        todo.append({"method": run.method, "task": run.task, "state": state, "profile": profile,
-                     "folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
+        todo.append({"method": run.method, "spec": run.source or run.method, "task": run.task, "state": state,
+                     "profile": profile, "folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
                      "projected_s": _previous_time(run.folder().parent)})
     known = [t["projected_s"] for t in todo if t["projected_s"]]
     fallback = statistics.median(known) if known else None
@@ -101,11 +101,12 @@ def restore(folder: Path) -> None:
 
 def finished_well(item: dict, profile: str, results: str) -> bool:
     """Done, current, and (for a method that learns a cost or recovers a reward) with recovery metrics."""
-    return not plan(profile, item["method"], item["task"], results, refresh_recovery=True)
+    return not plan(profile, item.get("spec", item["method"]), item["task"], results, refresh_recovery=True)
 
 
 def _command(item: dict, profile: str, results: str, out: Path) -> list[str]:
-    return [sys.executable, "-m", "bench.run", "table2", "--profile", profile, "--methods", item["method"],
+    return [sys.executable, "-m", "bench.run", "table2", "--profile", profile, "--methods",
+            item.get("spec", item["method"]),        # a plug-in by its MODULE:ATTR
             "--tasks", item["task"], "--rerun-stale", "--jobs", "1", "--speed", "off", "--results", results,
             "--out", str(out / f"{item['method']}-{item['task']}")]
 

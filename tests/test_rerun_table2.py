@@ -136,3 +136,18 @@ def test_a_failed_piece_prints_its_reason_not_only_its_log(tmp_path, monkeypatch
     err = capsys.readouterr().err
     failed = [ln for ln in err.splitlines() if ln.startswith("failed: m on t")]
     assert len(failed) == 1 and "FloatingPointError: boom at step 3" in failed[0], err
+
+
+def test_a_plugin_method_is_rerun_by_its_module_attr(tmp_path, monkeypatch):
+    """A plug-in's piece was started as ``--methods NAME`` (``bc``), which the target cannot resolve: it failed
+    with "unknown method" whatever the method did. The piece's command names ``MODULE:ATTR``."""
+    import os
+
+    examples = str(ROOT / "examples")
+    monkeypatch.syspath_prepend(examples)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (examples, os.environ.get("PYTHONPATH")) if p))
+    mod = _module()
+    res = str(tmp_path / "res")
+    assert mod.main(["--profile", "smoke", "--methods", "bc:BC", "--tasks", "point-wall", "--results", res,
+                     "--out", str(tmp_path / "out"), "--no-commit", "--jobs", "1"]) == 0
+    assert mod.plan("smoke", "bc:BC", "point-wall", res) == []
