@@ -449,6 +449,21 @@ def parse_methods(text):
     return plan.parse_methods(text, METHODS, "deep", TABLE1C_METHODS)
 
 
+def check_manifest_entries(setting: str, root: Path | None = None) -> None:
+    """A one-line ``DataError`` when the arena manifest's entry of a built-in ``setting`` is not an object with a
+    checksum (the run keys and ``bench.data make`` read it; the check lives here, outside ``offline_data.arena``,
+    whose code the arena records' hash covers)."""
+    from offline_data.arena import KINDS, manifest_file, read_manifest
+    from offline_data.mujoco import DataError
+
+    files = read_manifest(root)
+    for name in (f"{setting}/{kind}" for kind in KINDS):
+        if name in files and not (isinstance(files[name], dict) and isinstance(files[name].get("checksum"), str)):
+            path = manifest_file(root)
+            raise DataError(f"{path}: entry {name!r} is not an object with a checksum; restore it with: git checkout "
+                            f"-- {path} (or remake: python -m bench.data make --task arena-{setting})")
+
+
 def table1c_runs(args) -> list[ArenaRun]:
     from algorithms.deep.registry import get_method
     from algorithms.passport import source_of
@@ -460,6 +475,8 @@ def table1c_runs(args) -> list[ArenaRun]:
     layouts = [args.layout] if getattr(args, "layout", None) else list(SETTINGS)
     runs = []
     for layout in layouts:
+        if layout in SETTINGS:
+            check_manifest_entries(layout)
         task = task_name(layout)
         for m in methods:
             extra = method_overrides(args, m, get_method(m).default_config(), get_method(m).private)

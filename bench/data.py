@@ -106,12 +106,13 @@ def checked_present(step: str, what: str, check) -> bool:
 
 def cmd_make_arena(args, settings: list[str]) -> int:
     """The point-arena data (``offline_data.arena``): a few seconds a setting; skipped when present and checked."""
+    from bench.arena import check_manifest_entries
     from offline_data.arena import KINDS, read_arena_file, write_dataset
 
     root = Path(args.data_dir) if args.data_dir else None
     for i, setting in enumerate(settings, 1):
         if not args.force and checked_present(f"{i}/{len(settings)}", f"arena-{setting}:", lambda s=setting: [
-                read_arena_file(s, kind, root) for kind in KINDS]):
+                check_manifest_entries(s, root), *(read_arena_file(s, kind, root) for kind in KINDS)]):
             continue
         t0 = time.perf_counter()
         entries = write_dataset(setting, root=root)

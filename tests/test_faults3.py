@@ -489,6 +489,32 @@ def test_a_manifest_entry_without_a_checksum_or_files_is_one_line(manifest, tmp_
     assert len((r.stdout + r.stderr).strip().splitlines()) == 1, r.stdout + r.stderr
 
 
+@pytest.mark.parametrize("entry", ["x", ["checksum"], {"checksum": 7}])
+def test_an_arena_manifest_entry_that_is_not_an_object_is_one_line(entry, tmp_path, monkeypatch, capsys):
+    """Item 6's manifest case for issue 31's arena data: an entry that is not an object with a checksum broke
+    ``table1c`` (its run keys) and ``bench.data make --task arena`` with an AttributeError traceback."""
+    import shutil
+
+    import offline_data.arena as arena_data
+    from bench.data import main as data_main
+    from bench.run import main
+
+    shipped = tmp_path / "arena"
+    shutil.copytree(ROOT / "datasets" / "arena", shipped)
+    manifest = json.loads((shipped / "manifest.json").read_text())
+    manifest["files"]["setting1/expert"] = entry
+    (shipped / "manifest.json").write_text(json.dumps(manifest))
+    monkeypatch.setattr(arena_data, "arena_dir", lambda: shipped)
+    assert main(["table1c", "--profile", "smoke", "--layout", "setting1", "--results", str(tmp_path / "res"),
+                 "--out", str(tmp_path / "out")]) == 2
+    hint = one_line_error(capsys.readouterr().err)
+    assert "setting1/expert" in hint and "git checkout" in hint, hint
+    assert data_main(["make", "--task", "arena-setting1", "--data-dir", str(shipped)]) == 0      # remade
+    assert "setting1/expert" in capsys.readouterr().err
+    assert json.loads((shipped / "manifest.json").read_text())["files"]["setting1/expert"]["checksum"] == \
+        json.loads((ROOT / "datasets" / "arena" / "manifest.json").read_text())["files"]["setting1/expert"]["checksum"]
+
+
 # ---------------------------------------------------------------- 7. a damaged checkpoint is discarded
 @pytest.mark.parametrize("damage", ["truncated", "not a checkpoint", "wrong shapes"])
 def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(damage, tmp_path, capsys):
