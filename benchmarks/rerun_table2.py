@@ -196,8 +196,13 @@ def main(argv=None) -> int:
     if args.jobs < 1:
         print(f"error: --jobs {args.jobs}: use 1 or more", file=sys.stderr)
         return 2
+    from bench.cli import check_output_dir
+
     try:
         deadline = _deadline(args.until)
+        if not args.dry_run:      # before the plan and any piece (a child would fail on each one)
+            check_output_dir(args.out, create=False)
+            check_output_dir(args.results, create=False)
         todo = plan(args.profile, args.methods, args.tasks, args.results, args.refresh_recovery)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -151,3 +151,19 @@ def test_a_plugin_method_is_rerun_by_its_module_attr(tmp_path, monkeypatch):
     assert mod.main(["--profile", "smoke", "--methods", "bc:BC", "--tasks", "point-wall", "--results", res,
                      "--out", str(tmp_path / "out"), "--no-commit", "--jobs", "1"]) == 0
     assert mod.plan("smoke", "bc:BC", "point-wall", res) == []
+
+
+def test_out_or_results_on_an_impossible_path_is_one_line_before_any_piece(tmp_path, monkeypatch, capsys):
+    """Issue 33 item 6 (as ``bench.tune --out``): ``--out`` under a file was a NotADirectoryError traceback after
+    the plan, ``--results`` under a file failed every piece one by one; both are checked first."""
+    mod = _module()
+    started = []
+    monkeypatch.setattr(mod.subprocess, "Popen", lambda *a, **k: started.append(a))
+    (tmp_path / "file").write_text("")
+    for flag in ("--out", "--results"):
+        argv = ["--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall", "--no-commit",
+                "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out"), flag, str(tmp_path / "file" / "x")]
+        assert mod.main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: cannot write") and "not a directory" in err[0], err
+    assert started == [] and not (tmp_path / "out").exists() and not (tmp_path / "res").exists()
