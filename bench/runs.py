@@ -18,9 +18,11 @@ The functions below (state, load, save, counts) are the same for every kind of r
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import socket
+import stat
 import sys
 from functools import lru_cache
 from pathlib import Path
@@ -28,7 +30,7 @@ from pathlib import Path
 from bench.record_schema import record_problem
 from core import code_hash as code_hash_reader
 from core.code_hash import code_hash
-from core.io import atomic_write_text, config_hash, dumps, read_capped
+from core.io import InputFileError, atomic_write_text, config_hash, dumps, os_reason, read_capped
 
 STATES = ("done", "missing", "failed", "corrupt")
 # A run's ``code_hash`` follows the imports of its method's module (and of the harness) inside these packages ...
@@ -239,6 +241,21 @@ class NoLock(HeldLock):
 _UNLOCKABLE_SAID: set = set()
 
 
+def _open_lock_file(path: Path):
+    """``path`` opened for update: a regular file, never through a link (a link would have us truncate and write
+    the file it points at), never blocking on a FIFO; else a one-line ``InputFileError`` naming it."""
+    where = f"lock file {str(path)!r}"
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0), 0o666)
+    except OSError as exc:
+        why = "a symbolic link" if exc.errno == errno.ELOOP else os_reason(exc)
+        raise InputFileError(f"{where} cannot be used: {why}; only a regular file is (remove it)") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise InputFileError(f"{where} is not a regular file; only a regular file is used (remove it)")
+    return os.fdopen(fd, "a+")
+
+
 def try_lock(folder: Path) -> HeldLock | None:
     """Take ``folder/run.lock`` for this process (``flock``): a :class:`HeldLock`, or None when another process
     holds it. Two processes that train one run would write one checkpoint; a sweep and a figure started side by
@@ -251,7 +268,7 @@ def try_lock(folder: Path) -> HeldLock | None:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK_NAME
-    handle = open(path, "a+")
+    handle = _open_lock_file(path)
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:

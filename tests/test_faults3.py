@@ -377,6 +377,33 @@ def test_every_committed_record_is_valid():
     assert {str(p): record_problem(read_record(p)) for p in paths} == {str(p): None for p in paths}
 
 
+@pytest.mark.parametrize("kind", ["fifo", "link to a file", "link to /dev/zero"])
+def test_a_run_lock_that_is_not_a_regular_file_is_one_line_and_never_written_through(kind, tmp_path, capsys):
+    """``run.lock`` was opened with ``open(path, "a+")``: a FIFO ended a target with "error: File or stream is not
+    seekable." (no file named), and a link was followed: the file it points at was truncated and overwritten."""
+    from bench.continuous import ContinuousRun
+    from bench.run import main
+    from bench.runs import try_lock
+    from core.io import InputFileError
+
+    run = ContinuousRun("fdvl", "point-wall", "smoke", results=str(tmp_path / "res"))
+    lock = run.folder() / "run.lock"
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    if kind == "fifo":
+        _endless("fifo", lock)
+    else:
+        lock.parent.mkdir(parents=True)
+        lock.symlink_to(victim if kind == "link to a file" else "/dev/zero")
+    with within(20), pytest.raises(InputFileError, match="run.lock"):
+        try_lock(run.folder())
+    capsys.readouterr()
+    assert main(["table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "fdvl", "--speed", "off",
+                 "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 2
+    assert str(lock) in one_line_error(capsys.readouterr().err)
+    assert victim.read_text() == "precious\n"
+
+
 # ---------------------------------------------------------------- 2. concurrent identical runs
 def test_two_identical_gridworld_runs_on_one_store_share_the_run_and_both_succeed(tmp_path):
     import subprocess
