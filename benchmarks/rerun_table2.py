@@ -160,7 +160,8 @@ def _reason(log: Path) -> str:
             lines = fh.read().decode("utf-8", "replace").splitlines()
     except OSError as exc:
         return f"its log cannot be read ({exc.strerror or exc})"
-    said = [ln for ln in lines if "] failed: " in ln] or [ln for ln in lines if ln.startswith("error:")]
+    said = ([ln for ln in lines if "] failed: " in ln or "being trained by another process" in ln]
+            or [ln for ln in lines if ln.startswith("error:")])
     return said[0].strip()[:300] if said else "no reason in its log"
 
 
@@ -179,6 +180,28 @@ def _deadline(text: str | None) -> float | None:
 
 
 def main(argv=None) -> int:
+    held: list = []        # the store's rerun lock, released however the run ends
+    try:
+        return _main(argv, held)
+    finally:
+        for lock in held:
+            lock.close()
+
+
+def _hold_store(results: str):
+    """The store's rerun lock (``results/continuous/run.lock``, ``flock``): two reruns of one store would plan,
+    train and commit the same records; a second one is a one-line ``ValueError`` naming the holder."""
+    from bench.runs import lock_holder, try_lock
+
+    folder = Path(results) / "continuous"
+    lock = try_lock(folder)
+    if lock is None:
+        raise ValueError(f"another rerun of {results} is running (pid {lock_holder(folder) or '?'}, holding "
+                         f"{folder / 'run.lock'}); wait for it to end, or stop it")
+    return lock
+
+
+def _main(argv, held: list) -> int:
     p = argparse.ArgumentParser(prog="python benchmarks/rerun_table2.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--profile", default="standard")
     p.add_argument("--methods", help="comma-separated (default: Table 2's)")
@@ -203,6 +226,7 @@ def main(argv=None) -> int:
         if not args.dry_run:      # before the plan and any piece (a child would fail on each one)
             check_output_dir(args.out, create=False)
             check_output_dir(args.results, create=False)
+            held.append(_hold_store(args.results))
         todo = plan(args.profile, args.methods, args.tasks, args.results, args.refresh_recovery)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -167,3 +167,26 @@ def test_out_or_results_on_an_impossible_path_is_one_line_before_any_piece(tmp_p
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error: cannot write") and "not a directory" in err[0], err
     assert started == [] and not (tmp_path / "out").exists() and not (tmp_path / "res").exists()
+
+
+def test_a_second_rerun_on_one_store_is_one_line_and_starts_nothing(tmp_path, monkeypatch, capsys):
+    """Issue 33 item 2 on this script: two at once on one store planned the same records; one's pieces failed as
+    "no finished record" (the other trained them), and with commits one's empty ``git commit`` stopped it and
+    terminated its other pieces. The store's rerun lock is held for the whole run; a second one says who holds it."""
+    import os
+
+    from bench.runs import try_lock
+
+    mod = _module()
+    started = []
+    monkeypatch.setattr(mod.subprocess, "Popen", lambda *a, **k: started.append(a))
+    res = tmp_path / "res"
+    held = try_lock(res / "continuous")
+    try:
+        assert mod.main(["--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall", "--no-commit",
+                         "--results", str(res), "--out", str(tmp_path / "out")]) == 2
+    finally:
+        held.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and str(os.getpid()) in err[0], err
+    assert started == []
