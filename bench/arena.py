@@ -186,7 +186,7 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
     from algorithms.deep.train import train
     from algorithms.deep.transfer import COST_SIDE, NOT_RETRAINED, evaluate_success, retrain, transfer_kind
     from core.runtime import pick_device
-    from offline_data.arena import arena_data, arena_identity, planner_reward, relabel
+    from offline_data.arena import arena_data, arena_identity, is_builtin, planner_reward, relabel
 
     prof = get_profile(run.profile)
     cfg = run.config()
@@ -196,6 +196,13 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
               "versions": versions()}
     t0 = time.perf_counter()
     try:
+        if not is_builtin(run.layout):     # made here, minutes for many walks: said before it starts
+            from envs.arena import as_layout
+
+            lay = as_layout(run.layout)
+            walks = lay.walks_from_start + sum(n for _, n in lay.walk_starts)
+            print(f"[{run.task}] [{run.method}] making the arena data of {run.layout} ({walks} random walks; once per "
+                  "process; a built-in setting's is shipped)", file=sys.stderr, flush=True)
         expert, sub = arena_data(run.layout)
         if run.force:
             run.checkpoint().unlink(missing_ok=True)

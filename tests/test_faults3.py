@@ -748,6 +748,22 @@ def test_a_sweep_says_something_before_its_first_run_ends():
     assert "[t] runs 0/1" in seen[0]
 
 
+def test_table1c_on_a_layout_file_says_it_makes_the_arena_data_before_it_starts(tmp_path, capsys):
+    """Item 8 on issue 31's ``table1c --layout FILE``: a layout's arena data is made in the run (a 100x100 layout
+    with 20,000 walks, inside the layout bounds: 227 s) and nothing was said between ``runs 0/1`` and the first
+    training step."""
+    from bench.arena import ArenaRun, task_name
+    from envs.arena import as_layout
+
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({**as_layout("setting1").to_json(), "name": "mine"}))
+    run = ArenaRun("fdvl", task_name(str(path)), "smoke", results=str(tmp_path / "res"), layout=str(path))
+    capsys.readouterr()
+    assert run.execute()["status"] == "ok"
+    first = capsys.readouterr().err.splitlines()[0]
+    assert "making the arena data" in first and "130 random walks" in first and str(path) in first, first
+
+
 def test_tune_on_a_layout_suggests_the_gridworld_target_and_no_experimental_warning(tmp_path, capsys):
     import warnings
 
