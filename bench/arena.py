@@ -208,6 +208,8 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
             run.checkpoint().unlink(missing_ok=True)
         device = pick_device()
         data = OfflineData(expert, sub, device)
+        if not run.force:      # a checkpoint that does not load would fail the run at every retry
+            cont.discard_damaged_checkpoint(run, cfg, data, device)
         out = train(run.method, cfg, data, env_fn(run.layout, False), run.seeds(), prof.steps, prof.eval_every,
                     prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
                     log=lambda m: print(f"[{run.task}] {m}", file=sys.stderr, flush=True), on_eval=on_eval)

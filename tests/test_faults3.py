@@ -621,6 +621,30 @@ def test_a_cost_pt_of_another_shape_is_named_missing_by_fig7_not_a_traceback(con
     assert [m["method"] for m in missing] == ["idve"] and str(run.cost_networks()) in missing[0]["why"], missing
 
 
+def test_a_damaged_arena_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(one_arena_store, tmp_path,
+                                                                                      capsys):
+    """Item 7 for issue 31's arena runs (``bench.arena.train_arena`` did not call the discard): a truncated
+    ``checkpoint.pt`` failed the run with a CheckpointError at every retry."""
+    import shutil
+
+    from bench.arena import ArenaRun
+    from bench.runs import read_record
+
+    shutil.copytree(one_arena_store, tmp_path / "res")
+    run = ArenaRun("idve", "arena-setting1", "smoke", results=str(tmp_path / "res"), layout="setting1")
+    fresh = read_record(run.path())
+    run.path().unlink()
+    ck = run.checkpoint()
+    ck.write_bytes(ck.read_bytes()[:200])
+    capsys.readouterr()
+    out = run.execute()
+    err = capsys.readouterr().err
+    warnings = [ln for ln in err.splitlines() if ln.startswith("warning:")]
+    assert len(warnings) == 1 and str(ck) in warnings[0] and "from scratch" in warnings[0], err
+    assert out["status"] == "ok", out.get("error")
+    assert out["final"] == fresh["final"] and out["transfer"] == fresh["transfer"]      # what a run from scratch gives
+
+
 # ---------------------------------------------------------------- 6. one line where one line is promised
 def test_every_environment_variable_the_package_reads_is_documented_and_checked():
     import re
