@@ -62,6 +62,17 @@ def seed_count(text: str) -> int:
     return v
 
 
+MAX_JOBS = 256      # workers of one process; more would start that many processes (or threads) at once
+
+
+def worker_count(text: str) -> int:
+    """argparse type for ``--jobs N``: 1..``MAX_JOBS``."""
+    v = _int_at_least(text, 1, "positive")
+    if v > MAX_JOBS:
+        raise argparse.ArgumentTypeError(f"{text!r} is more than {MAX_JOBS} workers (allowed: 1..{MAX_JOBS})")
+    return v
+
+
 def nonneg_int(text: str) -> int:
     return _int_at_least(text, 0, "non-negative")
 

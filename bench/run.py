@@ -54,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "table2: the done records' reward / cost as a task x method Markdown table")
     p.add_argument("what", nargs="?", help=argparse.SUPPRESS)
     p.add_argument("--seeds", type=cli.seed_count, default=5, help="seeds 1..N (default 5, Table 4)")
-    p.add_argument("--jobs", type=cli.positive_int, default=2, help="joblib workers (default 2, one thread each)")
+    p.add_argument("--jobs", type=cli.worker_count, default=2, help="joblib workers (default 2, one thread each)")
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
     p.add_argument("--results", default="results", help="results store (default results/)")
     p.add_argument("--out", default=None, help="where tables and figures go (default: paper/ for the canonical "

@@ -174,7 +174,7 @@ def build_parser():
                    help="trials run by this process, per method")
     p.add_argument("--methods", default="idve", help="comma-separated methods tuned in turn, each with --n-trials "
                    "trials (default idve)")
-    p.add_argument("--jobs", type=cli.positive_int, default=1, help="trials in parallel threads of this process")
+    p.add_argument("--jobs", type=cli.worker_count, default=1, help="trials in parallel threads of this process")
     p.add_argument("--storage", help="optuna storage URL (default sqlite:///RESULTS/optuna.db; journal:PATH for a "
                                      "journal file)")
     p.add_argument("--study", type=cli.safe_name, help="study name (default METHOD-TARGET; A-Z a-z 0-9 . _ -; one "

@@ -725,6 +725,20 @@ def test_too_many_seeds_is_one_line_at_once(argv, capsys):
     assert "allowed: 1..100" in one_line_error(capsys.readouterr().err)
 
 
+@pytest.mark.parametrize("argv", [["table1c", "--profile", "smoke", "--jobs", "100000000"],
+                                  ["status", "table2", "--jobs", "100000"]])
+def test_too_many_workers_is_one_line_at_once(argv, tmp_path, capsys):
+    """``--jobs`` had no upper bound: ``--jobs 40`` on 8 smoke runs started 40 loky workers on a 2-core machine, and
+    ``--jobs 100000000`` would try as many processes."""
+    from bench.run import main
+
+    with within(20), pytest.raises(SystemExit) as exit_:
+        main([*argv, "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")])
+    assert exit_.value.code == 2
+    assert "allowed: 1..256" in one_line_error(capsys.readouterr().err)
+    assert not (tmp_path / "res").exists()
+
+
 # ---------------------------------------------------------------- 8. newcomer friction
 def test_ctrl_c_is_one_line_and_exit_code_130(tmp_path):
     import subprocess
