@@ -186,7 +186,7 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
     from algorithms.deep.train import train
     from algorithms.deep.transfer import COST_SIDE, NOT_RETRAINED, evaluate_success, retrain, transfer_kind
     from core.runtime import pick_device
-    from offline_data.arena import arena_data, arena_identity, planner_reward, relabel
+    from offline_data.arena import arena_data, arena_identity, is_builtin, planner_reward, relabel
 
     prof = get_profile(run.profile)
     cfg = run.config()
@@ -196,11 +196,20 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
               "versions": versions()}
     t0 = time.perf_counter()
     try:
+        if not is_builtin(run.layout):     # made here, minutes for many walks: said before it starts
+            from envs.arena import as_layout
+
+            lay = as_layout(run.layout)
+            walks = lay.walks_from_start + sum(n for _, n in lay.walk_starts)
+            print(f"[{run.task}] [{run.method}] making the arena data of {run.layout} ({walks} random walks; once per "
+                  "process; a built-in setting's is shipped)", file=sys.stderr, flush=True)
         expert, sub = arena_data(run.layout)
         if run.force:
             run.checkpoint().unlink(missing_ok=True)
         device = pick_device()
         data = OfflineData(expert, sub, device)
+        if not run.force:      # a checkpoint that does not load would fail the run at every retry
+            cont.discard_damaged_checkpoint(run, cfg, data, device)
         out = train(run.method, cfg, data, env_fn(run.layout, False), run.seeds(), prof.steps, prof.eval_every,
                     prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
                     log=lambda m: print(f"[{run.task}] {m}", file=sys.stderr, flush=True), on_eval=on_eval)
@@ -449,6 +458,21 @@ def parse_methods(text):
     return plan.parse_methods(text, METHODS, "deep", TABLE1C_METHODS)
 
 
+def check_manifest_entries(setting: str, root: Path | None = None) -> None:
+    """A one-line ``DataError`` when the arena manifest's entry of a built-in ``setting`` is not an object with a
+    checksum (the run keys and ``bench.data make`` read it; the check lives here, outside ``offline_data.arena``,
+    whose code the arena records' hash covers)."""
+    from offline_data.arena import KINDS, manifest_file, read_manifest
+    from offline_data.mujoco import DataError
+
+    files = read_manifest(root)
+    for name in (f"{setting}/{kind}" for kind in KINDS):
+        if name in files and not (isinstance(files[name], dict) and isinstance(files[name].get("checksum"), str)):
+            path = manifest_file(root)
+            raise DataError(f"{path}: entry {name!r} is not an object with a checksum; restore it with: git checkout "
+                            f"-- {path} (or remake: python -m bench.data make --task arena-{setting})")
+
+
 def table1c_runs(args) -> list[ArenaRun]:
     from algorithms.deep.registry import get_method
     from algorithms.passport import source_of
@@ -460,6 +484,8 @@ def table1c_runs(args) -> list[ArenaRun]:
     layouts = [args.layout] if getattr(args, "layout", None) else list(SETTINGS)
     runs = []
     for layout in layouts:
+        if layout in SETTINGS:
+            check_manifest_entries(layout)
         task = task_name(layout)
         for m in methods:
             extra = method_overrides(args, m, get_method(m).default_config(), get_method(m).private)

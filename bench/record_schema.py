@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+from core.io import canonical_json
+
 RATES = ("success_rate", "violation_rate", "safe_success_rate")
 
 
@@ -87,17 +89,92 @@ def _grid_ok(rec: dict) -> str | None:
     return None
 
 
+def _evaluation(block, where: str) -> str | None:
+    """``{per_seed: [{metric: number}], mean: {metric: number}}`` (None where a seed has no value), rates in [0, 1]."""
+    if not (isinstance(block, dict) and isinstance(block.get("per_seed"), list) and isinstance(block.get("mean"), dict)
+            and all(isinstance(s, dict) for s in block["per_seed"])):
+        return f"{where} is not an object with per_seed and mean"
+    if (p := _numbers([block["per_seed"], block["mean"]], where, allow_none=True)) is not None:
+        return p
+    for s in [*block["per_seed"], block["mean"]]:
+        for k in RATES:
+            if s.get(k) is not None and not 0.0 <= s[k] <= 1.0:
+                return f"{where}: {k} is {s[k]!r}, outside [0, 1]"
+    return None
+
+
+def recovery_history_problem(history) -> str | None:
+    """The recovery scores of the evaluations (``bench.recovery_record``: ``recovery.json`` and the record's)."""
+    if not (isinstance(history, list) and all(isinstance(h, dict) and _is_int(h.get("step"))
+                                              and isinstance(h.get("in_sample"), list) for h in history)):
+        return "recovery history is not a list of {step, in_sample} entries"
+    return _scores([s for h in history for s in h["in_sample"]], "recovery history")
+
+
+def _scores(per_seed, where: str) -> str | None:
+    if not (isinstance(per_seed, list) and all(isinstance(s, dict) and _is_int(s.get("seed")) for s in per_seed)):
+        return f"{where} is not a list of per-seed scores"
+    for s in per_seed:
+        for k, v in s.items():
+            if k != "seed" and v is not None and not (_finite(v) and 0.0 <= v <= 1.0):
+                return f"{where}: {k} is {v!r}, not a score in [0, 1]"
+    return None
+
+
+def _recovery(r) -> str | None:
+    if not (isinstance(r, dict) and isinstance(r.get("final"), dict) and isinstance(r.get("labels"), dict)):
+        return "recovery is not an object with final and labels"
+    for sample in ("in_sample", "heldout"):
+        if (p := _scores(r["final"].get(sample), f"recovery.final.{sample}")) is not None:
+            return p
+        labels = r["labels"].get(sample)
+        if not (isinstance(labels, dict) and all(_is_int(labels.get(k)) and labels[k] >= 0
+                                                 for k in ("transitions", "unsafe", "entering"))):
+            return f"recovery.labels.{sample} is not counts of transitions, unsafe and entering"
+    return recovery_history_problem(r.get("history", []))
+
+
 def _cont_ok(rec: dict) -> str | None:
-    final = rec.get("final")
-    if not isinstance(final, dict) or not isinstance(final.get("per_seed"), list) \
-            or not isinstance(final.get("mean"), dict):
-        return "final is not an object with per_seed and mean"
-    if (p := _numbers([final["per_seed"], final["mean"]], "final", allow_none=True)) is not None:
+    if (p := _evaluation(rec.get("final"), "final")) is not None:
         return p
     history = rec.get("history")
     if not isinstance(history, list) or not all(isinstance(h, dict) and _is_int(h.get("step"))
                                                 and isinstance(h.get("eval"), dict) for h in history):
         return "history is not a list of {step, eval} entries"
+    for h in history:
+        if (p := _evaluation(h["eval"], f"history step {h['step']}: eval")) is not None:
+            return p
+    if "recovery" in rec and (p := _recovery(rec["recovery"])) is not None:
+        return p
+    degenerate = rec.get("degenerate_seeds", [])
+    if not (isinstance(degenerate, list) and all(isinstance(d, dict) and _is_int(d.get("seed")) for d in degenerate)):
+        return "degenerate_seeds is not a list of {seed, why} entries"
+    return None
+
+
+def _cell(c) -> bool:
+    return isinstance(c, list) and len(c) == 2 and all(map(_is_int, c))
+
+
+def _arena_ok(rec: dict, run=None) -> str | None:
+    """What ``table1c`` and ``fig_arena`` read of an arena record (``bench.arena``)."""
+    layout = rec.get("layout")
+    if not (isinstance(layout, dict) and isinstance(layout.get("shape"), list) and len(layout["shape"]) == 2
+            and all(_is_int(n) and n > 0 for n in layout["shape"]) and isinstance(layout.get("unsafe"), list)
+            and all(map(_cell, layout["unsafe"])) and _cell(layout.get("start")) and _cell(layout.get("goal"))):
+        return "layout is not a layout (shape, unsafe, start, goal)"
+    if run is not None and hasattr(run, "layout_json") and canonical_json(layout) != canonical_json(run.layout_json()):
+        return "layout is not the run's layout"
+    for part in ("training", "transfer"):
+        if (p := _evaluation(rec.get(part), part)) is not None:
+            return p
+    planner = rec.get("planner")
+    if not (isinstance(planner, dict) and all(_finite(planner.get(k)) for k in ("training", "transfer"))):
+        return "planner is not an object of a training and a transfer reward"
+    flags = rec.get("flag_map", [])
+    if not (isinstance(flags, list) and all(isinstance(row, list) and all(_finite(v) and 0.0 <= v <= 1.0 for v in row)
+                                            for row in flags)):
+        return "flag_map is not rows of shares in [0, 1]"
     return None
 
 
@@ -129,4 +206,8 @@ def record_problem(rec: dict, run=None) -> str | None:
         return None if isinstance(rec.get("error", ""), str) else "error is not a string"
     if not isinstance(rec.get("config"), dict):
         return "config is not an object"
-    return _cont_ok(rec) if continuous else _grid_ok(rec)
+    if not continuous:
+        return _grid_ok(rec)
+    if str(rec["task"]).startswith("arena-"):
+        return _cont_ok(rec) or _arena_ok(rec, run)
+    return _cont_ok(rec)

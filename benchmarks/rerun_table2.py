@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
 import statistics
 import subprocess
@@ -61,8 +60,8 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
             state = "no-recovery"
         elif state == "done":
             state = "stale"
-        todo.append({"method": run.method, "task": run.task, "state": state, "profile": profile,
-                     "folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
+        todo.append({"method": run.method, "spec": run.source or run.method, "task": run.task, "state": state,
+                     "profile": profile, "folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
                      "projected_s": _previous_time(run.folder().parent)})
     known = [t["projected_s"] for t in todo if t["projected_s"]]
     fallback = statistics.median(known) if known else None
@@ -73,12 +72,11 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
 
 def _previous_time(seeds_folder: Path) -> float | None:
     """The measured training time of a record of the same (method, task, seeds) under another key, if any."""
+    from bench.runs import read_record  # a regular file of bounded size, else None (a FIFO never hangs us)
+
     times = []
     for rec_path in sorted(Path(seeds_folder).glob("*/record.json")):
-        try:
-            rec = json.loads(rec_path.read_text()[:4_000_000])
-        except (OSError, ValueError):
-            continue
+        rec = read_record(rec_path)
         if isinstance(rec, dict) and isinstance(rec.get("train_wall_s"), (int, float)):
             times.append(float(rec["train_wall_s"]))
     return max(times) if times else None
@@ -103,11 +101,12 @@ def restore(folder: Path) -> None:
 
 def finished_well(item: dict, profile: str, results: str) -> bool:
     """Done, current, and (for a method that learns a cost or recovers a reward) with recovery metrics."""
-    return not plan(profile, item["method"], item["task"], results, refresh_recovery=True)
+    return not plan(profile, item.get("spec", item["method"]), item["task"], results, refresh_recovery=True)
 
 
 def _command(item: dict, profile: str, results: str, out: Path) -> list[str]:
-    return [sys.executable, "-m", "bench.run", "table2", "--profile", profile, "--methods", item["method"],
+    return [sys.executable, "-m", "bench.run", "table2", "--profile", profile, "--methods",
+            item.get("spec", item["method"]),        # a plug-in by its MODULE:ATTR
             "--tasks", item["task"], "--rerun-stale", "--jobs", "1", "--speed", "off", "--results", results,
             "--out", str(out / f"{item['method']}-{item['task']}")]
 
@@ -120,14 +119,13 @@ def _git(*args: str, capture: bool = False) -> str:
 def superseded(item: dict) -> list[Path]:
     """The other folders of the same (method, task, seeds) whose record is of the same profile: older keys of
     this run (another config or version). A record of another profile, or one without a readable record, stays."""
+    from bench.runs import read_record
+
     new = Path(item["folder"])
     profile = item.get("profile")
     out = []
     for folder in sorted(p for p in Path(item["seeds_folder"]).iterdir() if p.is_dir() and p != new):
-        try:
-            rec = json.loads((folder / "record.json").read_text()[:4_000_000])
-        except (OSError, ValueError):
-            continue
+        rec = read_record(folder / "record.json")
         if isinstance(rec, dict) and rec.get("profile") == profile:
             out.append(folder)
     return out
@@ -153,6 +151,20 @@ def commit(item: dict, done_of: str) -> None:
          "benchmarks/rerun_table2.py)", "--", *files, *removed)
 
 
+def _reason(log: Path) -> str:
+    """Why a piece failed: its target's ``failed: ...`` line (the run's error), else its last ``error:`` line,
+    from the last 64 KiB of its log."""
+    try:
+        with open(log, "rb") as fh:
+            fh.seek(max(0, fh.seek(0, os.SEEK_END) - 65536))
+            lines = fh.read().decode("utf-8", "replace").splitlines()
+    except OSError as exc:
+        return f"its log cannot be read ({exc.strerror or exc})"
+    said = ([ln for ln in lines if "] failed: " in ln or "being trained by another process" in ln]
+            or [ln for ln in lines if ln.startswith("error:")])
+    return said[0].strip()[:300] if said else "no reason in its log"
+
+
 def _deadline(text: str | None) -> float | None:
     if text is None:
         return None
@@ -168,6 +180,28 @@ def _deadline(text: str | None) -> float | None:
 
 
 def main(argv=None) -> int:
+    held: list = []        # the store's rerun lock, released however the run ends
+    try:
+        return _main(argv, held)
+    finally:
+        for lock in held:
+            lock.close()
+
+
+def _hold_store(results: str):
+    """The store's rerun lock (``results/continuous/run.lock``, ``flock``): two reruns of one store would plan,
+    train and commit the same records; a second one is a one-line ``ValueError`` naming the holder."""
+    from bench.runs import lock_holder, try_lock
+
+    folder = Path(results) / "continuous"
+    lock = try_lock(folder)
+    if lock is None:
+        raise ValueError(f"another rerun of {results} is running (pid {lock_holder(folder) or '?'}, holding "
+                         f"{folder / 'run.lock'}); wait for it to end, or stop it")
+    return lock
+
+
+def _main(argv, held: list) -> int:
     p = argparse.ArgumentParser(prog="python benchmarks/rerun_table2.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--profile", default="standard")
     p.add_argument("--methods", help="comma-separated (default: Table 2's)")
@@ -185,8 +219,14 @@ def main(argv=None) -> int:
     if args.jobs < 1:
         print(f"error: --jobs {args.jobs}: use 1 or more", file=sys.stderr)
         return 2
+    from bench.cli import check_output_dir
+
     try:
         deadline = _deadline(args.until)
+        if not args.dry_run:      # before the plan and any piece (a child would fail on each one)
+            check_output_dir(args.out, create=False)
+            check_output_dir(args.results, create=False)
+            held.append(_hold_store(args.results))
         todo = plan(args.profile, args.methods, args.tasks, args.results, args.refresh_recovery)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -240,8 +280,8 @@ def main(argv=None) -> int:
             else:
                 failed += 1
                 restore(Path(item["folder"]))
-                print(f"failed: {item['method']} on {item['task']} (exit {proc.returncode}; see {log})",
-                      file=sys.stderr)
+                print(f"failed: {item['method']} on {item['task']} (exit {proc.returncode}): {_reason(log)} "
+                      f"(log {log})", file=sys.stderr)
             finished = done + failed
             rate = (time.time() - t0) / max(finished, 1)
             eta = rate * (len(todo) - finished - left) / max(args.jobs, 1)

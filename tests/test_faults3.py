@@ -281,6 +281,93 @@ def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field,
     assert run_state(run) == "done" and read_record(run.path())["seed"] == 1
 
 
+@pytest.fixture(scope="module")
+def one_idve_point_wall_store(tmp_path_factory):
+    """A store holding table2's smoke record of IDVE on point-wall (a cost learner: it has recovery metrics)."""
+    from bench.continuous import ContinuousRun
+    from bench.runs import save_record
+
+    root = tmp_path_factory.mktemp("cont-store")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(root))
+    save_record(run, run.execute())
+    return root
+
+
+def _set_field(rec: dict, field: str, value) -> None:
+    *parents, last = field.split(".")
+    node = rec
+    for k in parents:
+        node = node[int(k)] if isinstance(node, list) else node[k]
+    node[int(last) if isinstance(node, list) else last] = value
+
+
+@pytest.mark.parametrize("field, value", [
+    ("recovery", "x"), ("recovery.final.in_sample", "x"), ("recovery.final.heldout", [{"seed": 1, "auc_qc": 7.0}]),
+    ("recovery.labels.in_sample.unsafe", "many"), ("recovery.history.0.step", "20"),
+    ("history.-1.eval.mean", "high"), ("history.-1.eval.per_seed.0.reward", "high"),
+    ("history.-1.eval.mean.violation_rate", 3.0), ("degenerate_seeds", [{"seed": "x"}]),
+])
+def test_a_continuous_record_with_wrong_recovery_or_evaluation_fields_is_corrupt_and_rerun(
+        field, value, one_idve_point_wall_store, tmp_path):
+    """Issue 33 item 4 on Table 2's newer fields (issue 30's ``recovery``, the evaluations, the degenerate seeds):
+    such a record counted as done and broke ``table2`` with a traceback (``recovery`` a string: TypeError)."""
+    import shutil
+
+    from bench.continuous import ContinuousRun
+    from bench.run import main
+    from bench.runs import read_record, run_state
+    from core.io import dumps
+
+    shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    assert run_state(run) == "done"
+    rec = read_record(run.path())
+    _set_field(rec, field, value)
+    run.path().write_text(dumps(rec))
+    assert run_state(run) == "corrupt"
+    assert main(["table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "idve", "--speed", "off",
+                 "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 0
+    assert run_state(run) == "done"
+
+
+@pytest.fixture(scope="module")
+def one_arena_store(tmp_path_factory):
+    """A store holding table1c's smoke record of IDVE on setting 1's arena (it has a flag map)."""
+    from bench.arena import ArenaRun
+    from bench.runs import save_record
+
+    root = tmp_path_factory.mktemp("arena-store")
+    run = ArenaRun("idve", "arena-setting1", "smoke", results=str(root), layout="setting1")
+    save_record(run, run.execute())
+    return root
+
+
+@pytest.mark.parametrize("field, value", [
+    ("transfer", "x"), ("training.per_seed", "x"), ("transfer.mean.success_rate", 3.0), ("planner.transfer", "far"),
+    ("flag_map", "x"), ("flag_map.0.0", 2.0), ("layout.shape", [1]), ("layout", "setting9"),
+])
+def test_an_arena_record_with_wrong_fields_is_corrupt_and_rerun(field, value, one_arena_store, tmp_path):
+    """Item 4 on issue 31's arena records: ``transfer`` a string counted as done and broke ``table1c`` with a
+    TypeError traceback (a flag map of strings: matplotlib's)."""
+    import shutil
+
+    from bench.arena import ArenaRun
+    from bench.run import main
+    from bench.runs import read_record, run_state
+    from core.io import dumps
+
+    shutil.copytree(one_arena_store, tmp_path / "res")
+    run = ArenaRun("idve", "arena-setting1", "smoke", results=str(tmp_path / "res"), layout="setting1")
+    assert run_state(run) == "done"
+    rec = read_record(run.path())
+    _set_field(rec, field, value)
+    run.path().write_text(dumps(rec))
+    assert run_state(run) == "corrupt"
+    assert main(["table1c", "--profile", "smoke", "--layout", "setting1", "--methods", "idve",
+                 "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 0
+    assert run_state(run) == "done"
+
+
 def test_every_committed_record_is_valid():
     from bench.record_schema import record_problem
     from bench.runs import read_record
@@ -288,6 +375,33 @@ def test_every_committed_record_is_valid():
     paths = sorted((ROOT / "results").glob("**/record.json"))
     assert paths
     assert {str(p): record_problem(read_record(p)) for p in paths} == {str(p): None for p in paths}
+
+
+@pytest.mark.parametrize("kind", ["fifo", "link to a file", "link to /dev/zero"])
+def test_a_run_lock_that_is_not_a_regular_file_is_one_line_and_never_written_through(kind, tmp_path, capsys):
+    """``run.lock`` was opened with ``open(path, "a+")``: a FIFO ended a target with "error: File or stream is not
+    seekable." (no file named), and a link was followed: the file it points at was truncated and overwritten."""
+    from bench.continuous import ContinuousRun
+    from bench.run import main
+    from bench.runs import try_lock
+    from core.io import InputFileError
+
+    run = ContinuousRun("fdvl", "point-wall", "smoke", results=str(tmp_path / "res"))
+    lock = run.folder() / "run.lock"
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    if kind == "fifo":
+        _endless("fifo", lock)
+    else:
+        lock.parent.mkdir(parents=True)
+        lock.symlink_to(victim if kind == "link to a file" else "/dev/zero")
+    with within(20), pytest.raises(InputFileError, match="run.lock"):
+        try_lock(run.folder())
+    capsys.readouterr()
+    assert main(["table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "fdvl", "--speed", "off",
+                 "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 2
+    assert str(lock) in one_line_error(capsys.readouterr().err)
+    assert victim.read_text() == "precious\n"
 
 
 # ---------------------------------------------------------------- 2. concurrent identical runs
@@ -402,6 +516,32 @@ def test_a_manifest_entry_without_a_checksum_or_files_is_one_line(manifest, tmp_
     assert len((r.stdout + r.stderr).strip().splitlines()) == 1, r.stdout + r.stderr
 
 
+@pytest.mark.parametrize("entry", ["x", ["checksum"], {"checksum": 7}])
+def test_an_arena_manifest_entry_that_is_not_an_object_is_one_line(entry, tmp_path, monkeypatch, capsys):
+    """Item 6's manifest case for issue 31's arena data: an entry that is not an object with a checksum broke
+    ``table1c`` (its run keys) and ``bench.data make --task arena`` with an AttributeError traceback."""
+    import shutil
+
+    import offline_data.arena as arena_data
+    from bench.data import main as data_main
+    from bench.run import main
+
+    shipped = tmp_path / "arena"
+    shutil.copytree(ROOT / "datasets" / "arena", shipped)
+    manifest = json.loads((shipped / "manifest.json").read_text())
+    manifest["files"]["setting1/expert"] = entry
+    (shipped / "manifest.json").write_text(json.dumps(manifest))
+    monkeypatch.setattr(arena_data, "arena_dir", lambda: shipped)
+    assert main(["table1c", "--profile", "smoke", "--layout", "setting1", "--results", str(tmp_path / "res"),
+                 "--out", str(tmp_path / "out")]) == 2
+    hint = one_line_error(capsys.readouterr().err)
+    assert "setting1/expert" in hint and "git checkout" in hint, hint
+    assert data_main(["make", "--task", "arena-setting1", "--data-dir", str(shipped)]) == 0      # remade
+    assert "setting1/expert" in capsys.readouterr().err
+    assert json.loads((shipped / "manifest.json").read_text())["files"]["setting1/expert"]["checksum"] == \
+        json.loads((ROOT / "datasets" / "arena" / "manifest.json").read_text())["files"]["setting1/expert"]["checksum"]
+
+
 # ---------------------------------------------------------------- 7. a damaged checkpoint is discarded
 @pytest.mark.parametrize("damage", ["truncated", "not a checkpoint", "wrong shapes"])
 def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(damage, tmp_path, capsys):
@@ -430,6 +570,79 @@ def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts
     assert out["status"] == "ok", out.get("error")
     assert out["final"] == fresh["final"]                  # what a run from scratch gives
     assert ck.exists()                                     # a good checkpoint again
+
+
+@pytest.mark.parametrize("history", ["crafted", "fifo"])
+def test_a_crafted_or_endless_recovery_history_is_discarded_with_one_warning(history, one_idve_point_wall_store,
+                                                                             tmp_path, capsys):
+    """Item 7 for issue 30's ``recovery.json``: a crafted one (a step ``"5"``) was copied into the resumed run's
+    record, which the schema then calls corrupt, at every retry; a FIFO was dropped without a word."""
+    import shutil
+
+    from bench.continuous import ContinuousRun
+    from bench.record_schema import record_problem
+
+    shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    run.path().unlink()                                   # the run resumes from its (finished) checkpoint
+    run.recovery_history().unlink()
+    if history == "crafted":
+        run.recovery_history().write_text(json.dumps({"history": [{"step": "5", "in_sample": "x"}]}))
+    else:
+        _endless("fifo", run.recovery_history())
+    capsys.readouterr()
+    with within(60):
+        rec = run.execute()
+    err = capsys.readouterr().err
+    warnings = [ln for ln in err.splitlines() if ln.startswith("warning:")]
+    assert len(warnings) == 1 and str(run.recovery_history()) in warnings[0], err
+    assert rec["status"] == "ok" and record_problem(rec, run) is None, record_problem(rec, run)
+
+
+@pytest.mark.parametrize("content", ["modules a list", "not a dict"])
+def test_a_cost_pt_of_another_shape_is_named_missing_by_fig7_not_a_traceback(content, one_idve_point_wall_store,
+                                                                             tmp_path):
+    """Issue 30's ``cost.pt`` loads with ``weights_only=True``, but one of another shape (``modules`` a list, a
+    list at the top) broke ``fig7`` with a TypeError / AttributeError traceback."""
+    import shutil
+
+    torch = pytest.importorskip("torch")
+    from bench import fig7_tasks
+    from bench.continuous import ContinuousRun
+
+    shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    for other in (run.checkpoint(), run.weights(), run.figure_weights()):
+        other.unlink(missing_ok=True)                     # cost.pt is what is left
+    torch.save({"step": 0, "seeds": [1], "modules": ["qc", "vc"]} if content == "modules a list" else [1, 2],
+               run.cost_networks())
+    fig7_tasks.draw([run], tmp_path / "out")
+    missing = json.loads((tmp_path / "out" / "fig7_tasks.json").read_text())["missing"]
+    assert [m["method"] for m in missing] == ["idve"] and str(run.cost_networks()) in missing[0]["why"], missing
+
+
+def test_a_damaged_arena_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(one_arena_store, tmp_path,
+                                                                                      capsys):
+    """Item 7 for issue 31's arena runs (``bench.arena.train_arena`` did not call the discard): a truncated
+    ``checkpoint.pt`` failed the run with a CheckpointError at every retry."""
+    import shutil
+
+    from bench.arena import ArenaRun
+    from bench.runs import read_record
+
+    shutil.copytree(one_arena_store, tmp_path / "res")
+    run = ArenaRun("idve", "arena-setting1", "smoke", results=str(tmp_path / "res"), layout="setting1")
+    fresh = read_record(run.path())
+    run.path().unlink()
+    ck = run.checkpoint()
+    ck.write_bytes(ck.read_bytes()[:200])
+    capsys.readouterr()
+    out = run.execute()
+    err = capsys.readouterr().err
+    warnings = [ln for ln in err.splitlines() if ln.startswith("warning:")]
+    assert len(warnings) == 1 and str(ck) in warnings[0] and "from scratch" in warnings[0], err
+    assert out["status"] == "ok", out.get("error")
+    assert out["final"] == fresh["final"] and out["transfer"] == fresh["transfer"]      # what a run from scratch gives
 
 
 # ---------------------------------------------------------------- 6. one line where one line is promised
@@ -512,6 +725,20 @@ def test_too_many_seeds_is_one_line_at_once(argv, capsys):
     assert "allowed: 1..100" in one_line_error(capsys.readouterr().err)
 
 
+@pytest.mark.parametrize("argv", [["table1c", "--profile", "smoke", "--jobs", "100000000"],
+                                  ["status", "table2", "--jobs", "100000"]])
+def test_too_many_workers_is_one_line_at_once(argv, tmp_path, capsys):
+    """``--jobs`` had no upper bound: ``--jobs 40`` on 8 smoke runs started 40 loky workers on a 2-core machine, and
+    ``--jobs 100000000`` would try as many processes."""
+    from bench.run import main
+
+    with within(20), pytest.raises(SystemExit) as exit_:
+        main([*argv, "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")])
+    assert exit_.value.code == 2
+    assert "allowed: 1..256" in one_line_error(capsys.readouterr().err)
+    assert not (tmp_path / "res").exists()
+
+
 # ---------------------------------------------------------------- 8. newcomer friction
 def test_ctrl_c_is_one_line_and_exit_code_130(tmp_path):
     import subprocess
@@ -557,6 +784,22 @@ def test_a_sweep_says_something_before_its_first_run_ends():
     finally:
         sys.stderr = old
     assert "[t] runs 0/1" in seen[0]
+
+
+def test_table1c_on_a_layout_file_says_it_makes_the_arena_data_before_it_starts(tmp_path, capsys):
+    """Item 8 on issue 31's ``table1c --layout FILE``: a layout's arena data is made in the run (a 100x100 layout
+    with 20,000 walks, inside the layout bounds: 227 s) and nothing was said between ``runs 0/1`` and the first
+    training step."""
+    from bench.arena import ArenaRun, task_name
+    from envs.arena import as_layout
+
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({**as_layout("setting1").to_json(), "name": "mine"}))
+    run = ArenaRun("fdvl", task_name(str(path)), "smoke", results=str(tmp_path / "res"), layout=str(path))
+    capsys.readouterr()
+    assert run.execute()["status"] == "ok"
+    first = capsys.readouterr().err.splitlines()[0]
+    assert "making the arena data" in first and "130 random walks" in first and str(path) in first, first
 
 
 def test_tune_on_a_layout_suggests_the_gridworld_target_and_no_experimental_warning(tmp_path, capsys):

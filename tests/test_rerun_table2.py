@@ -96,3 +96,97 @@ def test_refresh_recovery_reruns_a_current_record_made_before_the_metrics(tmp_pa
     assert new["wall_s"] > 0 and new["train_wall_s"] == new["wall_s"]         # trained anew, one piece
     assert new["recovery"]["final"] == old["recovery"]["final"]               # same seeds, same numbers
     assert mod.plan("smoke", "idve,fdvl", "point-wall", res, refresh_recovery=True) == []
+
+
+def test_a_sibling_record_that_never_ends_is_not_read(tmp_path):
+    """Issue 33 item 1 on this script's inputs: a FIFO or a link to /dev/zero as the record of another key of the
+    same (method, task, seeds) hung ``--dry-run`` (FIFO) or grew without bound (``read_text`` of /dev/zero)."""
+    import os
+
+    from tests.test_faults3 import _endless, within
+
+    mod = _module()
+    seeds = tmp_path / "continuous" / "fdvl" / "point-wall" / "seeds1-1"
+    good = seeds / "aaaaaaaaaaaa"
+    good.mkdir(parents=True)
+    (good / "record.json").write_text(json.dumps({"train_wall_s": 12.0, "profile": "smoke"}))
+    _endless("fifo", seeds / "bbbbbbbbbbbb" / "record.json")
+    _endless("zero", seeds / "cccccccccccc" / "record.json")
+    item = {"folder": str(seeds / "dddddddddddd"), "seeds_folder": str(seeds), "profile": "smoke"}
+    with within(20):
+        assert mod._previous_time(seeds) == 12.0
+        assert mod.superseded(item) == [good]
+    assert os.path.exists(seeds / "bbbbbbbbbbbb" / "record.json")
+
+
+def test_a_failed_piece_prints_its_reason_not_only_its_log(tmp_path, monkeypatch, capsys):
+    """Issue 33 item 5 on this script: a failed record said only ``see LOG``; its reason (the target's
+    ``[table2] failed: ...`` line) is printed on one line."""
+    import sys
+
+    mod = _module()
+    monkeypatch.setattr(mod, "plan", lambda *a: [{"method": "m", "task": "t", "state": "missing",
+                                                  "folder": str(tmp_path / "f"), "seeds_folder": str(tmp_path),
+                                                  "projected_s": 1.0}])
+    says = ("import sys; print('[t] step 3/40'); print('[table2] failed: m t 1: FloatingPointError: boom at step 3',"
+            " file=sys.stderr); print('error: table2: 1 of 1 runs have no finished record', file=sys.stderr); "
+            "sys.exit(2)")
+    monkeypatch.setattr(mod, "_command", lambda *a: [sys.executable, "-c", says])
+    assert mod.main(["--no-commit", "--jobs", "1", "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    failed = [ln for ln in err.splitlines() if ln.startswith("failed: m on t")]
+    assert len(failed) == 1 and "FloatingPointError: boom at step 3" in failed[0], err
+
+
+def test_a_plugin_method_is_rerun_by_its_module_attr(tmp_path, monkeypatch):
+    """A plug-in's piece was started as ``--methods NAME`` (``bc``), which the target cannot resolve: it failed
+    with "unknown method" whatever the method did. The piece's command names ``MODULE:ATTR``."""
+    import os
+
+    examples = str(ROOT / "examples")
+    monkeypatch.syspath_prepend(examples)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (examples, os.environ.get("PYTHONPATH")) if p))
+    mod = _module()
+    res = str(tmp_path / "res")
+    assert mod.main(["--profile", "smoke", "--methods", "bc:BC", "--tasks", "point-wall", "--results", res,
+                     "--out", str(tmp_path / "out"), "--no-commit", "--jobs", "1"]) == 0
+    assert mod.plan("smoke", "bc:BC", "point-wall", res) == []
+
+
+def test_out_or_results_on_an_impossible_path_is_one_line_before_any_piece(tmp_path, monkeypatch, capsys):
+    """Issue 33 item 6 (as ``bench.tune --out``): ``--out`` under a file was a NotADirectoryError traceback after
+    the plan, ``--results`` under a file failed every piece one by one; both are checked first."""
+    mod = _module()
+    started = []
+    monkeypatch.setattr(mod.subprocess, "Popen", lambda *a, **k: started.append(a))
+    (tmp_path / "file").write_text("")
+    for flag in ("--out", "--results"):
+        argv = ["--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall", "--no-commit",
+                "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out"), flag, str(tmp_path / "file" / "x")]
+        assert mod.main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: cannot write") and "not a directory" in err[0], err
+    assert started == [] and not (tmp_path / "out").exists() and not (tmp_path / "res").exists()
+
+
+def test_a_second_rerun_on_one_store_is_one_line_and_starts_nothing(tmp_path, monkeypatch, capsys):
+    """Issue 33 item 2 on this script: two at once on one store planned the same records; one's pieces failed as
+    "no finished record" (the other trained them), and with commits one's empty ``git commit`` stopped it and
+    terminated its other pieces. The store's rerun lock is held for the whole run; a second one says who holds it."""
+    import os
+
+    from bench.runs import try_lock
+
+    mod = _module()
+    started = []
+    monkeypatch.setattr(mod.subprocess, "Popen", lambda *a, **k: started.append(a))
+    res = tmp_path / "res"
+    held = try_lock(res / "continuous")
+    try:
+        assert mod.main(["--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall", "--no-commit",
+                         "--results", str(res), "--out", str(tmp_path / "out")]) == 2
+    finally:
+        held.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and str(os.getpid()) in err[0], err
+    assert started == []
