@@ -597,7 +597,10 @@ def write_table2(records: list[dict], out_dir: Path, profile: str, k: int | None
           f"✗: ours and the paper's differ by more than max({TABLE2_ABS_TOL:g}, {100 * TABLE2_REL_TOL:.0f}% of "
           "|paper|).\n" + degenerate_note + "\n" + markdown(wide, footnotes))
     atomic_write_text(paths["md"], md)
-    atomic_write_text(paths["tex"], tex_stamp() + latex(wide, footnotes, "Table 2 (MuJoCo)", "tab:table2"))
+    caption = (f"Table 2 (MuJoCo, profile {profile}). Ours: mean [95\\% bootstrap interval] over {n_seeds} seeds of "
+               f"each seed's mean over its last {k or LAST_K} evaluations, degenerate seeds left out "
+               f"(n = m of {n_seeds}); the paper's: mean ± std (its caption says 10 runs)")
+    atomic_write_text(paths["tex"], tex_stamp() + latex(wide, footnotes, caption, "tab:table2"))
     return {k: str(v) for k, v in paths.items()}
 
 

@@ -125,6 +125,8 @@ def test_table2_marks_a_degenerate_seed_leaves_it_out_and_lists_why(tmp_path):
     df = pd.read_csv(paths["csv"])
     fdvl = df[(df.method == "fdvl") & (df.metric == "reward") & (df.source == "ours")].iloc[0]
     assert fdvl.value == 15.0 and fdvl["std"] == pytest.approx(50 ** 0.5)       # ddof = 1
+    caption = (tmp_path / "table2.tex").read_text().split("\\caption{")[1].split("}\n")[0]
+    assert "last 5 evaluations" in caption and "2 seeds" in caption and "10 runs" in caption    # issue 28 item 1
 
 
 def test_a_finished_run_leaves_weights_that_give_the_trained_agent_without_its_checkpoint(smoke):
