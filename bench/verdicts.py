@@ -188,8 +188,9 @@ class Verdict:
         out = {"claim_id": self.claim_id, "claim": self.claim, "where": self.where, "method": self.method,
                "task": self.task, "outcome": self.outcome, "difference": num(self.difference),
                "ci": None if self.ci is None else [num(self.ci[0]), num(self.ci[1])], "poi": num(self.poi),
-               "seeds": self.seeds, "budget": self.budget, "precondition": self.precondition,
-               "evidence": self.evidence, "source": self.source, "paper_meets": self.paper_meets}
+               "seeds": {"method": [], "baseline": [], **self.seeds}, "budget": self.budget,
+               "precondition": self.precondition, "evidence": self.evidence, "source": self.source,
+               "paper_meets": self.paper_meets}
         if self.parts:
             out["parts"] = [p.to_json() for p in self.parts]
         return out

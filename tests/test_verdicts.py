@@ -271,4 +271,5 @@ def test_report_json_holds_every_comparison_at_every_level_with_unique_keys():
     assert len(keys) == len(set(keys))
     nested = [r for r in rows if r["claim_id"] == "t2-il-between" and " / " in r["part"]]
     assert nested and all(r["ci"] is not None for r in nested if r["outcome"] != vd.UNTESTABLE)
+    assert all(set(r["seeds"]) == {"method", "baseline"} for r in rows)     # item 7's shape, also with no comparison
     json.dumps(rows, allow_nan=False)
