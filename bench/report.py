@@ -107,6 +107,9 @@ def variant_verdicts(verdicts: list, variants) -> dict:
     return out
 
 
+MUJOCO_CLAIMS = ("Table 2", "Constraint recovery", "Figure 7")     # where the MuJoCo variants are judged
+
+
 def _cell(text: str) -> str:
     return str(text).replace("|", "/").replace("\n", " ")
 
@@ -191,7 +194,7 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     lines += _arena(parts, out_dir)
     for title, variants, cont_part in (("gridworld", VARIANTS, False), ("MuJoCo", CONT_VARIANTS, True)):
         table = {key: val for key, val in variant_verdicts(verdicts, variants).items()
-                 if key[0].startswith("Table 2") == cont_part}
+                 if key[0].startswith(MUJOCO_CLAIMS) == cont_part}
         if not table:
             continue
         lines += [f"### Which {title} IDVE meets each claim", "",

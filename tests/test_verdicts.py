@@ -273,3 +273,21 @@ def test_report_json_holds_every_comparison_at_every_level_with_unique_keys():
     assert nested and all(r["ci"] is not None for r in nested if r["outcome"] != vd.UNTESTABLE)
     assert all(set(r["seeds"]) == {"method", "baseline"} for r in rows)     # item 7's shape, also with no comparison
     json.dumps(rows, allow_nan=False)
+
+
+def test_the_variant_tables_put_the_mujoco_claims_under_the_mujoco_variants(tmp_path):
+    """Constraint recovery and Figure 7 are MuJoCo claims: judged for `idve_floor`, not `idve_gap` (issue 28, 11)."""
+    import argparse
+
+    from bench.report import write_report
+
+    recs = [_record("blocked-halfcheetah", m, [500] * 5 if m == "fdvl" else [10] * 5, [1000] * 5)
+            for m in ("fdvl", "iqlearn", "idve", "idve_floor")]
+    write_report({"table2": recs}, tmp_path, argparse.Namespace())
+    text = (tmp_path / "README.md").read_text()
+    head = "### Which gridworld IDVE meets each claim"
+    grid = text.split(head)[1].split("### Which MuJoCo")[0] if head in text else ""
+    mujoco = text.split("### Which MuJoCo IDVE meets each claim")[1].split("\n## ")[0]
+    assert "Constraint recovery" not in grid
+    row = next(line for line in mujoco.splitlines() if "Constraint recovery" in line)
+    assert [c.strip() for c in row.strip("|").split("|")][2:] == ["untestable", "-", "untestable"]
