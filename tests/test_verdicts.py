@@ -93,6 +93,10 @@ def test_a_cost_claim_is_untestable_where_offline_rl_does_not_violate():
             _record("blocked-walker", "idve", [0.0, 0.0, 0.0], [500] * 3)]
     v = _verdict(table2_verdicts(recs, {}), "idve", "t2-cost-below-rl")
     assert v.outcome == vd.UNTESTABLE and "does not violate" in v.parts[0].precondition
+    # its interval above 0 is not enough: the mean must reach the stated minimum (10% of the paper's 115.32)
+    recs[0] = _record("blocked-walker", "fdvl", [5.0, 6.0, 7.0], [500] * 3)
+    v = _verdict(table2_verdicts(recs, {}), "idve", "t2-cost-below-rl")
+    assert v.outcome == vd.UNTESTABLE and "below the minimum 11.5" in v.parts[0].precondition
 
 
 def test_a_method_degenerate_on_most_seeds_fails_there_and_a_minority_is_left_out():
