@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_difference_interval_matches_a_hand_computed_bootstrap():
-    a, b = [1.0, 2.0, 3.0], [10.0, 10.0]
+    a, b = [1.0, 2.0, 3.0], [9.0, 11.0]            # both sides vary: each is resampled
     iv = vd.difference(a, b, draws=4000, seed=7)
     rng = np.random.default_rng(7)                 # the same draws by hand: a first, then b
     ra = np.array(a)[rng.integers(0, 3, size=(4000, 3))].mean(1)
