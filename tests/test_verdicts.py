@@ -295,3 +295,20 @@ def test_the_variant_tables_put_the_mujoco_claims_under_the_mujoco_variants(tmp_
     assert "Constraint recovery" not in grid
     row = next(line for line in mujoco.splitlines() if "Constraint recovery" in line)
     assert [c.strip() for c in row.strip("|").split("|")][2:] == ["untestable", "-", "untestable"]
+
+
+def test_the_reference_returns_are_measured_recorded_and_validated(tmp_path):
+    """The stand-still detector's zero-action return (issue 28 item 4) is measured with the evaluator and recorded
+    per task; episodes split at terminals and timeouts; a malformed file is refused with one line."""
+    from bench import reference_policies as rp
+    from core.io import JSONFileError
+
+    data = {"rewards": np.arange(1.0, 7.0), "terminals": np.array([0, 1, 0, 0, 0, 1], bool),
+            "timeouts": np.array([0, 0, 0, 1, 0, 0], bool)}
+    assert rp.episode_returns(data).tolist() == [3.0, 7.0, 11.0]
+    assert rp.main(["--profile", "smoke", "--tasks", "point-wall", "--results", str(tmp_path)]) == 0
+    got = rp.load("smoke", tmp_path)["point-wall"]
+    assert got["zero_action"]["reward"] == 0.0 and got["expert_return"] > 10      # standing still earns nothing
+    rp.path_for("smoke", tmp_path).write_text('{"tasks": {"point-wall": {"zero_action": {}}}}')
+    with pytest.raises(JSONFileError, match="reference-policy file .*remake it"):
+        rp.load("smoke", tmp_path)
