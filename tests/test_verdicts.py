@@ -11,7 +11,7 @@ import pytest
 
 from bench import verdicts as vd
 from bench.claims_cont import table2_verdicts
-from bench.cont_scores import Reference, degenerate_seeds, scores_of, seed_scores, std1
+from bench.cont_scores import Reference, degenerate_seeds, reference_of, scores_of, seed_scores, std1
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -209,6 +209,30 @@ def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_record
     for c in committed["comparisons"]:
         assert c["outcome"] in vd.OUTCOMES and {"claim_id", "claim", "method", "task", "difference", "ci", "seeds",
                                                  "budget"} <= set(c)
+
+
+def test_the_committed_reports_figure_7_and_continuous_table_1_verdicts_are_recomputed(monkeypatch):
+    """The other verdicts whose inputs are committed (paper/fig7.json, results/arena/) are what they give today."""
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))
+    from bench import arena
+    from bench.reference_policies import load
+    from bench.report import comparisons, fig7_verdict
+    from bench.run import build_parser
+    from bench.runs import load_records
+    from bench.targets import _cont_runs
+
+    committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
+    written = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"]) for c in committed["comparisons"]}
+    args = build_parser().parse_args(["table1c", "--speed", "off", "--results", str(ROOT / "results")])
+    args.overrides = None
+    verdicts = arena.table1c_verdicts(load_records(arena.table1c_runs(args)))
+    f7 = json.loads((ROOT / "paper" / "fig7.json").read_text())
+    rec = next(r for r in load_records(_cont_runs(args)) if (r["task"], r["method"]) == (f7["task"], f7["method"]))
+    degenerate = degenerate_seeds(rec, reference_of(load("standard").get(rec["task"])), committed["last_k"])
+    recomputed = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"])
+                  for c in comparisons([*verdicts, fig7_verdict(f7, degenerate)])}
+    assert len(recomputed) > 20 and {k: written.get(k) for k in recomputed} == recomputed
 
 
 def test_p_of_improvement_points_in_the_claimed_direction_and_few_seeds_are_inconclusive():
