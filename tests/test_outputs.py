@@ -126,6 +126,27 @@ def test_the_canonical_report_is_refused_while_an_input_is_missing(tmp_path, mon
     assert Path(report(args, [])["report"]).exists()
 
 
+@pytest.mark.slow
+def test_report_on_a_fresh_clone_leaves_git_status_clean(tmp_path):
+    """Issue 28 item 10, as written: `report` in a fresh clone of the committed tree (its gridworld records are not
+    committed) refuses paper/, names what to run, and leaves `git status` clean (~2 min: it runs 620 quick runs)."""
+    import os
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(root), str(clone)], check=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env.pop("IDVE_SHIPPED_DATA", None)
+    out = subprocess.run([sys.executable, "-m", "bench.run", "report"], cwd=clone, env=env, capture_output=True,
+                         text=True, timeout=1800)
+    assert out.returncode == 2 and "inputs are missing" in out.stderr and "bench.run all" in out.stderr
+    assert "Traceback" not in out.stderr
+    status = subprocess.run(["git", "status", "--porcelain"], cwd=clone, capture_output=True, text=True, check=True)
+    assert status.stdout == ""
+
+
 def test_glance_rows_marks_and_footnotes():
     both = pd.DataFrame([
         {"task": "a", "method": "fdvl", "metric": "cost", "value": 100.0, "std": 5.0, "source": "ours"},
