@@ -164,6 +164,9 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
              "never switches on) are left out of their method's score and shown. Gridworld: a seed is one run; a "
              "transfer reward of -inf counts as -MAX_STEPS. Machine-readable: [verdicts.json](verdicts.json) "
              "(`python -m bench.run report --json FILE`).", ""]
+    if parts.get("missing"):        # a report written elsewhere with a part missing says so (paper/ refuses it)
+        lines += [f"**Not judged here, inputs missing: {', '.join(parts['missing'])}**; their claims are absent below "
+                  "(`python -m bench.run all` makes them).", ""]
     for source, title in (("paper", "Claims of the paper"), ("ours", "Goals of our own (not claims of the paper)")):
         rows = [v for v in verdicts if v.source == source]
         lines += [f"## {title}", "", "| where | claim | method | verdict | budget | evidence (ours) | the paper's "

@@ -207,6 +207,7 @@ def report(args, records):
     parts["table1c"], parts["table1c_note"] = _arena_part(args)
     parts["last_k"] = args.last_k
     parts["training_length"] = _training_length_rows(args.results)
+    parts["missing"] = missing
     paper = {Path(outputs.PAPER_DIR).resolve(), (Path(__file__).resolve().parent.parent / outputs.PAPER_DIR)}
     if missing and _out(args).resolve() in paper:
         raise UsageError(f"report: not written to {_out(args)}/ while inputs are missing: {', '.join(missing)}; run "

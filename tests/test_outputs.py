@@ -123,7 +123,8 @@ def test_the_canonical_report_is_refused_while_an_input_is_missing(tmp_path, mon
     assert list((tmp_path / "paper").iterdir()) == []
     args.out = str(tmp_path / "elsewhere")
     Path(args.out).mkdir()
-    assert Path(report(args, [])["report"]).exists()
+    text = Path(report(args, [])["report"]).read_text()
+    assert "Not judged here, inputs missing: table1 (300 of 300 runs)" in text and "fig8" in text   # never silent
 
 
 @pytest.mark.slow
