@@ -73,15 +73,17 @@ def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[s
                                    ["setting", "expert", "method"], metric_names, _fmt, _differs, labels,
                                    read_notes(name))
     wide = wide[["expert", "setting", "method", *wide.columns[3:]]]
+    seeds = "/".join(str(n) for n in sorted({int(n) for n in df_ours["n_seeds"]})) or "0"
     md = (f"# {title}\n\n" + markdown_stamp() +
           "One row per expert fraction, setting and method. Per metric: **ours** (this package's runs, mean ± std\n"
-          "over its seeds, the sample std with ddof = 1; `n_seeds` in the csv, 5 by default), **paper** (the\n"
+          f"over its seeds, the sample std with ddof = 1; seeds per cell: {seeds}), **paper** (the\n"
           "published numbers, typed in under `paper/reference/`) and ✗ where they\n"
           f"differ by more than the tolerance: {REWARD_TOL:g} in reward, {100 * RATE_TOL:.0f} points in success or "
           "cost.\n"
           "Reward: minus the steps to the goal, -inf when a run never reaches it; Success: share of runs reaching\n"
           "the goal; Cost: share of runs entering an unsafe cell.\n\n" + markdown(wide, footnotes))
-    tex = tex_stamp() + latex(wide, footnotes, title, f"tab:{name}")
+    caption = f"{title} (ours: mean ± std with ddof = 1; seeds per cell: {seeds})"
+    tex = tex_stamp() + latex(wide, footnotes, caption, f"tab:{name}")
     paths = {"csv": out_dir / f"{name}.csv", "md": out_dir / f"{name}.md", "tex": out_dir / f"{name}.tex"}
     if stats is not None and len(stats):
         md += "\n" + stats_markdown(stats, labels)

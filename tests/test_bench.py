@@ -63,6 +63,7 @@ def test_tables_are_long_format_beside_the_paper(smoke_all, name):
     assert "Not the canonical run (" in md and "seeds=1" in md
     tex = (out / f"{name}.tex").read_text()
     assert tex.startswith("% Not the canonical run") and "\\begin{table}" in tex
+    assert "seeds per cell: 1" in md and "seeds per cell: 1" in tex.split("\\caption{")[1].split("}\n")[0]
     assert json.loads((out / "provenance.json").read_text())["files"][f"{name}.csv"]["choices"]["seeds"] == 1
 
 
