@@ -135,6 +135,7 @@ def gridworld_verdicts(parts: dict, variants=VARIANTS) -> list:
                     task = f"{s} {f:.0%}"
                     if not any(safe.values()) or v not in cell:
                         per.append(vd.Verdict("t1-best-safe", claim, "Table 1", v, task, vd.UNTESTABLE,
+                                              budget=budget_of([r for rs in cell.values() for r in rs]),
                                               precondition="a policy that is safe on every seed",
                                               evidence="no policy is safe on every seed"))
                         continue

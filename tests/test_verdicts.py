@@ -336,3 +336,15 @@ def test_the_reference_returns_are_measured_recorded_and_validated(tmp_path):
     rp.path_for("smoke", tmp_path).write_text('{"tasks": {"point-wall": {"zero_action": {}}}}')
     with pytest.raises(JSONFileError, match="reference-policy file .*remake it"):
         rp.load("smoke", tmp_path)
+
+
+def test_an_untestable_gridworld_cell_still_names_its_budget():
+    from bench.claims_grid import gridworld_verdicts
+
+    recs = [{"method": m, "env": s, "seed": seed, "expert_fraction": 1.0, "config": {"alpha": 0.0, "lam": 0.5},
+             "metrics": {"transfer": {"success_rate": 1.0, "violation_rate": 1.0, "reward": -6.0}}}
+            for m in ("fdvl", "idve_wo_s", "idve") for s in ("setting1", "setting2", "setting3", "setting4")
+            for seed in (1, 2, 3)]
+    v = next(x for x in gridworld_verdicts({"table1": recs}) if x.claim_id == "t1-best-safe")
+    assert {p.outcome for p in v.parts} == {vd.UNTESTABLE}        # no policy is safe anywhere
+    assert all(p.budget == "tabular, the default configuration; 3 seeds per cell" for p in v.parts)
