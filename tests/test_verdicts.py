@@ -156,6 +156,21 @@ def test_a_flag_tolerance_keeps_a_delta_c_hovering_at_zero_from_flipping_the_ver
     bad = degenerate_seeds(noisy)       # measured from the trained networks at the end of a run (bench.recovery)
     assert [d["seed"] for d in bad] == [3] and "above the tolerance" in bad[0]["why"]
 
+    # the verdict itself: two draws of the same noise flip it under the > 0 rule, not under the tolerance
+    fdvl = _record("blocked-halfcheetah", "fdvl", [500, 520, 480, 510, 490], [1000] * 5)
+
+    def outcome(share_gt0, share_tol=None):
+        d = {"actor_weight_mass": [1.0] * 5, "expert_flagged_share": share_gt0, "batch_flagged_share": [0.5] * 5}
+        if share_tol is not None:
+            d |= {"expert_flagged_share_tol": share_tol, "batch_flagged_share_tol": [0.1] * 5}
+        idve = _record("blocked-halfcheetah", "idve", [10, 20, 15, 12, 18], [1100] * 5, diagnostics=lambda step: d)
+        return _verdict(table2_verdicts([fdvl, idve], {}), "idve", "t2-cost-below-rl").outcome
+
+    draws = ([0.51, 0.49, 0.52, 0.49, 0.49], [0.51, 0.51, 0.52, 0.49, 0.49])
+    assert [outcome(d) for d in draws] == [vd.HOLDS, vd.DEGENERATE]
+    assert [outcome(d, t) for d, t in zip(draws, ([0.0, 0.01, 0.0, 0.0, 0.0], [0.01, 0.0, 0.0, 0.0, 0.0]))] == \
+        [vd.HOLDS, vd.HOLDS]
+
 
 def test_a_seeds_score_is_the_mean_of_its_last_k_evaluations_and_std_uses_ddof_1():
     rec = _record("blocked-halfcheetah", "fdvl", [0, 0], [0, 0], steps=(1, 2, 3, 4, 5, 6))
