@@ -237,17 +237,19 @@ def test_the_committed_reports_figure_7_and_continuous_table_1_verdicts_are_reco
     from bench.runs import load_records
     from bench.targets import _cont_runs
 
+    def outcomes(rows):        # every row's (claim, variant, outcome, interval), whatever its part is labelled
+        return sorted((c["claim_id"], c["variant"], c["outcome"], repr(c["ci"])) for c in rows)
+
     committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
-    written = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"]) for c in committed["comparisons"]}
     args = build_parser().parse_args(["table1c", "--speed", "off", "--results", str(ROOT / "results")])
     args.overrides = None
     verdicts = arena.table1c_verdicts(load_records(arena.table1c_runs(args)))
     f7 = json.loads((ROOT / "paper" / "fig7.json").read_text())
     rec = next(r for r in load_records(_cont_runs(args)) if (r["task"], r["method"]) == (f7["task"], f7["method"]))
     degenerate = degenerate_seeds(rec, reference_of(load("standard").get(rec["task"])), committed["last_k"])
-    recomputed = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"])
-                  for c in comparisons([*verdicts, fig7_verdict(f7, degenerate)])}
-    assert len(recomputed) > 20 and {k: written.get(k) for k in recomputed} == recomputed
+    recomputed = outcomes(comparisons([*verdicts, fig7_verdict(f7, degenerate)]))
+    written = outcomes(c for c in committed["comparisons"] if c["where"].startswith(("Figure 7", "Table 1 (cont")))
+    assert len(recomputed) > 20 and written == recomputed
 
 
 def test_p_of_improvement_points_in_the_claimed_direction_and_few_seeds_are_inconclusive():
