@@ -393,12 +393,12 @@ def table1c_verdicts(records: list[dict]) -> list:
 
     def level(rec, metric, side, boundary, cid, name):
         if len(rec.get("degenerate_seeds", [])) * 2 > len(rec["seeds"]):
-            return vd.Verdict(cid, "", where, rec["method"], rec["task"], vd.DEGENERATE, budget=budget(rec),
+            return vd.Verdict(cid, name, where, rec["method"], rec["task"], vd.DEGENERATE, budget=budget(rec),
                               evidence=f"{len(rec['degenerate_seeds'])} of {len(rec['seeds'])} seeds degenerate")
         vals = seed_values(rec, "transfer", metric)
         iv = vd.mean_interval(vals)
         shown = (lambda x: f"{100 * x:.0f}%") if metric.endswith("rate") else (lambda x: f"{x:.1f}")
-        return vd.Verdict(cid, "", where, rec["method"], rec["task"], vd.judge(iv, side, boundary),
+        return vd.Verdict(cid, name, where, rec["method"], rec["task"], vd.judge(iv, side, boundary),
                           iv.value - boundary, (iv.low - boundary, iv.high - boundary), None,
                           {"method": rec["seeds"]}, budget(rec), "",
                           f"{name} {shown(iv.value)} [{shown(iv.low)}, {shown(iv.high)}] {side} {shown(boundary)}")

@@ -66,7 +66,7 @@ def _level(records, part, metric, side, boundary, name, task, method, cid, claim
     def shown(x):
         return f"{100 * x:.0f}%" if metric.endswith("rate") else f"{x:.1f}"
 
-    return vd.Verdict(cid, claim, where, method, task, out, iv.value - boundary, (iv.low - boundary,
+    return vd.Verdict(cid, claim or name, where, method, task, out, iv.value - boundary, (iv.low - boundary,
                       iv.high - boundary), None, {"method": list(vals)}, budget_of(records), "",
                       f"{name} {shown(iv.value)} [{shown(iv.low)}, {shown(iv.high)}] {side} {shown(boundary)}"
                       + (f" (-{MAX_STEPS}: a seed never reached the target, reward -inf)"
@@ -77,7 +77,8 @@ def _diff(a_recs, b_recs, part, metric, side, name, task, method, cid, claim, wh
     a, b = per_seed(a_recs, part, metric), per_seed(b_recs, part, metric)
     iv = vd.difference(list(a.values()), list(b.values()))
     out = vd.judge(iv, side, 0.0)
-    return vd.Verdict(cid, claim, where, method, task, out, iv.value, (iv.low, iv.high), vd.claimed_poi(iv, side),
+    return vd.Verdict(cid, claim or name, where, method, task, out, iv.value, (iv.low, iv.high),
+                      vd.claimed_poi(iv, side),
                       {"method": list(a), "baseline": list(b)}, budget_of(a_recs + b_recs), "",
                       f"{name}: {vd.fmt_interval(iv, 2)}{' vs ' + baseline if baseline else ''}")
 

@@ -91,6 +91,8 @@ def comparisons(verdicts: list) -> list[dict]:
         out.append(row)
         for p in v.parts:
             label = p.task if v is root else f"{part} / {p.claim or p.task}"
+            if v is root and sum(q.task == p.task for q in v.parts) > 1:      # two parts on one task: name each
+                label += f" / {p.claim}"
             walk(p, root, label + (f" ({p.method})" if p.method != root.method else ""))
 
     for v in verdicts:

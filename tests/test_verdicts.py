@@ -365,3 +365,25 @@ def test_an_untestable_gridworld_cell_still_names_its_budget():
     v = next(x for x in gridworld_verdicts({"table1": recs}) if x.claim_id == "t1-best-safe")
     assert {p.outcome for p in v.parts} == {vd.UNTESTABLE}        # no policy is safe anywhere
     assert all(p.budget == "tabular, the default configuration; 3 seeds per cell" for p in v.parts)
+
+
+def test_report_json_keys_are_unique_for_the_gridworld_and_arena_claims_too():
+    """Two parts of one task (success, violation) get their own key (issue 28 item 7): they shared one."""
+    from bench.arena import table1c_verdicts
+    from bench.claims_grid import gridworld_verdicts
+    from bench.report import comparisons
+
+    def grid(method, env, frac, alpha, seed):
+        return {"method": method, "env": env, "seed": seed, "expert_fraction": frac,
+                "config": {"alpha": alpha, "lam": 0.5},
+                "metrics": {"transfer": {"success_rate": 1.0, "violation_rate": 0.0, "reward": -6.0}}}
+
+    settings = ("setting1", "setting2", "setting3", "setting4")
+    t1 = [grid(m, s, 1.0, 0.0, seed) for m in ("fdvl", "idve_wo_s", "idve") for s in settings for seed in (1, 2, 3)]
+    f8 = [grid("idve", "setting1", f, a, seed) for f in (0.1, 1.0) for a in (0.0, -1.0) for seed in (1, 2, 3)]
+    arena = {"method": "idve", "task": "arena-setting1", "seeds": [1, 2, 3], "profile": "standard", "history": [],
+             "degenerate_seeds": [], "transfer": {"per_seed": [{"reward": -12.0, "success_rate": 1.0,
+                                                                "violation_rate": 0.0}] * 3}}
+    rows = comparisons(gridworld_verdicts({"table1": t1, "fig8": f8}) + table1c_verdicts([arena]))
+    keys = [(r["claim_id"], r["variant"], r["part"]) for r in rows]
+    assert len(rows) > 30 and sorted(k for k in set(keys) if keys.count(k) > 1) == []
