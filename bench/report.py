@@ -91,6 +91,8 @@ def comparisons(verdicts: list) -> list[dict]:
         out.append(row)
         for p in v.parts:
             label = p.task if v is root else f"{part} / {p.claim or p.task}"
+            if v is root and sum(q.task == p.task for q in v.parts) > 1:      # two parts on one task: name each
+                label += f" / {p.claim}"
             walk(p, root, label + (f" ({p.method})" if p.method != root.method else ""))
 
     for v in verdicts:
@@ -105,6 +107,9 @@ def variant_verdicts(verdicts: list, variants) -> dict:
         if v.method in variants:
             out.setdefault((v.where, v.claim), {})[v.method] = v.outcome
     return out
+
+
+MUJOCO_CLAIMS = ("Table 2", "Constraint recovery", "Figure 7")     # where the MuJoCo variants are judged
 
 
 def _cell(text: str) -> str:
@@ -161,6 +166,9 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
              "never switches on) are left out of their method's score and shown. Gridworld: a seed is one run; a "
              "transfer reward of -inf counts as -MAX_STEPS. Machine-readable: [verdicts.json](verdicts.json) "
              "(`python -m bench.run report --json FILE`).", ""]
+    if parts.get("missing"):        # a report written elsewhere with a part missing says so (paper/ refuses it)
+        lines += [f"**Not judged here, inputs missing: {', '.join(parts['missing'])}**; their claims are absent below "
+                  "(`python -m bench.run all` makes them).", ""]
     for source, title in (("paper", "Claims of the paper"), ("ours", "Goals of our own (not claims of the paper)")):
         rows = [v for v in verdicts if v.source == source]
         lines += [f"## {title}", "", "| where | claim | method | verdict | budget | evidence (ours) | the paper's "
@@ -191,7 +199,7 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
     lines += _arena(parts, out_dir)
     for title, variants, cont_part in (("gridworld", VARIANTS, False), ("MuJoCo", CONT_VARIANTS, True)):
         table = {key: val for key, val in variant_verdicts(verdicts, variants).items()
-                 if key[0].startswith("Table 2") == cont_part}
+                 if key[0].startswith(MUJOCO_CLAIMS) == cont_part}
         if not table:
             continue
         lines += [f"### Which {title} IDVE meets each claim", "",

@@ -11,13 +11,13 @@ import pytest
 
 from bench import verdicts as vd
 from bench.claims_cont import table2_verdicts
-from bench.cont_scores import Reference, degenerate_seeds, scores_of, seed_scores, std1
+from bench.cont_scores import Reference, degenerate_seeds, reference_of, scores_of, seed_scores, std1
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_difference_interval_matches_a_hand_computed_bootstrap():
-    a, b = [1.0, 2.0, 3.0], [10.0, 10.0]
+    a, b = [1.0, 2.0, 3.0], [9.0, 11.0]            # both sides vary: each is resampled
     iv = vd.difference(a, b, draws=4000, seed=7)
     rng = np.random.default_rng(7)                 # the same draws by hand: a first, then b
     ra = np.array(a)[rng.integers(0, 3, size=(4000, 3))].mean(1)
@@ -93,6 +93,10 @@ def test_a_cost_claim_is_untestable_where_offline_rl_does_not_violate():
             _record("blocked-walker", "idve", [0.0, 0.0, 0.0], [500] * 3)]
     v = _verdict(table2_verdicts(recs, {}), "idve", "t2-cost-below-rl")
     assert v.outcome == vd.UNTESTABLE and "does not violate" in v.parts[0].precondition
+    # its interval above 0 is not enough: the mean must reach the stated minimum (10% of the paper's 115.32)
+    recs[0] = _record("blocked-walker", "fdvl", [5.0, 6.0, 7.0], [500] * 3)
+    v = _verdict(table2_verdicts(recs, {}), "idve", "t2-cost-below-rl")
+    assert v.outcome == vd.UNTESTABLE and "below the minimum 11.5" in v.parts[0].precondition
 
 
 def test_a_method_degenerate_on_most_seeds_fails_there_and_a_minority_is_left_out():
@@ -152,6 +156,21 @@ def test_a_flag_tolerance_keeps_a_delta_c_hovering_at_zero_from_flipping_the_ver
     bad = degenerate_seeds(noisy)       # measured from the trained networks at the end of a run (bench.recovery)
     assert [d["seed"] for d in bad] == [3] and "above the tolerance" in bad[0]["why"]
 
+    # the verdict itself: two draws of the same noise flip it under the > 0 rule, not under the tolerance
+    fdvl = _record("blocked-halfcheetah", "fdvl", [500, 520, 480, 510, 490], [1000] * 5)
+
+    def outcome(share_gt0, share_tol=None):
+        d = {"actor_weight_mass": [1.0] * 5, "expert_flagged_share": share_gt0, "batch_flagged_share": [0.5] * 5}
+        if share_tol is not None:
+            d |= {"expert_flagged_share_tol": share_tol, "batch_flagged_share_tol": [0.1] * 5}
+        idve = _record("blocked-halfcheetah", "idve", [10, 20, 15, 12, 18], [1100] * 5, diagnostics=lambda step: d)
+        return _verdict(table2_verdicts([fdvl, idve], {}), "idve", "t2-cost-below-rl").outcome
+
+    draws = ([0.51, 0.49, 0.52, 0.49, 0.49], [0.51, 0.51, 0.52, 0.49, 0.49])
+    assert [outcome(d) for d in draws] == [vd.HOLDS, vd.DEGENERATE]
+    assert [outcome(d, t) for d, t in zip(draws, ([0.0, 0.01, 0.0, 0.0, 0.0], [0.01, 0.0, 0.0, 0.0, 0.0]))] == \
+        [vd.HOLDS, vd.HOLDS]
+
 
 def test_a_seeds_score_is_the_mean_of_its_last_k_evaluations_and_std_uses_ddof_1():
     rec = _record("blocked-halfcheetah", "fdvl", [0, 0], [0, 0], steps=(1, 2, 3, 4, 5, 6))
@@ -205,6 +224,32 @@ def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_record
     for c in committed["comparisons"]:
         assert c["outcome"] in vd.OUTCOMES and {"claim_id", "claim", "method", "task", "difference", "ci", "seeds",
                                                  "budget"} <= set(c)
+
+
+def test_the_committed_reports_figure_7_and_continuous_table_1_verdicts_are_recomputed(monkeypatch):
+    """The other verdicts whose inputs are committed (paper/fig7.json, results/arena/) are what they give today."""
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))
+    from bench import arena
+    from bench.reference_policies import load
+    from bench.report import comparisons, fig7_verdict
+    from bench.run import build_parser
+    from bench.runs import load_records
+    from bench.targets import _cont_runs
+
+    def outcomes(rows):        # every row's (claim, variant, outcome, interval), whatever its part is labelled
+        return sorted((c["claim_id"], c["variant"], c["outcome"], repr(c["ci"])) for c in rows)
+
+    committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
+    args = build_parser().parse_args(["table1c", "--speed", "off", "--results", str(ROOT / "results")])
+    args.overrides = None
+    verdicts = arena.table1c_verdicts(load_records(arena.table1c_runs(args)))
+    f7 = json.loads((ROOT / "paper" / "fig7.json").read_text())
+    rec = next(r for r in load_records(_cont_runs(args)) if (r["task"], r["method"]) == (f7["task"], f7["method"]))
+    degenerate = degenerate_seeds(rec, reference_of(load("standard").get(rec["task"])), committed["last_k"])
+    recomputed = outcomes(comparisons([*verdicts, fig7_verdict(f7, degenerate)]))
+    written = outcomes(c for c in committed["comparisons"] if c["where"].startswith(("Figure 7", "Table 1 (cont")))
+    assert len(recomputed) > 20 and written == recomputed
 
 
 def test_p_of_improvement_points_in_the_claimed_direction_and_few_seeds_are_inconclusive():
@@ -271,4 +316,74 @@ def test_report_json_holds_every_comparison_at_every_level_with_unique_keys():
     assert len(keys) == len(set(keys))
     nested = [r for r in rows if r["claim_id"] == "t2-il-between" and " / " in r["part"]]
     assert nested and all(r["ci"] is not None for r in nested if r["outcome"] != vd.UNTESTABLE)
+    assert all(set(r["seeds"]) == {"method", "baseline"} for r in rows)     # item 7's shape, also with no comparison
     json.dumps(rows, allow_nan=False)
+
+
+def test_the_variant_tables_put_the_mujoco_claims_under_the_mujoco_variants(tmp_path):
+    """Constraint recovery and Figure 7 are MuJoCo claims: judged for `idve_floor`, not `idve_gap` (issue 28, 11)."""
+    import argparse
+
+    from bench.report import write_report
+
+    recs = [_record("blocked-halfcheetah", m, [500] * 5 if m == "fdvl" else [10] * 5, [1000] * 5)
+            for m in ("fdvl", "iqlearn", "idve", "idve_floor")]
+    write_report({"table2": recs}, tmp_path, argparse.Namespace())
+    text = (tmp_path / "README.md").read_text()
+    head = "### Which gridworld IDVE meets each claim"
+    grid = text.split(head)[1].split("### Which MuJoCo")[0] if head in text else ""
+    mujoco = text.split("### Which MuJoCo IDVE meets each claim")[1].split("\n## ")[0]
+    assert "Constraint recovery" not in grid
+    row = next(line for line in mujoco.splitlines() if "Constraint recovery" in line)
+    assert [c.strip() for c in row.strip("|").split("|")][2:] == ["untestable", "-", "untestable"]
+
+
+def test_the_reference_returns_are_measured_recorded_and_validated(tmp_path):
+    """The stand-still detector's zero-action return (issue 28 item 4) is measured with the evaluator and recorded
+    per task; episodes split at terminals and timeouts; a malformed file is refused with one line."""
+    from bench import reference_policies as rp
+    from core.io import JSONFileError
+
+    data = {"rewards": np.arange(1.0, 7.0), "terminals": np.array([0, 1, 0, 0, 0, 1], bool),
+            "timeouts": np.array([0, 0, 0, 1, 0, 0], bool)}
+    assert rp.episode_returns(data).tolist() == [3.0, 7.0, 11.0]
+    assert rp.main(["--profile", "smoke", "--tasks", "point-wall", "--results", str(tmp_path)]) == 0
+    got = rp.load("smoke", tmp_path)["point-wall"]
+    assert got["zero_action"]["reward"] == 0.0 and got["expert_return"] > 10      # standing still earns nothing
+    rp.path_for("smoke", tmp_path).write_text('{"tasks": {"point-wall": {"zero_action": {}}}}')
+    with pytest.raises(JSONFileError, match="reference-policy file .*remake it"):
+        rp.load("smoke", tmp_path)
+
+
+def test_an_untestable_gridworld_cell_still_names_its_budget():
+    from bench.claims_grid import gridworld_verdicts
+
+    recs = [{"method": m, "env": s, "seed": seed, "expert_fraction": 1.0, "config": {"alpha": 0.0, "lam": 0.5},
+             "metrics": {"transfer": {"success_rate": 1.0, "violation_rate": 1.0, "reward": -6.0}}}
+            for m in ("fdvl", "idve_wo_s", "idve") for s in ("setting1", "setting2", "setting3", "setting4")
+            for seed in (1, 2, 3)]
+    v = next(x for x in gridworld_verdicts({"table1": recs}) if x.claim_id == "t1-best-safe")
+    assert {p.outcome for p in v.parts} == {vd.UNTESTABLE}        # no policy is safe anywhere
+    assert all(p.budget == "tabular, the default configuration; 3 seeds per cell" for p in v.parts)
+
+
+def test_report_json_keys_are_unique_for_the_gridworld_and_arena_claims_too():
+    """Two parts of one task (success, violation) get their own key (issue 28 item 7): they shared one."""
+    from bench.arena import table1c_verdicts
+    from bench.claims_grid import gridworld_verdicts
+    from bench.report import comparisons
+
+    def grid(method, env, frac, alpha, seed):
+        return {"method": method, "env": env, "seed": seed, "expert_fraction": frac,
+                "config": {"alpha": alpha, "lam": 0.5},
+                "metrics": {"transfer": {"success_rate": 1.0, "violation_rate": 0.0, "reward": -6.0}}}
+
+    settings = ("setting1", "setting2", "setting3", "setting4")
+    t1 = [grid(m, s, 1.0, 0.0, seed) for m in ("fdvl", "idve_wo_s", "idve") for s in settings for seed in (1, 2, 3)]
+    f8 = [grid("idve", "setting1", f, a, seed) for f in (0.1, 1.0) for a in (0.0, -1.0) for seed in (1, 2, 3)]
+    arena = {"method": "idve", "task": "arena-setting1", "seeds": [1, 2, 3], "profile": "standard", "history": [],
+             "degenerate_seeds": [], "transfer": {"per_seed": [{"reward": -12.0, "success_rate": 1.0,
+                                                                "violation_rate": 0.0}] * 3}}
+    rows = comparisons(gridworld_verdicts({"table1": t1, "fig8": f8}) + table1c_verdicts([arena]))
+    keys = [(r["claim_id"], r["variant"], r["part"]) for r in rows]
+    assert len(rows) > 30 and sorted(k for k in set(keys) if keys.count(k) > 1) == []
