@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from bench import cli
+from bench.options import checks as cli
 from envs import MUJOCO_TASKS, mujoco_task
 
 
@@ -40,7 +40,7 @@ def _kinds(name: str) -> list[str]:
 
 
 def _config(args):
-    from bench.datagen import DataConfig
+    from bench.runs.datagen import DataConfig
 
     kw = {}
     for key in ("suboptimal_steps", "expert_trajectories", "episode_steps", "max_expert_attempts"):
@@ -49,7 +49,7 @@ def _config(args):
             kw[key] = v
     if getattr(args, "random_steps", None) is not None:
         kw["random_steps"] = args.random_steps
-    from bench.config import apply, parse_set
+    from bench.options.overrides import apply, parse_set
 
     cfg = DataConfig(**kw)
     overrides = parse_set(getattr(args, "set", None) or [], ()).layers[0][0]   # unknown fields refused by apply
@@ -122,7 +122,7 @@ def cmd_make_arena(args, settings: list[str]) -> int:
 
 
 def cmd_make(args) -> int:
-    from bench.datagen import make_dataset
+    from bench.runs.datagen import make_dataset
     from offline_data.mujoco import DataError, data_path, dataset_path, read_dataset
 
     settings = arena_settings(args.task)
@@ -178,7 +178,7 @@ def make_command(meta: dict) -> str:
     ``DataConfig``'s defaults as a ``--set``."""
     from dataclasses import asdict
 
-    from bench.datagen import DataConfig
+    from bench.runs.datagen import DataConfig
 
     defaults = asdict(DataConfig())
     made = meta.get("generator", {}).get("data", {})
@@ -329,7 +329,7 @@ def cmd_verify(args) -> int:
 
 
 def cmd_train_expert(args) -> int:
-    from bench.datagen import train_expert
+    from bench.runs.datagen import train_expert
 
     out = train_expert(mujoco_task(args.task).name, steps=args.steps, seed=args.seed,
                        out=Path(args.out) if args.out else None, episode_steps=args.episode_steps,
@@ -339,7 +339,7 @@ def cmd_train_expert(args) -> int:
 
 
 def cmd_eval_expert(args) -> int:
-    from bench.datagen import evaluate_expert
+    from bench.runs.datagen import evaluate_expert
 
     rows = [evaluate_expert(t, episodes=args.episodes, episode_steps=args.episode_steps) for t in _tasks(args.task)]
     if args.record:

@@ -1,6 +1,6 @@
 """``python -m bench.run TARGET``: regenerate a table or figure of the paper, beside its numbers.
 
-Each target (``bench.targets``) declares its grid of runs (methods x layouts x expert fractions x configs x
+Each target (``bench.targets.registry``) declares its grid of runs (methods x layouts x expert fractions x configs x
 seeds), runs what is not yet recorded under ``results/`` (joblib, 2 workers), and renders from the records
 into ``paper/``. This module is the command line only.
 """
@@ -15,15 +15,16 @@ from pathlib import Path
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.tabular.registry import METHODS as GRID_METHODS
-from bench import cli, outputs
-from bench import config as config_mod
-from bench import continuous as cont
-from bench.cont_scores import LAST_K
-from bench.plan import UsageError
-from bench.runs import describe_run, in_progress, measured_run_time, time_left
-from bench.snapshot import snapshot_markdown
-from bench.sweep import BACKENDS, BackendError, dask_client
-from bench.targets import TARGETS, run_target, status, target_lines, targets_markdown
+from bench.execution.sweep import BACKENDS, BackendError, dask_client
+from bench.measure.seed_scores import LAST_K
+from bench.options import checks as cli
+from bench.options import overrides as config_mod
+from bench.options.checks import UsageError
+from bench.records.run_shape import describe_run, in_progress, measured_run_time, time_left
+from bench.render import outputs
+from bench.render.snapshot import snapshot_markdown
+from bench.runs import continuous as cont
+from bench.targets.registry import TARGETS, run_target, status, target_lines, targets_markdown
 from envs.gridworld import LayoutError
 
 
@@ -58,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
     p.add_argument("--results", default="results", help="results store (default results/)")
     p.add_argument("--out", default=None, help="where tables and figures go (default: paper/ for the canonical "
-                   "runs, else RESULTS/outputs/<profile-or-gridworld>-<hash>/; see bench.outputs.is_canonical)")
+                   "runs, else RESULTS/outputs/<profile-or-gridworld>-<hash>/; see bench.render.outputs.is_canonical)")
     p.add_argument("--lam", type=cli.lam, default=None, help="override lambda (0, 1) of IDVE and f-DVL")
     p.add_argument("--alpha", type=cli.alpha, default=None, help="override IDVE's sparsity alpha (a number or -inf)")
     p.add_argument("--fractions", type=lambda s: [cli.fraction(x) for x in s.split(",")], default=None,

@@ -23,7 +23,7 @@ the ``quick`` profile's update (2x64, 3 seeds) eager against compiled, in turn, 
 
 The result is cached per machine (``results/speed/<machine>.json``, ``machine_id``); ``choose`` reads it (or
 measures, briefly) for ``bench.run --speed auto``: the execution settings that do not change what a run learns
-(``bench.continuous.EXECUTION_FIELDS``: fused Adam). bf16 changes what is computed, so it is never chosen by itself
+(``bench.runs.continuous.EXECUTION_FIELDS``: fused Adam). bf16 changes what is computed, so it is never chosen by itself
 (``--set precision='"bf16"'`` asks for it; it enters the run key).
 """
 

@@ -29,10 +29,10 @@ import sys
 import time
 from pathlib import Path
 
-from bench import cli
-from bench.gridworld import GridRun, execute, needs_run, save_record
-from bench.runs import pid_alive
-from bench.store import Store, atomic_write_text
+from bench.options import checks as cli
+from bench.records.run_shape import pid_alive
+from bench.records.store import Store, atomic_write_text
+from bench.runs.gridworld import GridRun, execute, needs_run, save_record
 from core.io import InputFileError, check_regular_file
 from envs.gridworld import SETTINGS, LayoutError, get_layout
 
@@ -195,7 +195,7 @@ def build_parser():
 
 
 def resolve_target(target: str):
-    from bench.continuous import TASKS
+    from bench.runs.continuous import TASKS
 
     if "\0" in target:
         raise TuneError(f"target {target!r}: a NUL byte is not allowed in a name or path")
@@ -234,7 +234,7 @@ def main(argv=None) -> int:
 
 def check_methods(args) -> list[str]:
     """The methods of ``--methods``, each with a search space for the target's half (before anything runs)."""
-    from bench.continuous import TASKS
+    from bench.runs.continuous import TASKS
 
     half = "continuous" if args.target in TASKS else "gridworld"
     methods = [m.strip() for m in str(args.methods).split(",") if m.strip()]
@@ -250,7 +250,7 @@ def check_methods(args) -> list[str]:
 def tune(args, method: str = "idve") -> int:
     import optuna
 
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
     from core.runtime import limit_threads
 
     limit_threads(1)

@@ -63,8 +63,8 @@ def main(argv=None) -> int:
         os.environ["IDVE_DATA"] = str(Path(args.data_dir).resolve())   # before anything reads the data
 
     from algorithms.deep.registry import METHODS
-    from bench import continuous as cont
-    from bench.runs import read_record, run_state, save_record
+    from bench.records.run_shape import read_record, run_state, save_record
+    from bench.runs import continuous as cont
     from core.runtime import limit_threads
     from offline_data import data_identity
 

@@ -49,7 +49,7 @@ def positive(kind):
 def standard_agent(method: str, device):
     """``method``'s agent with the standard profile's config (Blocked Half-Cheetah's) and its 5 seeds, the warm-up
     over (the cost side trains from the first timed update)."""
-    from bench.continuous import ContinuousRun
+    from bench.runs.continuous import ContinuousRun
     from bench.speed import ACT_DIM, OBS_DIM
 
     run = ContinuousRun(method, "blocked-halfcheetah", "standard")
@@ -81,8 +81,8 @@ def method_rate(method: str, device, data, updates: int, warm: int) -> dict:
 
 def projection(rates: dict) -> dict:
     """Hours of the paper profile's Table 2 at the measured rates (training only, one run at a time)."""
-    from bench.continuous import MUJOCO_TASKS as TASKS
-    from bench.continuous import get_profile
+    from bench.runs.continuous import MUJOCO_TASKS as TASKS
+    from bench.runs.continuous import get_profile
 
     steps = get_profile("paper").steps
     per_method = {m: len(TASKS) * steps / rates[src]["updates_per_s"] / 3600 for m, src in RATE_OF.items()}

@@ -41,10 +41,10 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
     """The records of the plan that need a run (missing, failed, corrupt or stale; with ``refresh_recovery`` also
     a current record of a method that learns a cost or recovers a reward but has no ``recovery`` entry: made
     before those metrics existed), each with its projected seconds of one worker."""
-    from bench.recovery_record import scorable_class
+    from bench.records.run_shape import is_stale, read_record, run_state
     from bench.run import build_parser
-    from bench.runs import is_stale, read_record, run_state
-    from bench.targets import _cont_runs
+    from bench.runs.recovery_record import scorable_class
+    from bench.targets.registry import _cont_runs
 
     argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
     argv += ["--methods", methods] if methods else []

@@ -1,7 +1,7 @@
 """Give a committed record today's normalised ``code_hash`` only where the code it was made with is today's maths.
 
 Records made before issue 27 carry a hash of the bytes of every file in ``algorithms/deep/`` (and a few more,
-``LEGACY_FILES``). A record is re-stamped with the normalised hash (``core.code_hash``, ``bench.runs``) of its
+``LEGACY_FILES``). A record is re-stamped with the normalised hash (``core.code_hash``, ``bench.records.run_shape``) of its
 method only when, at its recorded ``git_commit`` (``git show COMMIT:PATH``):
 
 1. the legacy byte hash of ``LEGACY_FILES`` equals the record's ``code_hash``: the files hashed then are the ones
@@ -55,10 +55,10 @@ def legacy_hash(commit: str, patterns: tuple[str, ...]) -> str:
 def run_for(record: dict):
     """A run of the record's method and kind (only its ``code_hash`` is asked for)."""
     if "task" in record:
-        from bench.continuous import ContinuousRun
+        from bench.runs.continuous import ContinuousRun
 
         return "continuous", ContinuousRun(record["method"], record["task"], record.get("profile", "smoke"))
-    from bench.gridworld import GridRun
+    from bench.runs.gridworld import GridRun
 
     return "gridworld", GridRun(record["method"], "setting1", 1.0, 1)
 

@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from algorithms.deep.registry import METHODS
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     if args.method not in METHODS:
         print(f"error: unknown method {args.method!r}: use one of {', '.join(METHODS)}", file=sys.stderr)
@@ -99,7 +99,7 @@ def main(argv=None) -> int:
 
     from algorithms.deep.common import OfflineData, load_checkpoint
     from algorithms.deep.train import train
-    from bench import config as config_mod
+    from bench.options import overrides as config_mod
     from core.io import atomic_write_text
     from core.provenance import git_commit, versions
     from core.runtime import limit_threads, pick_device

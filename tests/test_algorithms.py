@@ -8,7 +8,7 @@ import pytest
 
 from algorithms.tabular.evaluate import constraint_metrics, evaluate_train, evaluate_transfer
 from algorithms.tabular.registry import METHODS as GRID_METHODS
-from bench.store import Store, dumps
+from bench.records.store import Store, dumps
 from envs.gridworld import SETTINGS, GridMDP, get_layout
 from offline_data.gridworld import make_dataset
 

@@ -172,7 +172,7 @@ def test_table1c_smoke_every_method_and_a_plugin(tmp_path, monkeypatch, capsys):
     (["table1c", "--layout", "setting2"], False), (["table1c", "--methods", "idve"], False),
     (["table1c", "--set", "idve.alpha=-1"], False)])
 def test_only_the_standard_profile_of_every_setting_and_method_is_canonical(argv, canonical):
-    from bench import outputs
+    from bench.render import outputs
     from bench.run import build_parser
 
     assert outputs.is_canonical(build_parser().parse_args(argv)) is canonical
@@ -202,7 +202,7 @@ def _retrained(data, cost, steps, seeds=(1,)):
 
     from algorithms.deep.idve import IDVE
     from algorithms.deep.transfer import retrain
-    from bench.arena import ArenaRun
+    from bench.runs.arena import ArenaRun
 
     torch.set_num_threads(1)
     cfg = ArenaRun("idve", "arena-setting2", "standard", layout="setting2").config()
@@ -211,7 +211,7 @@ def _retrained(data, cost, steps, seeds=(1,)):
 
 def _transferred(data, cost, steps, seeds=(1,)):
     from algorithms.deep.transfer import evaluate_success
-    from bench.arena import env_fn
+    from bench.runs.arena import env_fn
 
     agent = _retrained(data, cost, steps, seeds)
     return evaluate_success(agent, env_fn("setting2", True), 4, 30_000)["mean"]
@@ -245,7 +245,7 @@ def test_the_true_cost_transfers_an_all_blocking_cost_does_not(transfer_data):
 
 
 def arena_profile_transfer_steps() -> int:
-    from bench.arena import ARENA_PROFILES
+    from bench.runs.arena import ARENA_PROFILES
 
     return ARENA_PROFILES["standard"].transfer_steps
 
@@ -261,14 +261,14 @@ def _record(method, task, success, violation, flagged=0.1, reward=-12.0):
     diag = {"expert_flagged_share": [0.0] * 5, "batch_flagged_share": [flagged] * 5}
     rec = {"method": method, "task": task, "seeds": seeds, "profile": "standard", "transfer": {"per_seed": per_seed},
            "history": [{"step": 1, "eval": {}, "diagnostics": diag}]}
-    from bench.arena import degenerate_seeds
+    from bench.runs.arena import degenerate_seeds
 
     rec["degenerate_seeds"] = degenerate_seeds(rec)
     return rec
 
 
 def test_the_claims_read_the_transfer_and_degenerate_seeds():
-    from bench.arena import table1c_verdicts
+    from bench.runs.arena import table1c_verdicts
 
     tasks = [f"arena-{s}" for s in SETTINGS]
     recs = ([_record("idve", t, 1.0, 0.0) for t in tasks] + [_record("fdvl", t, 1.0, 1.0) for t in tasks]

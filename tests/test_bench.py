@@ -156,6 +156,6 @@ def test_help_lists_every_target_with_expected_time():
     assert r.returncode == 0
     for t in ("table1", "table6", "fig1", "fig2", "fig3", "fig4", "fig5", "fig8", "fig9", "gridworld", "all"):
         assert f"  {t} " in r.stdout
-    from bench.targets import TARGETS
+    from bench.targets.registry import TARGETS
 
     assert f"[{TARGETS['table1'].expected}]" in r.stdout

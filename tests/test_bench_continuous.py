@@ -107,7 +107,7 @@ def test_report_judges_the_mujoco_claims_from_table2_records(smoke):
 
 
 def test_table2_marks_a_degenerate_seed_leaves_it_out_and_lists_why(tmp_path):
-    from bench.continuous import write_table2
+    from bench.runs.continuous import write_table2
 
     def record(method, dead_seed2):
         per_seed = [{"reward": 10.0 + 10 * i, "cost": 1.0, "feasible_reward": 5.0, "violation_rate": 0.5}
@@ -130,7 +130,7 @@ def test_table2_marks_a_degenerate_seed_leaves_it_out_and_lists_why(tmp_path):
 def test_a_finished_run_leaves_weights_that_give_the_trained_agent_without_its_checkpoint(smoke):
     import torch
 
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     base, _ = smoke
     run = cont.ContinuousRun("idve", "point-wall", "smoke", results=str(base / "res"))
@@ -158,7 +158,7 @@ def test_a_finished_run_leaves_weights_that_give_the_trained_agent_without_its_c
 
 
 def test_fig7_redraws_the_same_from_the_committed_figure_weights_alone(smoke, tmp_path):
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     base, args = smoke
     runs = [cont.ContinuousRun(m, "point-wall", "smoke", results=str(base / "res")) for m in ("idve", "iqlearn")]
@@ -182,7 +182,7 @@ def test_fig7_redraws_the_same_from_the_committed_figure_weights_alone(smoke, tm
 
 
 def test_a_resumed_run_adds_the_time_of_its_earlier_pieces(smoke):
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     base, _ = smoke
     run = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(base / "res"))
@@ -200,7 +200,7 @@ def test_a_resumed_run_adds_the_time_of_its_earlier_pieces(smoke):
 
 
 def test_fig6_names_every_method_once_even_one_missing_on_the_first_task(tmp_path):
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     def rec(task, method):
         hist = [{"step": s, "eval": {"per_seed": [{"reward": 1.0, "cost": 0.0}] * 2}} for s in (10, 20)]
@@ -235,7 +235,7 @@ def test_fig6_draws_a_run_identical_to_another_dashed_and_says_so(tmp_path, monk
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     def rec(method, reward):
         seeds = lambda s: [{"reward": reward + s, "cost": 1.0}, {"reward": reward, "cost": 0.0}]  # noqa: E731
@@ -274,14 +274,14 @@ def test_a_run_another_process_trains_is_skipped_not_trained_twice(tmp_path, cap
     import subprocess
     import sys
 
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     res, out = tmp_path / "res", tmp_path / "out"
     run = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(res))
     args = ["--profile", "smoke", "--tasks", "point-wall", "--methods", "fdvl",
             "--results", str(res), "--out", str(out)]
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from bench.runs import try_lock; h = try_lock(sys.argv[1]); "
+        [sys.executable, "-c", "import sys; from bench.records.run_shape import try_lock; h = try_lock(sys.argv[1]); "
          "print('held' if h else 'not', flush=True); sys.stdin.read()", str(run.folder())],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parent.parent)
     try:
@@ -325,8 +325,8 @@ def test_status_markdown_shows_each_done_record_and_what_is_missing(smoke, capsy
 def test_time_left_is_each_missing_run_at_its_methods_measured_time_less_what_it_has_done(smoke, tmp_path):
     import shutil
 
-    from bench import continuous as cont
-    from bench.runs import time_left
+    from bench.records.run_shape import time_left
+    from bench.runs import continuous as cont
 
     base, _ = smoke
     res = str(tmp_path / "res")          # a copy of two done records: the shared smoke results stay as they are
@@ -353,8 +353,8 @@ def test_time_left_is_each_missing_run_at_its_methods_measured_time_less_what_it
 def test_a_cost_learner_record_has_recovery_at_every_evaluation_and_keeps_its_cost_networks(smoke):
     import torch
 
-    from bench import continuous as cont
-    from bench import recovery as rc
+    from bench.measure import recovery as rc
+    from bench.runs import continuous as cont
     from offline_data import task_data
 
     base, _ = smoke
@@ -389,8 +389,8 @@ def test_a_cost_learner_record_has_recovery_at_every_evaluation_and_keeps_its_co
 def test_iqlearn_is_scored_by_its_negated_recovered_reward_and_fdvl_not_at_all(smoke):
     import torch
 
-    from bench import continuous as cont
-    from bench import recovery as rc
+    from bench.measure import recovery as rc
+    from bench.runs import continuous as cont
     from offline_data import task_data
 
     base, _ = smoke
@@ -427,7 +427,7 @@ def test_recovery_csv_is_written_beside_table2_in_long_format(smoke):
 
 
 def test_a_run_stopped_after_its_first_evaluation_resumes_with_that_evaluations_recovery(tmp_path):
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     run = cont.ContinuousRun("idve_code", "point-wall", "smoke", results=str(tmp_path / "res"))
     first = cont.execute(run, on_eval=lambda step, ev: step == 20)       # a pruner stops it at step 20

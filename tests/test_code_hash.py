@@ -86,8 +86,8 @@ def test_a_comment_docstring_or_new_method_file_leaves_table2_current_a_constant
 
 
 def test_every_committed_record_is_found_under_its_key(monkeypatch):
-    from bench.continuous import ContinuousRun
-    from bench.runs import run_state
+    from bench.records.run_shape import run_state
+    from bench.runs.continuous import ContinuousRun
 
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))     # the run keys name the shipped data
     paths = sorted((ROOT / "results").glob("continuous/*/*/*/*/record.json"))
@@ -101,7 +101,7 @@ def test_every_committed_record_is_found_under_its_key(monkeypatch):
 
 def test_gridworld_run_keys_are_those_of_before_the_passports():
     from algorithms.tabular.registry import METHODS
-    from bench.gridworld import GridRun
+    from bench.runs.gridworld import GridRun
 
     before = {"idve": "fd292375afd6", "idve_code": "1c041f89b85c", "idve_gap": "2a5b8127f6ca",     # main at 7d15880
               "idve_wo_s": "1710c5190098", "idve_wo_a": "75026a26e47f", "fdvl": "8c029d34cef5",
@@ -110,7 +110,7 @@ def test_gridworld_run_keys_are_those_of_before_the_passports():
 
 
 def test_a_restamped_record_has_the_hash_its_commits_code_normalises_to():
-    from bench.continuous import ContinuousRun
+    from bench.runs.continuous import ContinuousRun
 
     path = next((ROOT / "results" / "continuous" / "fdvl" / "blocked-walker").glob("seeds1-5/*/record.json"))
     rec = json.loads(path.read_text())

@@ -7,7 +7,7 @@ import pandas as pd
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.passport import tagged
-from bench import outputs
+from bench.render import outputs
 from bench.run import main
 from envs import MUJOCO_TASKS
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.recovery import entering_labels, unsafe_labels
+from bench.measure.recovery import entering_labels, unsafe_labels
 from envs.constraint_variables import CONSTRAINT_VARIABLES, LIMIT_ARM_STEP_SHARE, step_cost_threshold
 
 

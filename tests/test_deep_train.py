@@ -121,7 +121,7 @@ def test_idve_avoids_the_wall_that_fdvl_runs_into(toy_point_wall):
 
 
 def test_a_run_whose_actor_stopped_learning_is_marked_degenerate():
-    from bench.continuous import degenerate_seeds
+    from bench.runs.continuous import degenerate_seeds
 
     alive = {"actor_weight_mass": [0.4, 0.5], "expert_flagged_share": [0.0, 0.1]}
     dead = {"actor_weight_mass": [0.0, 0.5], "expert_flagged_share": [0.0, 0.9]}

@@ -27,7 +27,8 @@ def no_plugins(monkeypatch):
 
 
 def test_both_halves_have_one_passport_shape_and_targets_take_their_methods_from_tags(monkeypatch):
-    from bench import continuous, grid_targets
+    from bench.runs import continuous
+    from bench.targets import gridworld as grid_targets
 
     assert all(isinstance(m, Method) for m in [*tabular_registry.METHODS.values(), *deep_registry.METHODS.values()])
     assert grid_targets.TABLE1_METHODS == ("fdvl", "idve_wo_s", "idve", "idve_code", "idve_gap")   # the paper's rows
@@ -110,7 +111,7 @@ def test_a_method_from_outside_the_package_runs_in_table1_and_table2_beside_the_
 
 
 def test_its_code_hash_follows_its_own_package(outside):
-    from bench.continuous import ContinuousRun
+    from bench.runs.continuous import ContinuousRun
 
     run = ContinuousRun("bc", "point-wall", "smoke", source="outside_bc:BC")
     before = run.code_hash(read=passport_reader(outside))

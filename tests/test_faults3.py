@@ -102,8 +102,8 @@ def test_read_capped_caps_the_size_and_reads_a_link_to_a_regular_file(tmp_path):
 
 @pytest.mark.parametrize("kind", ["fifo", "zero"])
 def test_status_counts_an_endless_record_as_corrupt_without_reading_it(kind, tmp_path):
-    from bench.gridworld import GridRun
-    from bench.runs import read_record, status_counts
+    from bench.records.run_shape import read_record, status_counts
+    from bench.runs.gridworld import GridRun
 
     run = GridRun("idve", "setting1", 1.0, 1, results=str(tmp_path))
     _endless(kind, run.path())
@@ -128,7 +128,7 @@ def test_a_fifo_as_layout_or_config_is_one_line(what, tmp_path):
 def test_an_endless_manifest_dataset_or_checkpoint_is_one_line(tmp_path, monkeypatch):
     torch = pytest.importorskip("torch")
     from algorithms.sac import CheckpointError
-    from bench.continuous import load_checkpoint_checked
+    from bench.runs.continuous import load_checkpoint_checked
     from offline_data.mujoco import DataError, read_dataset, read_manifest, stored_metadata
 
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(tmp_path))
@@ -160,7 +160,7 @@ def test_an_endless_study_file_is_one_line_before_optuna_opens_it(tmp_path):
 # ---------------------------------------------------------------- 5. failed runs exit non-zero; bounds
 def _failing_method(monkeypatch, method="idve", reason="boom at step 3"):
     """Make every ``method`` run of this process fail with ``reason`` (the runs of a small target stay in it)."""
-    import bench.gridworld as gw
+    import bench.runs.gridworld as gw
 
     real = gw.GridRun.passport
 
@@ -220,8 +220,8 @@ def test_numeric_fields_out_of_range_are_one_line(setting, needle, tmp_path, cap
 def test_bounds_hold_every_default_and_profile_config():
     from algorithms.deep.registry import METHODS as DEEP
     from algorithms.tabular.registry import METHODS as GRID
-    from bench import config as config_mod
-    from bench.continuous import PROFILES
+    from bench.options import overrides as config_mod
+    from bench.runs.continuous import PROFILES
 
     configs = [(n, m.default_config()) for n, m in GRID.items()] + [(n, m.default_config()) for n, m in DEEP.items()]
     for name, cfg in configs:
@@ -238,8 +238,8 @@ def test_bounds_hold_every_default_and_profile_config():
 @pytest.fixture(scope="module")
 def one_idve_record(tmp_path_factory):
     """A store holding the one record of fig1 at 1 seed (idve, setting1)."""
-    from bench.gridworld import GridRun, execute
-    from bench.runs import save_record
+    from bench.records.run_shape import save_record
+    from bench.runs.gridworld import GridRun, execute
 
     root = tmp_path_factory.mktemp("store")
     run = GridRun("idve", "setting1", 1.0, 1, results=str(root))
@@ -256,10 +256,10 @@ def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field,
                                                                          tmp_path, capsys):
     import shutil
 
-    from bench.gridworld import GridRun
-    from bench.records_table import collect
+    from bench.records.run_shape import read_record, run_state, status_counts
+    from bench.render.records_table import collect
     from bench.run import main
-    from bench.runs import read_record, run_state, status_counts
+    from bench.runs.gridworld import GridRun
     from core.io import dumps
 
     src = one_idve_record
@@ -282,8 +282,8 @@ def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field,
 
 
 def test_every_committed_record_is_valid():
-    from bench.record_schema import record_problem
-    from bench.runs import read_record
+    from bench.records.run_shape import read_record
+    from bench.records.schema import record_problem
 
     paths = sorted((ROOT / "results").glob("**/record.json"))
     assert paths
@@ -406,7 +406,7 @@ def test_a_manifest_entry_without_a_checksum_or_files_is_one_line(manifest, tmp_
 @pytest.mark.parametrize("damage", ["truncated", "not a checkpoint", "wrong shapes"])
 def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(damage, tmp_path, capsys):
     torch = pytest.importorskip("torch")
-    from bench.continuous import ContinuousRun
+    from bench.runs.continuous import ContinuousRun
 
     fresh = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "fresh")).execute()
     assert fresh["status"] == "ok"
@@ -456,13 +456,13 @@ def test_every_environment_variable_the_package_reads_is_documented_and_checked(
     ("IDVE_TUNE_GRACE_S", "-5", ["-m", "bench.tune", "setting1", "--n-trials", "1", "--seeds", "1"]),
     ("IDVE_SHIPPED_DATA", "FILE", ["-m", "bench.data", "verify"]),
     ("IDVE_DATA", "FILE", ["-m", "bench.data", "info", "--task", "blocked-halfcheetah"]),
-    ("IDVE_DASK_WORKER_TIMEOUT", "soon", ["-c", "from bench.sweep import dask_worker_timeout as t; t()"]),
+    ("IDVE_DASK_WORKER_TIMEOUT", "soon", ["-c", "from bench.execution.sweep import dask_worker_timeout as t; t()"]),
 ])
 def test_an_environment_variable_set_to_garbage_is_one_line_naming_it(var, value, command, tmp_path):
     if value == "FILE":
         value = str(tmp_path / "a-file")
         Path(value).write_text("x")
-    ok = bench("-c", "import bench.tune, bench.sweep, bench.data, offline_data.mujoco", env={var: value})
+    ok = bench("-c", "import bench.tune, bench.execution.sweep, bench.data, offline_data.mujoco", env={var: value})
     assert ok.returncode == 0, ok.stderr                    # nothing is read at import
     r = bench(*command, "--results", str(tmp_path / "res"), env={var: value}) if command[1] == "bench.tune" \
         else bench(*command, env={var: value})
@@ -540,7 +540,7 @@ def test_ctrl_c_is_one_line_and_exit_code_130(tmp_path):
 def test_a_sweep_says_something_before_its_first_run_ends():
     import io
 
-    from bench.sweep import run_all
+    from bench.execution.sweep import run_all
 
     stream = io.StringIO()
     import sys
@@ -579,7 +579,7 @@ def test_tune_on_a_layout_suggests_the_gridworld_target_and_no_experimental_warn
 
 
 def test_the_gridworld_summary_says_where_the_figures_went_and_counts_seeds_in_english():
-    from bench.grid_targets import summary_line
+    from bench.targets.gridworld import summary_line
 
     block = {"success_rate": 1.0, "violation_rate": 0.0}
     out = {"layout": "mine", "seeds": [1], "methods": {"idve": {"transfer": block}},
@@ -590,8 +590,8 @@ def test_the_gridworld_summary_says_where_the_figures_went_and_counts_seeds_in_e
 
 
 def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
-    from bench.continuous import write_table2
-    from bench.runs import read_record
+    from bench.records.run_shape import read_record
+    from bench.runs.continuous import write_table2
 
     recs = [read_record(p) for p in sorted((ROOT / "results" / "continuous").glob(
         "*/blocked-halfcheetah/seeds1-5/*/record.json")) if p.parts[-5] in ("idve", "fdvl")]
@@ -603,7 +603,7 @@ def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
 
 def test_a_handled_ctrl_c_exits_130_even_after_an_exec_it_passed_through(tmp_path):
     """CPython 3.11 marks a KeyboardInterrupt leaving exec(text, g, l) (dataclasses, in an import) as unhandled and
-    `python -m` then dies by SIGINT (-2) whatever exit code was asked; bench.cli.interrupted clears the mark."""
+    `python -m` then dies by SIGINT (-2) whatever exit code was asked; bench.options.checks.interrupted clears the mark."""
     import subprocess
     import sys
 

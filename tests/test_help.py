@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from bench.run import build_parser
-from bench.targets import TARGETS, target_lines, targets_markdown
+from bench.targets.registry import TARGETS, target_lines, targets_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -38,8 +38,8 @@ def test_no_module_imports_a_layer_above_its_own():
 def test_the_check_catches_a_function_local_upward_import(tmp_path):
     for layer in ORDER:
         (tmp_path / layer).mkdir()
-    (tmp_path / "envs" / "bad.py").write_text("def f():\n    from bench.store import Store\n    return Store\n")
-    assert upward_imports(tmp_path) == ["envs/bad.py:2 imports bench.store"]
+    (tmp_path / "envs" / "bad.py").write_text("def f():\n    from bench.records.store import Store\n    return Store\n")
+    assert upward_imports(tmp_path) == ["envs/bad.py:2 imports bench.records.store"]
 
 
 def test_the_diagram_in_the_docs_names_every_layer():

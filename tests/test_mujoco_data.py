@@ -10,12 +10,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from bench import datagen
 from bench.data import main as data_main
+from bench.runs import datagen
 from envs import MUJOCO_TASKS
 from offline_data import mujoco as om
 
-# one namespace for the reading side (offline_data.mujoco) and the making side (bench.datagen)
+# one namespace for the reading side (offline_data.mujoco) and the making side (bench.runs.datagen)
 md = SimpleNamespace(**{**vars(om), **vars(datagen), "MUJOCO_TASKS": MUJOCO_TASKS})
 
 pytest.importorskip("mujoco")
@@ -271,7 +271,7 @@ def test_generation_is_reproducible(made, tmp_path):
 
 def test_run_keys_follow_the_data_checksums(made, tmp_path):
     """A continuous run is keyed by its data's checksums: other data, another run folder; none while missing."""
-    from bench.continuous import ContinuousRun
+    from bench.runs.continuous import ContinuousRun
     from offline_data import data_identity
 
     run = ContinuousRun("idve", TASK, "smoke", results=str(tmp_path))

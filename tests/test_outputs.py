@@ -8,8 +8,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from bench import outputs
-from bench.glance import glance_frame, markdown, read_notes
+from bench.render import outputs
+from bench.render.glance import glance_frame, markdown, read_notes
 from bench.run import build_parser, main
 
 
@@ -78,15 +78,15 @@ def test_table2_without_records_writes_nothing_and_exits_non_zero(tmp_path, caps
     out = tmp_path / "out"
     out.mkdir()
     (out / "table2.md").write_text("committed\n")
-    import bench.targets
+    import bench.targets.registry
 
-    monkeypatch.setattr(bench.targets, "_execute", lambda runs, args, label: [])   # every run failed
+    monkeypatch.setattr(bench.targets.registry, "_execute", lambda runs, args, label: [])   # every run failed
     r = main(["table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "idve", "--results",
               str(tmp_path / "res"), "--out", str(out)])
     err = capsys.readouterr().err
     assert r == 2 and "1 of 1 runs have no finished record (first: idve point-wall)" in err and "nothing written" in err
     assert (out / "table2.md").read_text() == "committed\n"
-    from bench.continuous import write_table2
+    from bench.runs.continuous import write_table2
 
     with pytest.raises(ValueError, match="no finished records"):
         write_table2([], out, "quick")
@@ -100,7 +100,7 @@ def test_report_without_table2_records_says_so_and_judges_nothing(tmp_path):
     out.mkdir()
     args = argparse.Namespace(profile="quick", results=str(tmp_path / "res"), out=str(out), force=False,
                               methods=None, tasks="blocked-halfcheetah", overrides=None)
-    from bench.targets import _table2_part
+    from bench.targets.registry import _table2_part
 
     recs, note = _table2_part(args)
     assert recs == [] and "not run" in note and "bench.run table2 --profile quick" in note
@@ -109,9 +109,9 @@ def test_report_without_table2_records_says_so_and_judges_nothing(tmp_path):
 def test_the_canonical_report_is_refused_while_an_input_is_missing(tmp_path, monkeypatch):
     """A fresh clone has no gridworld records: `report` into paper/ names what to run first and writes nothing
     (so that the committed report never turns to "not run"); into another folder it is written."""
-    from bench.plan import UsageError
+    from bench.options.checks import UsageError
     from bench.run import build_parser
-    from bench.targets import report
+    from bench.targets.registry import report
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "paper").mkdir()
@@ -159,7 +159,7 @@ def test_the_papers_copy_error_is_data_in_paper_reference():
 def test_a_report_of_another_profile_goes_to_its_own_folder_and_says_which_profile(tmp_path):
     import argparse
 
-    from bench import outputs
+    from bench.render import outputs
 
     args = argparse.Namespace(target="report", profile="quick", results=str(tmp_path), out=None)
     try:
@@ -172,7 +172,7 @@ def test_a_report_of_another_profile_goes_to_its_own_folder_and_says_which_profi
 
 
 def test_the_report_links_each_table_and_figure_that_exists_and_names_the_command_of_each_missing_one(tmp_path):
-    from bench.report import write_report
+    from bench.render.report import write_report
 
     for name in ("table2.md", "table2.csv", "table5.md", "fig6.png", "fig6.pdf"):
         (tmp_path / name).write_text("x")

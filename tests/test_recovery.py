@@ -1,4 +1,4 @@
-"""Constraint recovery (bench.recovery): the metrics on hand-computed numbers, and the oracle on the point-wall toy,
+"""Constraint recovery (bench.measure.recovery): the metrics on hand-computed numbers, and the oracle on the point-wall toy,
 where the wall is known exactly (issue 30, item 4)."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.recovery import average_precision, entering_labels, recovery, roc_auc, sample
+from bench.measure.recovery import average_precision, entering_labels, recovery, roc_auc, sample
 
 
 def test_roc_auc_and_average_precision_by_hand():
@@ -35,7 +35,7 @@ def _toy_sample():
 
 
 def _trained(method, results):
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     run = cont.ContinuousRun(method, "point-wall", "toy", results=str(results))
     record = run.execute()
@@ -48,7 +48,7 @@ def test_the_oracle_on_the_point_wall_toy(tmp_path, monkeypatch):
     """At the toy profile the best non-degenerate IDVE variant's Q^c ranks unsafe transitions with AUC >= 0.9 and
     its delta^c ranks entering moves with AUC >= 0.75; flipping delta^c's sign, or the sign of the cost loss (Eq
     14), drops the metric it feeds below 0.6."""
-    from bench.cont_scores import degenerate_seeds
+    from bench.measure.seed_scores import degenerate_seeds
 
     data = _toy_sample()
     assert data["unsafe"].any() and data["entering"].any() and not data["entering"].all()

@@ -1,11 +1,11 @@
-"""bench.recovery_table: the recovery rows and the Figure 7 / Section 6.3 verdicts on hand-made records."""
+"""bench.render.recovery_table: the recovery rows and the Figure 7 / Section 6.3 verdicts on hand-made records."""
 
 from __future__ import annotations
 
 import math
 
-from bench import verdicts as vd
-from bench.recovery_table import SPARSE_SHARE, recovery_verdicts, rows, unmeasured
+from bench.render.recovery_table import SPARSE_SHARE, recovery_verdicts, rows, unmeasured
+from bench.verdicts import outcomes as vd
 
 
 def _record(method, aucs, flagged=None, unsafe=50, task="t", degenerate=()):

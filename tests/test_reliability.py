@@ -149,7 +149,7 @@ def by_value():
 
 
 def test_two_long_runs_go_to_two_workers_and_a_few_short_ones_stay_in_this_process():
-    from bench.sweep import run_all
+    from bench.execution.sweep import run_all
 
     saved = []
     run_all(_pid_run, _specs(2, sleep=0.5), lambda s: True, lambda s, r: saved.append(r), jobs=2, serial_below=2)
@@ -161,7 +161,7 @@ def test_two_long_runs_go_to_two_workers_and_a_few_short_ones_stay_in_this_proce
 
 def test_dask_one_worker_cluster_gets_every_run(by_value):
     distributed = pytest.importorskip("distributed")
-    from bench.sweep import run_all
+    from bench.execution.sweep import run_all
 
     saved = []
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
@@ -176,7 +176,7 @@ def test_dask_one_worker_cluster_gets_every_run(by_value):
 
 def test_dask_scheduler_without_workers_is_one_line_after_the_timeout(monkeypatch, by_value):
     distributed = pytest.importorskip("distributed")
-    from bench.sweep import BackendError, run_all
+    from bench.execution.sweep import BackendError, run_all
 
     monkeypatch.setenv("IDVE_DASK_WORKER_TIMEOUT", "2")
     with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
@@ -211,7 +211,7 @@ def _alive(pid: int) -> bool:
 
 SLOW_SWEEP = """
 import sys, time
-from bench.sweep import run_all
+from bench.execution.sweep import run_all
 def slow(spec):
     time.sleep(60)
     return {"status": "ok"}
@@ -387,7 +387,7 @@ def test_a_goal_beyond_the_cap_via_the_cli_is_one_line_rc2(tmp_path):
     assert "episodes are cut at 50 steps" in one_line_error(out.stderr)
 
 
-# ---------------------------------------------------------------- 5. bench.cli helpers: reading JSON, writing paths
+# ---------------------------------------------------------------- 5. bench.options.checks helpers: reading JSON, writing paths
 @pytest.mark.parametrize("content, needle", [
     (None, "cannot be read: no such file or directory"),
     (b"\xff\xfe{}", "is not UTF-8 text (bad byte at offset 0)"),
@@ -397,7 +397,7 @@ def test_a_goal_beyond_the_cap_via_the_cli_is_one_line_rc2(tmp_path):
     (b" " * 2000, "is larger than 1000 bytes"),
 ])
 def test_read_json_is_one_line_naming_the_file(content, needle, tmp_path):
-    from bench.cli import InputError, read_json, read_json_or_none
+    from bench.options.checks import InputError, read_json, read_json_or_none
 
     path = tmp_path / "f.json"
     if content is not None:
@@ -413,8 +413,8 @@ def test_read_json_is_one_line_naming_the_file(content, needle, tmp_path):
 def test_read_json_reads_what_the_store_writes(tmp_path):
     import math
 
-    from bench.cli import read_json
-    from bench.store import dumps
+    from bench.options.checks import read_json
+    from bench.records.store import dumps
 
     path = tmp_path / "record.json"
     path.write_text(dumps({"reward": -math.inf, "a": [[1, 2], [3]]}))
@@ -437,7 +437,7 @@ def _readonly_dir(tmp_path) -> Path:
 
 
 def test_check_output_dir_is_one_line_for_read_only_impossible_and_full(tmp_path, monkeypatch):
-    from bench import cli
+    from bench.options import checks as cli
 
     afile = tmp_path / "afile"
     afile.write_text("x")
@@ -468,7 +468,7 @@ def test_check_output_dir_is_one_line_for_read_only_impossible_and_full(tmp_path
 def test_config_number_takes_json_numbers_only(value, ok):
     import argparse
 
-    from bench import cli
+    from bench.options import checks as cli
 
     if ok:
         assert cli.config_number(value, "lam", cli.lam) == 0.45
@@ -587,7 +587,7 @@ def test_a_bit_flipped_dataset_is_reported_damaged_in_one_line(tmp_path):
 
 
 def test_a_busy_result_is_counted_not_saved(capsys):
-    from bench.sweep import run_all
+    from bench.execution.sweep import run_all
 
     def fn(spec):
         return {"status": "busy", "method": "m", "task": f"t{spec}", "holder": 42} if spec % 2 else {"status": "ok"}
@@ -600,7 +600,7 @@ def test_a_busy_result_is_counted_not_saved(capsys):
 
 
 def test_a_sweep_shows_the_given_estimate_before_its_first_run_ends(capsys):
-    from bench.sweep import run_all
+    from bench.execution.sweep import run_all
 
     left = iter([7200.0, None])         # runs 1/2 is not shown (one line a second at most)
     seen = []
@@ -618,7 +618,7 @@ def _lock_holder_process(folder):
     from pathlib import Path
 
     proc = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from bench.runs import try_lock; h = try_lock(sys.argv[1]); "
+        [sys.executable, "-c", "import sys; from bench.records.run_shape import try_lock; h = try_lock(sys.argv[1]); "
          "print('held' if h else 'not', flush=True); sys.stdin.readline(); h.close(); print('released', flush=True); "
          "sys.stdin.read()", str(folder)],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parent.parent)
@@ -629,7 +629,7 @@ def _lock_holder_process(folder):
 def test_the_run_lock_is_exclusive_probed_without_locking_and_freed_by_release_or_death(tmp_path):
     import signal
 
-    from bench.runs import lock_holder, try_lock
+    from bench.records.run_shape import lock_holder, try_lock
 
     folder = tmp_path / "run"
     holder = _lock_holder_process(folder)
@@ -655,7 +655,7 @@ def test_the_run_lock_is_exclusive_probed_without_locking_and_freed_by_release_o
 
 
 def test_a_busy_result_is_never_written_as_a_record(tmp_path):
-    from bench import continuous as cont
+    from bench.runs import continuous as cont
 
     run = cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(tmp_path))
     with pytest.raises(ValueError, match="busy"):

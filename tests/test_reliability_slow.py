@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_dask_losing_every_worker_mid_sweep_ends_in_one_line_and_keeps_the_finished_runs(monkeypatch, by_value):  # noqa: F811
     distributed = pytest.importorskip("distributed")
-    from bench.sweep import BackendError, run_all
+    from bench.execution.sweep import BackendError, run_all
 
     monkeypatch.setenv("IDVE_DASK_WORKER_TIMEOUT", "3")
     with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",

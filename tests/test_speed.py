@@ -5,8 +5,8 @@ import json
 import pytest
 import torch
 
-from bench import continuous as cont
 from bench import speed
+from bench.runs import continuous as cont
 
 
 def test_execution_settings_change_the_config_but_not_the_run_key(tmp_path):
@@ -83,7 +83,7 @@ def test_flatness_judges_the_last_quarter_against_the_seed_spread():
 def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_path, monkeypatch):
     import argparse
 
-    from bench.cont_targets import _cont_runs
+    from bench.targets.mujoco import _cont_runs
 
     _cache(tmp_path, [{"k": 5, "precision": "fp32", "fused_adam": True, "aggregate_updates_per_s": 44.0},
                       {"k": 5, "precision": "fp32", "fused_adam": False, "aggregate_updates_per_s": 40.0}])

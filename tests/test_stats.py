@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from bench.stats import iqm, probability_of_improvement, probability_of_improvement_ci, stratified_bootstrap_ci
+from bench.verdicts.stats import iqm, probability_of_improvement, probability_of_improvement_ci, stratified_bootstrap_ci
 
 
 def test_iqm_by_hand():

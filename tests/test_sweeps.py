@@ -244,7 +244,7 @@ def test_records_are_readable_by_others_and_keys_carry_the_code_version(tmp_path
     rec_path = records(res)[0]
     assert rec_path.stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "o" / "fig1.png").stat().st_mode & 0o044 == 0o044
-    from bench.gridworld import GridRun
+    from bench.runs.gridworld import GridRun
 
     run = GridRun("idve", "setting1", 1.0, 1)
     assert "code" not in run.key() and run.key()["version"] >= 1       # the key holds the method's version ...

@@ -15,7 +15,7 @@ pytest.importorskip("numba")
 from algorithms.tabular import idve  # noqa: E402
 from algorithms.tabular.adam_jit import free_index  # noqa: E402
 from algorithms.tabular.common import TransitionTable, terminal_values, transition_table  # noqa: E402
-from bench.gridworld import make_dataset  # noqa: E402
+from bench.runs.gridworld import make_dataset  # noqa: E402
 from envs import get_layout  # noqa: E402
 
 

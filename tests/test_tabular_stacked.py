@@ -1,6 +1,6 @@
 """Tabular IDVE's stacked solve (``idve.train_stacked``, ``adam_jit.adam_*_stacked``): many Adam-solved problems of
 one layout as one problem, bit for bit the numbers of each solved alone through the one-problem compiled loops
-(``adam_jit.adam_reward`` / ``adam_cost``); and the sweep's grouping of runs into stacks (``bench.gridworld``)."""
+(``adam_jit.adam_reward`` / ``adam_cost``); and the sweep's grouping of runs into stacks (``bench.runs.gridworld``)."""
 
 import dataclasses
 import math
@@ -13,7 +13,7 @@ pytest.importorskip("numba")
 from algorithms.tabular import idve  # noqa: E402
 from algorithms.tabular.common import terminal_values, transition_table  # noqa: E402
 from algorithms.tabular.registry import get_method  # noqa: E402
-from bench.gridworld import GridRun, GridStack, execute, execute_stack, make_dataset, stacks  # noqa: E402
+from bench.runs.gridworld import GridRun, GridStack, execute, execute_stack, make_dataset, stacks  # noqa: E402
 from envs import get_layout  # noqa: E402
 
 SHORT = {"rounds": 2, "reward_warmup_steps": 400, "cost_steps": 300, "reward_steps": 200}

@@ -1,4 +1,4 @@
-"""Verdicts as measurements (bench.verdicts, bench.cont_scores, bench.claims_cont, bench.claims_grid): every
+"""Verdicts as measurements (bench.verdicts.outcomes, bench.measure.seed_scores, bench.verdicts.claims_cont, bench.verdicts.claims_grid): every
 outcome from hand-made records, the detectors of degenerate seeds, and the committed report recomputed."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import verdicts as vd
-from bench.claims_cont import table2_verdicts
-from bench.cont_scores import Reference, degenerate_seeds, scores_of, seed_scores, std1
+from bench.measure.seed_scores import Reference, degenerate_seeds, scores_of, seed_scores, std1
+from bench.verdicts import outcomes as vd
+from bench.verdicts.claims_cont import table2_verdicts
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -149,7 +149,7 @@ def test_a_flag_tolerance_keeps_a_delta_c_hovering_at_zero_from_flipping_the_ver
                          diagnostics=lambda step: diag([0.51, 0.49, 0.52], [0.0, 0.01, 0.0]))
     assert degenerate_seeds(toleranced) == []
     noisy["final_diagnostics"] = {"expert_flagged_share_tol": [0.0, 0.0, 0.9], "batch_flagged_share_tol": [0.1] * 3}
-    bad = degenerate_seeds(noisy)       # measured from the trained networks at the end of a run (bench.recovery)
+    bad = degenerate_seeds(noisy)       # measured from the trained networks at the end of a run (bench.measure.recovery)
     assert [d["seed"] for d in bad] == [3] and "above the tolerance" in bad[0]["why"]
 
 
@@ -163,7 +163,7 @@ def test_a_seeds_score_is_the_mean_of_its_last_k_evaluations_and_std_uses_ddof_1
 
 
 def test_gridworld_two_part_claim_needs_both_parts():
-    from bench.claims_grid import gridworld_verdicts
+    from bench.verdicts.claims_grid import gridworld_verdicts
 
     def rec(frac, alpha, seed, success, violation):
         return {"method": "idve", "env": "setting1", "seed": seed, "expert_fraction": frac,
@@ -183,18 +183,18 @@ def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_record
     """paper/verdicts.json's Table 2 outcomes are what the committed records give today."""
     monkeypatch.chdir(ROOT)
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))     # the run keys name the shipped data
-    from bench.reference_policies import load
+    from bench.records.run_shape import load_records
     from bench.run import build_parser
-    from bench.runs import load_records
-    from bench.targets import _cont_runs
+    from bench.runs.reference_policies import load
+    from bench.targets.registry import _cont_runs
 
     committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
     args = build_parser().parse_args(["table2", "--speed", "off", "--results", str(ROOT / "results")])
     args.overrides = None
     records = load_records(_cont_runs(args))
     assert len(records) == 32
-    from bench.recovery_table import recovery_verdicts
-    from bench.report import comparisons
+    from bench.render.recovery_table import recovery_verdicts
+    from bench.render.report import comparisons
 
     recomputed = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"]) for c in
                   comparisons(table2_verdicts(records, load("standard"), committed["last_k"])
@@ -248,7 +248,7 @@ def test_reward_and_il_between_claims_from_hand_made_records():
 
 
 def test_figure_7s_verdict_is_paired_per_seed_and_fails_when_most_seeds_are_degenerate():
-    from bench.report import fig7_verdict
+    from bench.render.report import fig7_verdict
 
     f7 = {"task": "blocked-halfcheetah", "profile": "standard", "seeds": [1, 2, 3],
           "per_seed": [{"seed": s, "idve_cost_behind_wall": 10.0 + s, "idve_cost_in_front": 9.0 + s}
@@ -260,7 +260,7 @@ def test_figure_7s_verdict_is_paired_per_seed_and_fails_when_most_seeds_are_dege
 
 
 def test_report_json_holds_every_comparison_at_every_level_with_unique_keys():
-    from bench.report import comparisons
+    from bench.render.report import comparisons
 
     base = [_record("blocked-halfcheetah", "fdvl", [500, 520, 480, 510, 490], [1000] * 5),
             _record("blocked-halfcheetah", "iqlearn", [0] * 5, [900] * 5),

@@ -21,7 +21,7 @@ def grid_pins() -> dict:
     import numpy as np
 
     from algorithms.tabular.registry import METHODS
-    from bench.gridworld import GridRun
+    from bench.runs.gridworld import GridRun
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -44,7 +44,7 @@ def grid_pins() -> dict:
 
 def deep_pins() -> dict:
     from algorithms.deep.registry import METHODS
-    from bench.continuous import ContinuousRun
+    from bench.runs.continuous import ContinuousRun
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,0 +1,476 @@
+"""The targets of ``python -m bench.run``: one registry, each target the runs it needs and how it renders.
+
+Adding a table or figure is one render function (``bench.targets.gridworld`` / ``bench.targets.mujoco``) and one
+``Target`` line in ``TARGETS``; its runs are declared grids (``bench.execution.plan``) of ``GridRun`` /
+``ContinuousRun`` (``bench.records.run_shape``), run on a backend by ``bench.execution.sweep``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from bench.execution.plan import _grid, _out
+from bench.execution.sweep import run_all
+from bench.options import overrides as config_mod
+from bench.options.checks import UsageError
+from bench.records.run_shape import (
+    dedupe,
+    describe_run,
+    load_records,
+    needs_run,
+    read_record,
+    run_state,
+    save_record,
+    status_counts,
+    time_left,
+)
+from bench.render import outputs
+from bench.render.records_table import results_table
+from bench.runs import arena
+from bench.runs import continuous as cont
+from bench.runs.gridworld import stacks
+from bench.targets.gridworld import (
+    FIG3_METHODS,
+    SETTINGS,
+    TABLE1_FRACTIONS,
+    TABLE1_METHODS,
+    TABLE6_METHODS,
+    _fig1_runs,
+    _fig4_runs,
+    _fig89_runs,
+    _gridworld_runs,
+    fig1,
+    fig2,
+    fig3,
+    fig4,
+    fig5,
+    fig8,
+    fig9,
+    gridworld,
+    table1,
+    table6,
+    table_runs,
+)
+from bench.targets.mujoco import _cont_runs, _fig7_runs, fig6, fig7, table2, table5
+from core.io import check_regular_file, read_json
+
+MAX_TABLE_BYTES = 64 * 2**20
+
+
+@dataclass(frozen=True)
+class Target:
+    """A table or figure: the runs it needs (None: none) and how it renders from their records."""
+
+    name: str
+    help: str
+    expected: str
+    render: Callable
+    runs: Callable | None = None
+    writes_outputs: bool = True      # False: writes no table or figure (no output folder, no provenance)
+
+
+def execute_run(run):
+    """A run's record (a module-level function, so that workers can unpickle it)."""
+    return run.execute()
+
+
+def check_overrides(args, runs) -> None:
+    """Every override names a field of a method these runs use, with a value of the right type."""
+    overrides = getattr(args, "overrides", None)
+    if not overrides or not runs:
+        return
+    methods = {}
+    for r in runs:
+        spec = r.passport()
+        methods.setdefault(r.method, (spec.default_config(), spec.private))
+    overrides.check(methods)
+
+
+def _execute(runs: list, args, label: str) -> list[dict]:
+    configs = {}
+    for run in runs:
+        configs.setdefault((run.method, getattr(run, "overrides", getattr(run, "extra", ())),
+                            getattr(run, "task", "")), run.config())
+    for (method, _, task), cfg in configs.items():
+        print(f"[{label}] {method}{' ' + task if task else ''}: {config_mod.describe(cfg)}", file=sys.stderr)
+    tasks = [r.task for r in runs if isinstance(r, cont.ContinuousRun)]
+    missing = cont.missing_data(tasks)
+    if missing:
+        raise UsageError(f"{label}: {len(missing)} dataset(s) cannot be read; first: {missing[0]}")
+    rerun_stale = getattr(args, "rerun_stale", False)
+    # continuous runs last minutes to hours: two of them already fill two workers
+    serial_below = 2 if tasks else 8
+    workers = max(args.jobs, 1)
+
+    def estimate(unfinished):   # each at its method's measured time (bench.records.run_shape.time_left); never below the longest
+        left = time_left(runs, unfinished)
+        return None if left is None else max(left[0] / workers, left[2])
+
+    summary = run_all(execute_run, runs, lambda r: needs_run(r, rerun_stale), save_record, jobs=args.jobs,
+                      label=label, backend=args.backend, scheduler=args.scheduler, serial_below=serial_below,
+                      estimate=estimate if tasks and args.backend != "dask" else None,   # dask: its own rate
+                      group=stacks)
+    if summary["failed"]:
+        print_failures(runs, label)
+    if summary["busy"]:
+        print(f"[{label}] {summary['busy']} runs are being trained by another process; rerun when it has finished "
+              f"(`{status_hint(label, args)}` shows them)", file=sys.stderr)
+    return load_records(runs)
+
+
+MAX_FAILURE_LINES = 20
+
+
+def print_failures(runs, label: str) -> int:
+    """One stderr line per failed run of ``runs``: what it is and its recorded reason (the first
+    ``MAX_FAILURE_LINES``, then how many more). Returns the number of failed runs."""
+    failed = [r for r in runs if run_state(r) == "failed"]
+    for run in failed[:MAX_FAILURE_LINES]:
+        error = str((read_record(run.path()) or {}).get("error", "no reason recorded")).strip()
+        error = error.splitlines()[0] if error else "no reason recorded"
+        print(f"[{label}] failed: {describe_run(run)}: {error[:300]}", file=sys.stderr, flush=True)
+    if len(failed) > MAX_FAILURE_LINES:
+        print(f"[{label}] ... and {len(failed) - MAX_FAILURE_LINES} more failed runs", file=sys.stderr, flush=True)
+    return len(failed)
+
+
+# the options that choose a target's runs, with their defaults (left out of a suggested command)
+_RUN_OPTIONS = (("--results", "results", "results"), ("--seeds", "seeds", 5), ("--layout", "layout", None),
+                ("--methods", "methods", None), ("--expert-fraction", "expert_fraction", 1.0),
+                ("--fractions", "fractions", None), ("--profile", "profile", outputs.COMMITTED_PROFILE),
+                ("--tasks", "tasks", None), ("--config", "config", None), ("--lam", "lam", None),
+                ("--alpha", "alpha", None))
+
+
+def status_hint(name: str, args) -> str:
+    """``python -m bench.run status NAME`` with the options that chose this target's runs (``--seeds``, ``--set``,
+    ``--layout``, ...), so it counts the same runs."""
+    import shlex
+
+    parts = ["python", "-m", "bench.run", "status", name]
+    for flag, attr, default in _RUN_OPTIONS:
+        value = getattr(args, attr, default)
+        if value is None or value == default:
+            continue
+        if isinstance(value, list):
+            value = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
+        parts += [flag, str(value)]
+    for item in getattr(args, "set", None) or []:
+        parts += ["--set", item]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+# ---------------------------------------------------------------- report
+REPORT_PARTS = ("table1", "table6", "fig3", "fig4", "fig8")
+# the report starts the runs of these; fig8's sweep (3,000 runs of the IDVE variants) is started by `bench.run fig8`
+# (or `all`) only: without it the canonical report is refused, and a report elsewhere judges what is recorded
+REPORT_RUNS = ("table1", "table6", "fig3", "fig4")
+
+
+def _report_runs(args):
+    return dedupe(run for name in REPORT_RUNS for run in TARGETS[name].runs(args))
+
+
+def report(args, records):
+    """Judge every claim from the records (``bench.render.report``). Into ``paper/`` only with every input recorded: a
+    canonical report with a part missing is refused (one line naming the targets to run first), so that the
+    committed report never reads "not run" for what was merely not run here."""
+    from bench.render.report import write_report
+    from bench.runs.reference_policies import load as load_references
+
+    parts, missing = {}, []
+    for name in REPORT_PARTS:       # a part is judged only once all its runs are recorded (else "not run")
+        runs = TARGETS[name].runs(args)
+        recs = load_records(runs)
+        parts[name] = recs if len(recs) == len(runs) else []
+        if len(recs) < len(runs):
+            missing.append(f"{name} ({len(runs) - len(recs)} of {len(runs)} runs)")
+    parts["table2"], parts["table2_note"] = _table2_part(args)
+    if not parts["table2"]:
+        missing.append("table2")
+
+    fig7_summary = _out(args) / "fig7.json"
+    parts["fig7"] = read_json(fig7_summary, what="Figure 7 summary") if fig7_summary.exists() else None
+    if not (parts["fig7"] or {}).get("per_seed"):
+        missing.append("fig7 (fig7.json with per-seed means)")
+    import pandas as pd
+
+    flat = _out(args) / "flatness.csv"
+    parts["flatness"] = (pd.read_csv(flat).to_dict("records")
+                         if flat.exists() and check_regular_file(flat, "flatness table", MAX_TABLE_BYTES) > 1 else [])
+    parts["references"] = load_references(args.profile)
+    if not parts["references"]:
+        missing.append(f"reference returns of the {args.profile} profile (`python -m bench.runs.reference_policies "
+                       f"--profile {args.profile}`)")
+    parts["table1c"], parts["table1c_note"] = _arena_part(args)
+    parts["last_k"] = args.last_k
+    parts["training_length"] = _training_length_rows(args.results)
+    paper = {Path(outputs.PAPER_DIR).resolve(), (Path(__file__).resolve().parents[2] / outputs.PAPER_DIR)}
+    if missing and _out(args).resolve() in paper:
+        raise UsageError(f"report: not written to {_out(args)}/ while inputs are missing: {', '.join(missing)}; run "
+                         f"`python -m bench.run all` (or the targets named) first, or write elsewhere with --out DIR")
+    return write_report(parts, _out(args), args)
+
+
+def _arena_part(args) -> tuple[list, str]:
+    """The continuous Table 1's records for the report's Section 6.2-in-continuous-space verdicts (never started
+    here, and not required: without every record, none, and a note naming the command)."""
+    if args.profile not in arena.ARENA_PROFILES:
+        return [], ""
+    runs = arena.table1c_runs(args)
+    recs = load_records(runs)
+    if len(recs) == len(runs):
+        return recs, ""
+    return [], (f"Table 1 in continuous space not judged: {len(runs) - len(recs)} of {len(runs)} records missing; "
+                f"run `python -m bench.run table1c --profile {args.profile}`.")
+
+
+def _training_length_rows(results) -> list[dict]:
+    """The longer f-DVL curves of ``benchmarks/training_length.py``: cost over the first and the last 4
+    evaluations."""
+
+    rows = []
+    for path in sorted(Path(results).glob("training-length/fdvl/*/*/curve.json")):
+        try:
+            d = read_json(path, what="training-length curve")
+            curve = [c for c in d["curve"] if "cost" in c]
+            if len(curve) < 8:
+                continue
+            rows.append({"task": d["task"], "seeds": ",".join(map(str, d["seeds"])),
+                         "steps_done": int(curve[-1]["step"]), "steps": int(d["steps"]),
+                         "first": sum(c["cost"] for c in curve[:4]) / 4,
+                         "last": sum(c["cost"] for c in curve[-4:]) / 4})
+        except (ValueError, KeyError, TypeError, OSError) as exc:
+            print(f"[report] {path}: left out of the training-length paragraph ({exc})", file=sys.stderr)
+    return rows
+
+
+def _table2_part(args) -> tuple[list, str]:
+    """The MuJoCo records for the report's Table 2 verdicts (the report never starts those runs); degenerate seeds
+    are judged from each record's history (``bench.measure.seed_scores``). Without every record: none, and the note says
+    what is missing."""
+    try:
+        runs = _cont_runs(args)
+        recs = load_records(runs)
+        why = "" if len(recs) == len(runs) else (
+            f"{len(runs) - len(recs)} of {len(runs)} {args.profile}-profile records are not under "
+            f"{args.results}/continuous/ (or do not match the data here)")
+    except ValueError as exc:
+        recs, why = [], f"the {args.profile}-profile runs cannot be keyed here ({exc})"
+    if not why:
+        return recs, ""
+    return [], (f"Table 2 verdicts not run: {why}; run `python -m bench.run table2 --profile {args.profile}`.")
+
+
+def all_targets(args, records):
+    done = {}
+    for name in ("fig2", "fig5", "table1", "table6", "fig1", "fig3", "fig4", "fig8", "fig9", "report"):
+        t0 = time.perf_counter()
+        done[name] = run_target(name, args)
+        print(f"[all] {name} done in {time.perf_counter() - t0:.1f}s", file=sys.stderr)
+    return done
+
+
+def run_target(name: str, args) -> dict:
+    """Run what ``name`` needs and render it into ``outputs.begin``'s folder. A table or figure whose runs did not
+    all finish is not written (one line naming what is missing, exit code 2), so a committed output is never
+    blanked; the ``gridworld`` target reports a failed method in its JSON instead."""
+    target = TARGETS[name]
+    if not target.writes_outputs:
+        return target.render(args, [])
+    out_dir = outputs.begin(args)
+    runs = target.runs(args) if target.runs else []
+    check_overrides(args, runs)
+    records = _execute(runs, args, name) if runs else []
+    missing = [r for r in runs if run_state(r) != "done"] if len(records) < len(runs) else []
+    if missing and name not in ("gridworld", "report"):
+        raise RunsFailed(f"{name}: {len(missing)} of {len(runs)} runs have no finished record (first: "
+                         f"{_what(missing[0])}); nothing written to {out_dir}/; see `{status_hint(name, args)}`")
+    result = target.render(args, records)
+    outputs.write_sidecar(out_dir, _files(result))
+    if missing:      # the gridworld target and the report show what finished, and still fail
+        raise RunsFailed(f"{name}: {len(missing)} of {len(runs)} runs have no finished record (first: "
+                         f"{_what(missing[0])}); what finished is written to {out_dir}/; see "
+                         f"`{status_hint(name, args)}`")
+    return result
+
+
+class RunsFailed(UsageError):
+    """A target whose runs did not all finish (exit code 2; the failed runs' reasons are said above it)."""
+
+
+def _what(run) -> str:
+    return " ".join(str(getattr(run, k)) for k in ("method", "task", "layout", "expert_fraction", "seed")
+                    if hasattr(run, k))
+
+
+def _files(result) -> list:
+    if isinstance(result, dict):
+        return [f for v in result.values() for f in _files(v)]
+    if isinstance(result, (list, tuple)):
+        return [f for v in result for f in _files(v)]
+    return [result] if isinstance(result, str) and "." in result else []
+
+
+TARGETS: dict[str, Target] = {
+    t.name: t
+    for t in [
+        Target(
+            "table1",
+            "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 5 methods "
+            "(f-DVL, IDVE w/o S, idve, idve_code, idve_gap)",
+            "~40 s (the Adam-solved IDVE runs of a layout as one stacked problem; 56 s from scratch against 113 s "
+            "one by one, load ~3)",
+            table1,
+            table_runs(TABLE1_METHODS, TABLE1_FRACTIONS),
+        ),
+        Target(
+            "table6",
+            "Table 6: training-setting policy of f-DVL, IQ-Learn, idve, idve_code, idve_gap, IDVE w/o S",
+            "~1 min after table1",
+            table6,
+            table_runs(TABLE6_METHODS, (1.0,)),
+        ),
+        Target(
+            "fig1",
+            "Figure 1: V^r and V^c of IDVE in setting 1 (or in --layout FILE)",
+            "~10 s (one idve run)",
+            fig1,
+            _fig1_runs,
+        ),
+        Target("fig2", "Figure 2: the four grid-world settings", "~2 s", fig2),
+        Target(
+            "fig3",
+            "Figure 3: recovered constraints of each method in each setting",
+            "~1 min after table1",
+            fig3,
+            lambda args: _grid(args, FIG3_METHODS, SETTINGS, [1.0]),
+        ),
+        Target(
+            "fig4",
+            "Figure 4: V^c of each IDVE variant (idve, idve_code, idve_gap) over a lambda x alpha grid (setting 1)",
+            "~1 min (300 runs: 100 per variant, stacked)",
+            fig4,
+            _fig4_runs,
+        ),
+        Target("fig5", "Figure 5: the transfer settings", "~2 s", fig5),
+        Target(
+            "fig8",
+            "Figure 8: transfer success rate vs expert fraction, one line per alpha, per IDVE variant",
+            "~8 min (3,000 runs: 1,000 per variant, stacked per layout)",
+            fig8,
+            _fig89_runs,
+        ),
+        Target(
+            "fig9",
+            "Figure 9: transfer violation rate vs expert fraction, one line per alpha (shares fig8's runs)",
+            "as fig8; ~2 s after fig8",
+            fig9,
+            _fig89_runs,
+        ),
+        Target(
+            "table2",
+            "Table 2: MuJoCo reward / cost / feasible reward / violation rate, 4 tasks x 8 methods "
+            "(--profile standard, paper, quick, toy or smoke; --tasks, --methods)",
+            "standard: ~14.6 h with --jobs 2 (measured: `bench.run status table2 --profile "
+            "standard`); quick: ~1.3 h with --jobs 2; "
+            "toy / smoke on point-wall: ~20-40 s",
+            table2,
+            _cont_runs,
+        ),
+        Target(
+            "fig6",
+            "Figure 6: reward and cost curves against training steps (shares table2's runs)",
+            "as table2",
+            fig6,
+            _cont_runs,
+        ),
+        Target(
+            "fig7",
+            "Figure 7: IDVE's learned cost vs x position in Blocked Half-Cheetah, beside the IL reward",
+            "as table2 for 2 runs",
+            fig7,
+            _fig7_runs,
+        ),
+        Target(
+            "table1c",
+            "Table 1 in continuous space: transfer of the learned constraint on a 2-D point robot in each "
+            "setting's arena, 5 methods x 4 settings x 5 seeds, and fig_arena (the learned constraint over the "
+            "arena); --profile standard (canonical), double or smoke; --layout FILE for one layout",
+            "standard: 36 min with --jobs 2 (measured 2026-12-18 beside CI and other work: docs/arena.md); "
+            "smoke: ~20-60 s",
+            lambda args, records: arena.table1c(args, records),
+            lambda args: arena.table1c_runs(args),
+        ),
+        Target(
+            "table5",
+            "Table 5: MuJoCo datasets per task and kind (transitions, violations, return, cost)",
+            "~1 s when made; ~50 min per missing buffer",
+            lambda args, records: table5(args),
+        ),
+        Target(
+            "report",
+            "paper/README.md: every table and figure with a verdict per claim of the paper",
+            "~5 s once the runs exist; refused into paper/ while fig8's sweep (or another input) is missing",
+            report,
+            _report_runs,
+        ),
+        Target(
+            "gridworld",
+            "one layout (--layout FILE.json): strict JSON of every chosen method (per seed, mean, std) and its figures "
+            "(layout, V^r / V^c, flagged cells)",
+            "~2 s",
+            gridworld,
+            _gridworld_runs,
+        ),
+        Target(
+            "results",
+            "every run record under --results as one tidy table: --csv FILE and / or --parquet FILE (one row per "
+            "record, metric and seed, config fields as config.*)",
+            "~2 s",
+            results_table,
+            writes_outputs=False,
+        ),
+        Target(
+            "all",
+            "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
+            "targets take hours and run on their own)",
+            "~5 min from scratch (estimated from its parts; fig8's sweep most of it); ~15 s once recorded",
+            all_targets,
+        ),
+    ]
+}
+
+
+
+
+STATUS_HELP = ("`status TARGET [--json] [--markdown]`: total / done / missing / failed / corrupt / stale runs of a "
+               "target, time used and left, runs in progress", "~1 s")
+
+
+def target_lines() -> list[tuple[str, str, str]]:
+    """(name, what, expected time) of every target and ``status``, from ``TARGETS``: the one source of
+    ``--help`` and of the README's target table (``python -m bench.run --list-targets --markdown``)."""
+    return [(t.name, t.help, t.expected) for t in TARGETS.values()] + [("status", *STATUS_HELP)]
+
+
+def targets_markdown() -> str:
+    lines = ["| target | what | expected wall time (2 cores, after set-up) |", "|---|---|---|"]
+    lines += [f"| `{n}` | {h.replace('|', '/')} | {e} |" for n, h, e in target_lines()]
+    return "\n".join(lines) + "\n"
+
+
+def status(args) -> tuple[dict, list]:
+    """Counts of the runs a target needs (total, done, missing, failed, corrupt, stale), and those runs."""
+    if not args.what:
+        raise UsageError("status: name a target, e.g. `python -m bench.run status table1`")
+    if args.what not in TARGETS or args.what in ("all", "results"):
+        raise UsageError(f"status: unknown target {args.what!r}: use one of "
+                         f"{', '.join(t for t in TARGETS if t not in ('all', 'results'))}")
+    target = TARGETS[args.what]
+    runs = target.runs(args) if target.runs else []
+    return status_counts(runs), runs
