@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
+from bench.render import mujoco_figures
 from bench.run import main
 
 
@@ -107,7 +108,7 @@ def test_report_judges_the_mujoco_claims_from_table2_records(smoke):
 
 
 def test_table2_marks_a_degenerate_seed_leaves_it_out_and_lists_why(tmp_path):
-    from bench.runs.continuous import write_table2
+    from bench.render.table2 import write_table2
 
     def record(method, dead_seed2):
         per_seed = [{"reward": 10.0 + 10 * i, "cost": 1.0, "feasible_reward": 5.0, "violation_rate": 0.5}
@@ -166,12 +167,12 @@ def test_fig7_redraws_the_same_from_the_committed_figure_weights_alone(smoke, tm
         assert run.figure_weights().stat().st_size < run.weights().stat().st_size
     assert not cont.ContinuousRun("fdvl", "point-wall", "smoke", results=str(base / "res")).figure_weights().exists()
     out_all, out_fig = tmp_path / "all", tmp_path / "fig"
-    cont.fig7(*runs, out_all)
+    mujoco_figures.fig7(*runs, out_all)
     hidden = [(p, p.with_suffix(".hidden")) for run in runs for p in (run.checkpoint(), run.weights())]
     try:
         for p, h in hidden:
             p.rename(h)
-        cont.fig7(*runs, out_fig)
+        mujoco_figures.fig7(*runs, out_fig)
         with pytest.raises(FileNotFoundError):      # the whole agent is not in figure.pt
             cont.load_agent(runs[0])
     finally:
@@ -200,7 +201,6 @@ def test_a_resumed_run_adds_the_time_of_its_earlier_pieces(smoke):
 
 
 def test_fig6_names_every_method_once_even_one_missing_on_the_first_task(tmp_path):
-    from bench.runs import continuous as cont
 
     def rec(task, method):
         hist = [{"step": s, "eval": {"per_seed": [{"reward": 1.0, "cost": 0.0}] * 2}} for s in (10, 20)]
@@ -221,7 +221,7 @@ def test_fig6_names_every_method_once_even_one_missing_on_the_first_task(tmp_pat
 
     plt.Figure.legend = spy
     try:
-        paths = cont.fig6(records, tmp_path, "smoke")
+        paths = mujoco_figures.fig6(records, tmp_path, "smoke")
     finally:
         plt.Figure.legend = real_legend
     assert captured["labels"] == [DEEP_METHODS["idve"].label, DEEP_METHODS["fdvl"].label]
@@ -256,7 +256,7 @@ def test_fig6_draws_a_run_identical_to_another_dashed_and_says_so(tmp_path, monk
     monkeypatch.setattr(plt.Figure, "savefig", spy)
     other = rec("idve_wo_a", 6.0)             # on a second task w/o A differs: its legend line is the solid one
     other["task"] = "blocked-halfcheetah"
-    cont.fig6([rec("fdvl_chi2", 5.0), rec("idve_wo_a", 5.0), rec("fdvl", 7.0), other,
+    mujoco_figures.fig6([rec("fdvl_chi2", 5.0), rec("idve_wo_a", 5.0), rec("fdvl", 7.0), other,
                {**rec("fdvl_chi2", 5.0), "task": "blocked-halfcheetah"}], tmp_path, "smoke")
     label = {m: DEEP_METHODS[m].label for m in ("fdvl_chi2", "idve_wo_a", "fdvl")}
     dup = "idve_wo_a" if cont.CONT_METHODS.index("idve_wo_a") > cont.CONT_METHODS.index("fdvl_chi2") else "fdvl_chi2"

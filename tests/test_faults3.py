@@ -128,7 +128,7 @@ def test_a_fifo_as_layout_or_config_is_one_line(what, tmp_path):
 def test_an_endless_manifest_dataset_or_checkpoint_is_one_line(tmp_path, monkeypatch):
     torch = pytest.importorskip("torch")
     from algorithms.sac import CheckpointError
-    from bench.runs.continuous import load_checkpoint_checked
+    from bench.runs.continuous_weights import load_checkpoint_checked
     from offline_data.mujoco import DataError, read_dataset, read_manifest, stored_metadata
 
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(tmp_path))
@@ -591,7 +591,7 @@ def test_the_gridworld_summary_says_where_the_figures_went_and_counts_seeds_in_e
 
 def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
     from bench.records.run_shape import read_record
-    from bench.runs.continuous import write_table2
+    from bench.render.table2 import write_table2
 
     recs = [read_record(p) for p in sorted((ROOT / "results" / "continuous").glob(
         "*/blocked-halfcheetah/seeds1-5/*/record.json")) if p.parts[-5] in ("idve", "fdvl")]

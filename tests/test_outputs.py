@@ -86,7 +86,7 @@ def test_table2_without_records_writes_nothing_and_exits_non_zero(tmp_path, caps
     err = capsys.readouterr().err
     assert r == 2 and "1 of 1 runs have no finished record (first: idve point-wall)" in err and "nothing written" in err
     assert (out / "table2.md").read_text() == "committed\n"
-    from bench.runs.continuous import write_table2
+    from bench.render.table2 import write_table2
 
     with pytest.raises(ValueError, match="no finished records"):
         write_table2([], out, "quick")

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from bench import speed
+from bench.render import table2
 from bench.runs import continuous as cont
 
 
@@ -68,7 +69,7 @@ def test_flatness_judges_the_last_quarter_against_the_seed_spread():
     steps = list(range(1000, 21000, 1000))                 # 20 evaluations; the last quarter is 15k-20k (6 of them)
     flat = _record("fdvl", [float(s) / 100 if s < 15000 else 150.0 for s in steps], [0.0] * 20, steps)
     rising = _record("idve", [float(s) / 100 for s in steps], [0.0] * 20, steps)
-    rows = {(r["method"], r["metric"]): r for r in cont.flatness([flat, rising])}
+    rows = {(r["method"], r["metric"]): r for r in table2.flatness([flat, rising])}
     sd = (2 * 5.0 ** 2 / 2) ** 0.5                           # sample std (ddof = 1) of (-5, 0, 5)
     assert rows[("fdvl", "reward")]["flat"] is True and rows[("fdvl", "reward")]["change"] == pytest.approx(0.0)
     # rising 10 per 1000 steps: a change of 50 over 15k-20k, beyond the seeds' sd of 5
@@ -77,7 +78,7 @@ def test_flatness_judges_the_last_quarter_against_the_seed_spread():
     assert rows[("idve", "reward")]["window_start"] == 15000 and rows[("idve", "reward")]["evaluations"] == 6
     # two evaluations in the window are not judged
     short = _record("fdvl", [1.0, 2.0], [0.0, 0.0], [5000, 20000])
-    assert all(r["flat"] is None for r in cont.flatness([short]))
+    assert all(r["flat"] is None for r in table2.flatness([short]))
 
 
 def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_path, monkeypatch):

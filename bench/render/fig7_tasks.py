@@ -40,7 +40,7 @@ def draw(runs: list, out_dir: Path) -> list[str]:
     ``fig7_tasks.json``; the paths written."""
     from bench.measure.recovery import in_sample
     from bench.render.figures import _plt, save
-    from bench.runs.continuous import load_agent
+    from bench.runs.continuous_weights import load_agent
     from bench.runs.recovery_record import kept_modules, scorable_class
     from core.io import atomic_write_text
     from envs.constraint_variables import constraint_variable
@@ -105,7 +105,7 @@ def draw(runs: list, out_dir: Path) -> list[str]:
 def _needs(run) -> tuple[str, ...] | None:
     """The networks to load: those ``cost.pt`` keeps where the run has one (else those of an older run's
     ``figure.pt``), else the whole agent."""
-    from bench.runs.continuous import saved_networks
+    from bench.runs.continuous_weights import saved_networks
     from core.runtime import pick_device
 
     for path in (run.cost_networks(), run.figure_weights()):

@@ -10,6 +10,7 @@ from algorithms.passport import source_of, tagged
 from bench.execution import plan
 from bench.execution.plan import _out, method_overrides
 from bench.options.checks import UsageError
+from bench.render import mujoco_figures, table2
 from bench.render.tables import write_long_table
 from bench.runs import continuous as cont
 
@@ -56,14 +57,14 @@ def _cont_runs(args, methods=None, tasks=None) -> list:
 def table2(args, records):
     from bench.render.recovery_table import write as write_recovery
 
-    out = cont.write_table2(records, _out(args), args.profile, getattr(args, "last_k", None))
+    out = table2.write_table2(records, _out(args), args.profile, getattr(args, "last_k", None))
     if records:         # beside the table, from the same records (recovery.csv / .md)
         out.update({f"recovery_{k}": v for k, v in write_recovery(records, _out(args)).items()})
     return out
 
 
 def fig6(args, records):
-    return cont.fig6(records, _out(args), args.profile)
+    return mujoco_figures.fig6(records, _out(args), args.profile)
 
 
 def _fig7_runs(args):
@@ -78,7 +79,7 @@ def fig7(args, records):
     from bench import fig7_tasks
     from bench.runs.recovery_record import scorable_class
 
-    paths = cont.fig7(idve_run, il_run, _out(args))
+    paths = mujoco_figures.fig7(idve_run, il_run, _out(args))
     # every task and every cost-learning method of Table 2, from the networks their runs kept (trains nothing)
     methods = [m for m in cont.CONT_METHODS if scorable_class(get_method(m).agent_class())]
     tasks = _tasks(args)
