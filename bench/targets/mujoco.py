@@ -10,7 +10,8 @@ from algorithms.passport import source_of, tagged
 from bench.execution import plan
 from bench.execution.plan import _out, method_overrides
 from bench.options.checks import UsageError
-from bench.render import mujoco_figures, table2
+from bench.render import mujoco_figures
+from bench.render.table2 import write_table2
 from bench.render.tables import write_long_table
 from bench.runs import continuous as cont
 
@@ -57,7 +58,7 @@ def _cont_runs(args, methods=None, tasks=None) -> list:
 def table2(args, records):
     from bench.render.recovery_table import write as write_recovery
 
-    out = table2.write_table2(records, _out(args), args.profile, getattr(args, "last_k", None))
+    out = write_table2(records, _out(args), args.profile, getattr(args, "last_k", None))
     if records:         # beside the table, from the same records (recovery.csv / .md)
         out.update({f"recovery_{k}": v for k, v in write_recovery(records, _out(args)).items()})
     return out
