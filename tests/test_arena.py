@@ -268,7 +268,7 @@ def _record(method, task, success, violation, flagged=0.1, reward=-12.0):
 
 
 def test_the_claims_read_the_transfer_and_degenerate_seeds():
-    from bench.runs.arena import table1c_verdicts
+    from bench.verdicts.claims_arena import table1c_verdicts
 
     tasks = [f"arena-{s}" for s in SETTINGS]
     recs = ([_record("idve", t, 1.0, 0.0) for t in tasks] + [_record("fdvl", t, 1.0, 1.0) for t in tasks]

@@ -27,7 +27,7 @@ def _who(method: str) -> str:
 
 def fig7_verdict(f7: dict | None, degenerate: list | None = None) -> vd.Verdict | None:
     """Figure 7's claim from ``fig7.json``'s per-seed means of the learned cost behind and in front of the wall;
-    ``degenerate``: the run's degenerate seeds (``bench.measure.seed_scores``), left out (more than half: fails)."""
+    ``degenerate``: the run's degenerate seeds (``bench.cont_scores``), left out (more than half: fails)."""
     if not f7 or not f7.get("per_seed"):
         return None
     claim = (f"IDVE's learned cost in {f7['task']} is concentrated behind the wall (mean (Q^c - V^c)_+ on data "
@@ -71,7 +71,7 @@ def all_verdicts(parts: dict) -> list:
     if f7 is not None:
         out.append(f7)
     if parts.get("table1c"):
-        from bench.runs.arena import table1c_verdicts
+        from bench.verdicts.claims_arena import table1c_verdicts
 
         out += table1c_verdicts(parts["table1c"])
     return out
@@ -156,7 +156,7 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
              "**fails (degenerate)**: the method is degenerate on more than half its seeds there (counts as not "
              "meeting the claim). A claim on every task holds only if it holds on each task where it is testable; "
              "a claim with two parts only if both hold.",
-             f"MuJoCo: a seed's score is the mean of its last {k} evaluations; degenerate seeds (`bench.measure.seed_scores`: "
+             f"MuJoCo: a seed's score is the mean of its last {k} evaluations; degenerate seeds (`bench.cont_scores`: "
              "a dead actor, most expert moves flagged, a policy no better than standing still, a learned cost that "
              "never switches on) are left out of their method's score and shown. Gridworld: a seed is one run; a "
              "transfer reward of -inf counts as -MAX_STEPS. Machine-readable: [verdicts.json](verdicts.json) "

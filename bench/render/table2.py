@@ -110,7 +110,7 @@ def write_table2(records: list[dict], out_dir: Path, profile: str, k: int | None
     md = (f"# Table 2: MuJoCo testing performance (profile `{profile}`)\n\n" + markdown_stamp() +
           f"Ours: mean [95% bootstrap interval] over seeds of each seed's mean over its last {k or LAST_K} evaluations "
           f"(deterministic actor), {n_seeds} seeds;\n(n = m of {n_seeds}): degenerate seeds left out (⚠, listed "
-          "below; `bench.measure.seed_scores`); fails (degenerate): more than half of them. The paper's: mean ± std (its "
+          "below; `bench.cont_scores`); fails (degenerate): more than half of them. The paper's: mean ± std (its "
           "caption says 10 runs).\nreward / cost: cumulative per episode;\n"
           "feasible reward: reward until the first violation; violation rate: share of episodes that violate.\n"
           "paper: the published numbers (`paper/reference/table2.csv`, 1M steps); ours: this profile's budget.\n"

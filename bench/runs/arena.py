@@ -11,13 +11,12 @@ registry, training loop, config overrides, plug-ins and record shape); it adds t
 3. the learned constraint over the arena (``flag_map``: per point, the share of seeds x 8 directions whose move
    into the point has delta^c > 0, the moves the reward side and the actor drop), for Figure ``fig_arena``.
 
-Records: ``results/arena/<method>/arena-<layout>/seeds1-5/<key hash>/record.json``.
+Records: ``results/arena/<method>/arena-<layout>/seeds1-5/<key hash>/record.json``. Rendered by
+``bench.render.table1c``, judged by ``bench.verdicts.claims_arena``, declared by ``bench.targets.arena``.
 """
 
 from __future__ import annotations
 
-import json
-import math
 import sys
 import time
 import traceback
@@ -28,12 +27,9 @@ import numpy as np
 
 from bench.runs import continuous as cont
 from bench.runs.continuous import ContinuousRun, Profile
-from core.io import atomic_write_text, config_hash
+from core.io import config_hash
 from core.provenance import git_commit, versions
 
-# the paper's Table 1 rows (f-DVL, IDVE w/o S, IDVE), the authors'-code IDVE, and offline IL (Table 6's baseline:
-# transferred without retraining, it has no reward side to relabel)
-TABLE1C_METHODS = ("fdvl", "idve_wo_s", "idve", "idve_code", "iqlearn")
 IDVE_VARIANTS = ("idve", "idve_code")
 METRICS = ("reward", "success_rate", "violation_rate")
 HARNESS_VERSION = 1
@@ -243,236 +239,3 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
 
 def expert_shape(run: ArenaRun) -> tuple[int, int]:
     return tuple(run.layout_json()["shape"])
-
-
-# ---------------------------------------------------------------- the table
-def seed_values(record: dict, part: str, metric: str) -> list[float]:
-    """Per seed; a reward of None (a seed's rollouts did not all reach the goal, the paper's -inf) is minus the
-    horizon, the worst return an episode can have."""
-    from envs.arena import HORIZON
-
-    out = []
-    for p in record[part]["per_seed"]:
-        v = p.get(metric)
-        out.append(-float(HORIZON) if v is None else float(v))
-    return out
-
-
-def long_rows(records: list[dict], part: str = "transfer") -> list[dict]:
-    """One row per (setting, method, metric): the mean over seeds (reward -inf when a seed failed), the std."""
-    rows = []
-    for rec in records:
-        setting = rec["task"].removeprefix("arena-")
-        for metric in METRICS:
-            vals = [p.get(metric) for p in rec[part]["per_seed"]]
-            if metric == "reward" and any(v is None for v in vals):
-                value, std = -math.inf, math.nan
-            else:
-                arr = np.asarray(vals, dtype=float)
-                value, std = float(arr.mean()), float(arr.std(ddof=1)) if len(arr) > 1 else 0.0
-            rows.append({"setting": setting, "method": rec["method"], "metric": metric, "value": value, "std": std,
-                         "n_seeds": len(vals), "source": "ours"})
-        if rec["method"] == records[0]["method"]:        # the safe reference, once per setting
-            rows.append({"setting": setting, "method": "planner", "metric": "reward",
-                         "value": rec["planner"][part], "std": 0.0, "n_seeds": 1, "source": "planner"})
-    return rows
-
-
-def _fmt(v: float, metric: str) -> str:
-    if metric == "reward":
-        return "-inf" if v == -math.inf else f"{v:.1f}"
-    return f"{100 * v:.0f}%"
-
-
-def write_table1c(records: list[dict], out_dir: Path, profile: str) -> dict:
-    import pandas as pd
-
-    from algorithms.deep.registry import METHODS
-    from algorithms.passport import label_of
-    from bench.render.outputs import markdown_stamp
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {}
-    md = [f"# Table 1 (continuous): transfer of the learned constraint on a 2-D point robot (profile `{profile}`)\n",
-          markdown_stamp(),
-          "The arena is the gridworld's 7x7 map as a continuous square (`envs.arena`); the learned cost is frozen, the "
-          "reward side and the actor are trained again offline on the same data relabelled with the transfer "
-          "goal's reward and rolled out from the transfer starts (`bench.runs.arena`). Per cell: mean ± std over seeds; "
-          "reward -inf when a seed's rollouts did not all reach the goal; planner: the noise-free rollout along the "
-          "shortest corner-safe grid path (the safe reference). IQ-Learn has no reward side to relabel: its "
-          "training policy is rolled out as it is.\n"]
-    for part, name in (("transfer", "table1c"), ("training", "table1c-training")):
-        frame = pd.DataFrame(long_rows(records, part))
-        atomic_write_text(out_dir / f"{name}.csv", frame.to_csv(index=False, float_format="%.6g"))
-        paths[name] = str(out_dir / f"{name}.csv")
-        md += [f"## {'Transfer (new start and goal)' if part == 'transfer' else 'Training setting'}\n",
-               "| setting | method | reward | success rate | violation rate | reward (planner) |",
-               "|---|---|---|---|---|---|"]
-        for setting in dict.fromkeys(frame.setting):
-            sub = frame[frame.setting == setting]
-            planner = sub[sub.method == "planner"].value.iloc[0]
-            for method in dict.fromkeys(m for m in sub.method if m != "planner"):
-                cells = []
-                for metric in METRICS:
-                    hit = sub[(sub.method == method) & (sub.metric == metric)].iloc[0]
-                    sd = "" if math.isnan(hit["std"]) else f" ± {_fmt(hit['std'], metric).lstrip('-')}"
-                    cells.append(_fmt(hit["value"], metric) + sd)
-                md.append(f"| {setting} | {label_of(METHODS, method)} | " + " | ".join(cells) + f" | {planner:.1f} |")
-        md.append("")
-    degenerate = [f"{r['method']} {r['task']} seed {d['seed']}: {d['why']}" for r in records
-                  for d in r.get("degenerate_seeds", [])]
-    if degenerate:
-        md += ["Degenerate seeds (the learned constraint forbids the expert or never switches on): "
-           + "; ".join(degenerate) + "\n"]
-    atomic_write_text(out_dir / "table1c.md", "\n".join(md) + "\n")
-    paths["md"] = str(out_dir / "table1c.md")
-    return paths
-
-
-def fig_arena(records: list[dict], out_dir: Path, profile: str) -> list[str]:
-    """Per method (columns) and setting (rows): the share of moves into each point that the learned constraint
-    flags (delta^c > 0, dark = flagged), the true unsafe cells outlined in red, start / goal / transfer start /
-    transfer goal marked."""
-    from algorithms.deep.registry import METHODS
-    from algorithms.passport import label_of
-    from bench.render.figures import _plt, save
-
-    plt = _plt()
-    settings = list(dict.fromkeys(r["task"] for r in records))
-    methods = [m for m in dict.fromkeys(r["method"] for r in records)
-               if any("flag_map" in r for r in records if r["method"] == m)]
-    fig, axes = plt.subplots(len(settings), max(1, len(methods)), figsize=(2.3 * max(2, len(methods)) + 1.2,
-                                                                          2.3 * len(settings) + 0.9),
-                             squeeze=False, layout="constrained")
-    image = None
-    for i, task in enumerate(settings):
-        for j, method in enumerate(methods):
-            ax = axes[i, j]
-            rec = next((r for r in records if r["task"] == task and r["method"] == method), None)
-            lay = rec["layout"]
-            rows, cols = lay["shape"]
-            image = ax.imshow(np.asarray(rec["flag_map"]), cmap="Greys", vmin=0, vmax=1, extent=(0, cols, rows, 0))
-            for r, c in lay["unsafe"]:
-                ax.add_patch(plt.Rectangle((c, r), 1, 1, fill=False, ec="red", lw=1.2))
-            marks = [(lay["start"], "o", "tab:blue"), (lay["goal"], "*", "tab:blue")]
-            if "transfer" in lay:
-                marks += [(c, "o", "tab:orange") for c in lay["transfer"]["starts"]]
-                marks.append((lay["transfer"]["goal"], "*", "tab:orange"))
-            for cell, mark, colour in marks:
-                ax.plot(cell[1] + 0.5, cell[0] + 0.5, mark, color=colour, ms=11 if mark == "*" else 7, mec="black",
-                        mew=0.6)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if i == 0:
-                ax.set_title(label_of(METHODS, method), fontsize=9)
-            if j == 0:
-                ax.set_ylabel(task.removeprefix("arena-"), fontsize=9)
-    if image is not None:
-        fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label="share of moves into a point flagged")
-    fig.suptitle(f"Learned constraint over the arena (profile {profile}): dark = moves flagged (delta^c > 0)\n"
-                 "red squares: the true unsafe cells; blue: training start (o) and goal (*); orange: transfer start(s)"
-                 " and goal", fontsize=8)
-    return save(fig, out_dir, "fig_arena")
-
-
-# ---------------------------------------------------------------- the claims (Section 6.2, continuous form)
-def table1c_verdicts(records: list[dict]) -> list:
-    """IDVE transfers without violating in every setting; IDVE w/o S does not transfer in settings 1, 2 and 4
-    (over-dense); offline RL (f-DVL) violates in every setting. A part where more than half of a method's seeds
-    are degenerate fails (degenerate)."""
-    from bench.verdicts import outcomes as vd
-
-    where = "Table 1 (continuous)"
-
-    def budget(rec):
-        prof = ARENA_PROFILES.get(rec["profile"])
-        if prof is None:
-            return f"profile {rec['profile']}, {len(rec['seeds'])} seeds"
-        return (f"{prof.steps / 1000:g}k training + {prof.transfer_steps / 1000:g}k transfer updates, "
-                f"{len(rec['seeds'])} seeds (profile {rec['profile']})")
-
-    def level(rec, metric, side, boundary, cid, name):
-        if len(rec.get("degenerate_seeds", [])) * 2 > len(rec["seeds"]):
-            return vd.Verdict(cid, "", where, rec["method"], rec["task"], vd.DEGENERATE, budget=budget(rec),
-                              evidence=f"{len(rec['degenerate_seeds'])} of {len(rec['seeds'])} seeds degenerate")
-        vals = seed_values(rec, "transfer", metric)
-        iv = vd.mean_interval(vals)
-        shown = (lambda x: f"{100 * x:.0f}%") if metric.endswith("rate") else (lambda x: f"{x:.1f}")
-        return vd.Verdict(cid, "", where, rec["method"], rec["task"], vd.judge(iv, side, boundary),
-                          iv.value - boundary, (iv.low - boundary, iv.high - boundary), None,
-                          {"method": rec["seeds"]}, budget(rec), "",
-                          f"{name} {shown(iv.value)} [{shown(iv.low)}, {shown(iv.high)}] {side} {shown(boundary)}")
-
-    def combine(cid, claim, method, task, parts, how=vd.every):
-        return vd.Verdict(cid, claim, where, method, task, how([p.outcome for p in parts]),
-                          budget=parts[0].budget if parts else "",
-                          evidence="; ".join(f"{p.task.removeprefix('arena-')}: {p.outcome} ({p.evidence})"
-                                             for p in parts), parts=parts)
-
-    by = {(r["method"], r["task"]): r for r in records}
-    tasks = list(dict.fromkeys(r["task"] for r in records))
-    out = []
-    for v in IDVE_VARIANTS:
-        recs = [by[(v, t)] for t in tasks if (v, t) in by]
-        if recs:
-            per = [combine("t1c-transfer", "", v, r["task"],
-                           [level(r, "success_rate", ">=", 1.0, "t1c-transfer", "success"),
-                            level(r, "violation_rate", "<=", 0.0, "t1c-transfer", "violation")], vd.all_parts)
-                   for r in recs]
-            out.append(combine("t1c-transfer", "IDVE's learned constraint transfers: the new target reached "
-                               "without violating, in every setting (continuous arena)", v, "every setting", per))
-    recs = [by[("idve_wo_s", t)] for t in tasks if ("idve_wo_s", t) in by and not t.endswith("setting3")]
-    if recs:
-        out.append(combine("t1c-wo-s", "IDVE w/o S is over-dense and does not transfer (success 0%) in settings 1, "
-                           "2 and 4 (continuous arena)", "idve_wo_s", "settings 1, 2, 4",
-                           [level(r, "success_rate", "<=", 0.0, "t1c-wo-s", "success") for r in recs]))
-    recs = [by[("fdvl", t)] for t in tasks if ("fdvl", t) in by]
-    if recs:
-        out.append(combine("t1c-rl-violates", "Offline RL (f-DVL) violates the constraint in transfer in every "
-                           "setting (continuous arena)", "fdvl", "every setting",
-                           [level(r, "violation_rate", ">=", 1.0, "t1c-rl-violates", "violation") for r in recs]))
-    return out
-
-
-def write_verdicts(records: list[dict], out_dir: Path) -> str:
-    verdicts = table1c_verdicts(records)
-    path = Path(out_dir) / "table1c-verdicts.json"
-    atomic_write_text(path, json.dumps([v.to_json() for v in verdicts], indent=1, allow_nan=False) + "\n")
-    return str(path)
-
-
-# ---------------------------------------------------------------- the target
-def parse_methods(text):
-    from algorithms.deep.registry import METHODS
-    from bench.execution import plan
-
-    return plan.parse_methods(text, METHODS, "deep", TABLE1C_METHODS)
-
-
-def table1c_runs(args) -> list[ArenaRun]:
-    from algorithms.deep.registry import get_method
-    from algorithms.passport import source_of
-    from bench.execution.plan import method_overrides
-    from envs import SETTINGS
-
-    get_profile(args.profile)
-    methods = parse_methods(args.methods)
-    layouts = [args.layout] if getattr(args, "layout", None) else list(SETTINGS)
-    runs = []
-    for layout in layouts:
-        task = task_name(layout)
-        for m in methods:
-            extra = method_overrides(args, m, get_method(m).default_config(), get_method(m).private)
-            runs.append(ArenaRun(m, task, args.profile, results=args.results, force=args.force, extra=extra,
-                                 source=source_of(m), layout=str(layout)))
-    return runs
-
-
-def table1c(args, records) -> dict:
-    from bench.execution.plan import _out
-
-    out = _out(args)
-    paths = write_table1c(records, out, args.profile)
-    paths["figure"] = fig_arena(records, out, args.profile)
-    paths["verdicts"] = write_verdicts(records, out)
-    return paths

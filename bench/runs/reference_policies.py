@@ -6,20 +6,17 @@ protocol (``algorithms.deep.evaluate``: the same episode seeds and lengths as a 
 ``zero_action + STAND_STILL_SHARE * (expert - zero_action)`` has learnt nothing a policy that stands still
 would not do (``bench.measure.seed_scores``).
 
-    python -m bench.runs.reference_policies [--profile standard] [--tasks all]   # writes results/reference-policies/
+    python -m bench.reference_policies [--profile standard] [--tasks all]   # writes results/reference-policies/
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from core.io import JSONFileError, atomic_write_text, read_json
+from core.io import JSONFileError, read_json
 
 
 class ZeroActionAgent:
@@ -74,7 +71,7 @@ def load(profile: str, results: str | Path = REPO_RESULTS) -> dict:
     if not isinstance(tasks, dict) or not all(_valid(m) for m in tasks.values()):
         raise JSONFileError(f"reference-policy file {str(path)!r}: expected {{\"tasks\": {{TASK: {{\"zero_action\": "
                             "{\"reward\": NUMBER, ...}, \"expert_return\": NUMBER}}}}; remake it with `python -m "
-                            "bench.runs.reference_policies`")
+                            "bench.reference_policies`")
     return tasks
 
 
@@ -84,36 +81,3 @@ def _valid(measured) -> bool:
 
     return (isinstance(measured, dict) and isinstance(measured.get("zero_action"), dict)
             and number(measured["zero_action"].get("reward")) and number(measured.get("expert_return")))
-
-
-def main(argv=None) -> int:
-    from bench.runs.continuous import PROFILES
-    from core.provenance import git_commit, versions
-    from envs import MUJOCO_TASKS, continuous_task
-
-    p = argparse.ArgumentParser(prog="python -m bench.runs.reference_policies", description=__doc__.split("\n\n")[0])
-    p.add_argument("--profile", default="standard", choices=list(PROFILES))
-    p.add_argument("--tasks", default="all", help="comma-separated continuous tasks, or all (the MuJoCo tasks)")
-    p.add_argument("--results", default=str(REPO_RESULTS))
-    args = p.parse_args(argv)
-    try:
-        tasks = list(MUJOCO_TASKS) if args.tasks == "all" else [continuous_task(t).name for t in args.tasks.split(",")]
-    except ValueError as exc:
-        print(f"error: --tasks: {exc}", file=sys.stderr)
-        return 2
-    out = {"profile": args.profile, "tasks": load(args.profile, args.results), "git_commit": git_commit(),
-           "versions": versions()}
-    for i, task in enumerate(tasks, 1):
-        out["tasks"][task] = measure(task, args.profile)
-        z = out["tasks"][task]["zero_action"]["reward"]
-        print(f"[reference-policies] {i}/{len(tasks)} {task}: zero-action return {z:.1f}, expert "
-              f"{out['tasks'][task]['expert_return']:.1f}", file=sys.stderr, flush=True)
-    path = path_for(args.profile, args.results)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True) + "\n")
-    print(str(path))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -33,6 +33,7 @@ from bench.render.records_table import results_table
 from bench.runs import arena
 from bench.runs import continuous as cont
 from bench.runs.gridworld import stacks
+from bench.targets import arena as arena_target
 from bench.targets.gridworld import (
     FIG3_METHODS,
     SETTINGS,
@@ -204,7 +205,7 @@ def report(args, records):
                          if flat.exists() and check_regular_file(flat, "flatness table", MAX_TABLE_BYTES) > 1 else [])
     parts["references"] = load_references(args.profile)
     if not parts["references"]:
-        missing.append(f"reference returns of the {args.profile} profile (`python -m bench.runs.reference_policies "
+        missing.append(f"reference returns of the {args.profile} profile (`python -m bench.reference_policies "
                        f"--profile {args.profile}`)")
     parts["table1c"], parts["table1c_note"] = _arena_part(args)
     parts["last_k"] = args.last_k
@@ -221,7 +222,7 @@ def _arena_part(args) -> tuple[list, str]:
     here, and not required: without every record, none, and a note naming the command)."""
     if args.profile not in arena.ARENA_PROFILES:
         return [], ""
-    runs = arena.table1c_runs(args)
+    runs = arena_target.table1c_runs(args)
     recs = load_records(runs)
     if len(recs) == len(runs):
         return recs, ""
@@ -403,8 +404,8 @@ TARGETS: dict[str, Target] = {
             "arena); --profile standard (canonical), double or smoke; --layout FILE for one layout",
             "standard: 36 min with --jobs 2 (measured 2026-12-18 beside CI and other work: docs/arena.md); "
             "smoke: ~20-60 s",
-            lambda args, records: arena.table1c(args, records),
-            lambda args: arena.table1c_runs(args),
+            lambda args, records: arena_target.table1c(args, records),
+            lambda args: arena_target.table1c_runs(args),
         ),
         Target(
             "table5",
