@@ -44,7 +44,7 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
     from bench.records.run_shape import is_stale, read_record, run_state
     from bench.run import build_parser
     from bench.runs.recovery_record import scorable_class
-    from bench.targets.registry import _cont_runs
+    from bench.targets.mujoco import _cont_runs
 
     argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
     argv += ["--methods", methods] if methods else []

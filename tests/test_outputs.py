@@ -100,7 +100,7 @@ def test_report_without_table2_records_says_so_and_judges_nothing(tmp_path):
     out.mkdir()
     args = argparse.Namespace(profile="quick", results=str(tmp_path / "res"), out=str(out), force=False,
                               methods=None, tasks="blocked-halfcheetah", overrides=None)
-    from bench.targets.registry import _table2_part
+    from bench.targets.report_inputs import _table2_part
 
     recs, note = _table2_part(args)
     assert recs == [] and "not run" in note and "bench.run table2 --profile quick" in note

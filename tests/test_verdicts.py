@@ -186,7 +186,7 @@ def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_record
     from bench.records.run_shape import load_records
     from bench.run import build_parser
     from bench.runs.reference_policies import load
-    from bench.targets.registry import _cont_runs
+    from bench.targets.mujoco import _cont_runs
 
     committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
     args = build_parser().parse_args(["table2", "--speed", "off", "--results", str(ROOT / "results")])
