@@ -49,8 +49,8 @@ def positive(kind):
 def standard_agent(method: str, device):
     """``method``'s agent with the standard profile's config (Blocked Half-Cheetah's) and its 5 seeds, the warm-up
     over (the cost side trains from the first timed update)."""
+    from bench.execution.machine_speed import ACT_DIM, OBS_DIM
     from bench.runs.continuous import ContinuousRun
-    from bench.speed import ACT_DIM, OBS_DIM
 
     run = ContinuousRun(method, "blocked-halfcheetah", "standard")
     cfg = run.config()
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
         print("error: --device cuda: no CUDA device here (torch.cuda.is_available() is False); "
               "use --device cpu", file=sys.stderr)
         return 2
-    from bench.speed import machine_id, synthetic
+    from bench.execution.machine_speed import machine_id, synthetic
     from core.io import atomic_write_text
 
     device = torch.device(args.device)

@@ -11,7 +11,7 @@ import torch
 from algorithms.deep.compiled_update import TENSOR_FIELDS, compile_update
 from algorithms.deep.fdvl import FDVL, FDVLConfig
 from algorithms.deep.idve import IDVE, IDVE_CODE, IDVE_FLOOR, IDVE_WO_A, IDVE_WO_S, IDVEConfig
-from bench.speed import ACT_DIM, OBS_DIM, synthetic
+from bench.execution.machine_speed import ACT_DIM, OBS_DIM, synthetic
 
 SMALL = {"hidden": (16, 16), "batch_size": 32, "total_steps": 40}
 SMALL_IDVE = {**SMALL, "warmup_steps": 4, "refresh_every": 6, "candidates": 64, "violation_k": 16, "buffer_size": 48}

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from bench import speed
+from bench.execution import machine_speed
 from bench.render import table2
 from bench.runs import continuous as cont
 
@@ -21,7 +22,7 @@ def test_execution_settings_change_the_config_but_not_the_run_key(tmp_path):
 
 
 def _cache(tmp_path, configs):
-    path = speed.cache_path(tmp_path, torch.device("cpu"))
+    path = machine_speed.cache_path(tmp_path, torch.device("cpu"))
     path.parent.mkdir(parents=True)
     path.write_text(json.dumps({"all_configs": configs}))
 
@@ -30,15 +31,15 @@ def test_choose_reads_the_machine_cache_and_never_picks_bf16_by_itself(tmp_path)
     _cache(tmp_path, [{"k": 5, "precision": "fp32", "fused_adam": False, "aggregate_updates_per_s": 40.0},
                       {"k": 5, "precision": "fp32", "fused_adam": True, "aggregate_updates_per_s": 44.0},
                       {"k": 5, "precision": "bf16", "fused_adam": False, "aggregate_updates_per_s": 400.0}])
-    assert speed.choose(torch.device("cpu"), tmp_path) == {"fused_adam": True}
+    assert machine_speed.choose(torch.device("cpu"), tmp_path) == {"fused_adam": True}
 
 
 def test_choose_measures_and_caches_when_there_is_no_cache(tmp_path):
-    got = speed.choose(torch.device("cpu"), tmp_path, seconds=0.05)
-    cached = json.loads(speed.cache_path(tmp_path, torch.device("cpu")).read_text())
+    got = machine_speed.choose(torch.device("cpu"), tmp_path, seconds=0.05)
+    cached = json.loads(machine_speed.cache_path(tmp_path, torch.device("cpu")).read_text())
     best = max(cached["all_configs"], key=lambda c: c["aggregate_updates_per_s"])
     assert got == {"fused_adam": best["fused_adam"]}
-    assert cached["machine"]["id"] == speed.machine_id(torch.device("cpu"))["id"]
+    assert cached["machine"]["id"] == machine_speed.machine_id(torch.device("cpu"))["id"]
 
 
 def test_the_benchmark_reports_the_issue_keys_consistently(tmp_path, capsys):
@@ -56,7 +57,7 @@ def test_the_benchmark_reports_the_issue_keys_consistently(tmp_path, capsys):
     assert best["k"] == 1 and 0 < out["peak_fraction"]
     # the ceiling: plain's FLOP/s times the ceiling is the measured fp32 peak
     assert out["plain_peak_fraction"] * out["fp32_ceiling_over_plain"] == pytest.approx(1.0)
-    assert speed.cache_path(tmp_path, torch.device("cpu")).exists()
+    assert machine_speed.cache_path(tmp_path, torch.device("cpu")).exists()
 
 
 def _record(method, reward_per_eval, cost_per_eval, steps):
@@ -102,7 +103,7 @@ def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_p
     def refuse(*a, **k):
         raise AssertionError("status must not choose execution settings")
 
-    monkeypatch.setattr(speed, "choose", refuse)
+    monkeypatch.setattr(machine_speed, "choose", refuse)
     status_runs = runs("standard", "auto", target="status")
     assert [r.folder() for r in status_runs] == [r.folder() for r in auto]
     assert all(r.config().fused_adam is False for r in status_runs)
@@ -112,22 +113,22 @@ def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_p
 def small_networks(monkeypatch):
     """choose's measurement on 2x16 networks (what these tests check is which cache it trusts; the measurement at
     the benchmark's 2x256 is test_choose_measures_and_caches_when_there_is_no_cache's)."""
-    make = speed.make_agent
-    monkeypatch.setattr(speed, "make_agent", lambda *a, **kw: make(*a, **{**kw, "hidden": (16, 16)}))
+    make = machine_speed.make_agent
+    monkeypatch.setattr(machine_speed, "make_agent", lambda *a, **kw: make(*a, **{**kw, "hidden": (16, 16)}))
 
 
 @pytest.mark.parametrize("content", ["[]", "null", "{not json", '{"all_configs": [{"k": 5}]}'])
 def test_an_unreadable_cache_is_measured_again_not_a_traceback(tmp_path, content, small_networks):
-    path = speed.cache_path(tmp_path, torch.device("cpu"))
+    path = machine_speed.cache_path(tmp_path, torch.device("cpu"))
     path.parent.mkdir(parents=True)
     path.write_text(content)
-    assert set(speed.choose(torch.device("cpu"), tmp_path, seconds=0.01)) == {"fused_adam"}
+    assert set(machine_speed.choose(torch.device("cpu"), tmp_path, seconds=0.01)) == {"fused_adam"}
     assert json.loads(path.read_text())["threads"] == 1        # replaced by a fresh measurement
 
 
 def test_a_cache_measured_with_other_threads_is_not_used(tmp_path, small_networks):
     _cache(tmp_path, [{"k": 5, "precision": "fp32", "fused_adam": True, "aggregate_updates_per_s": 44.0}])
-    path = speed.cache_path(tmp_path, torch.device("cpu"))
+    path = machine_speed.cache_path(tmp_path, torch.device("cpu"))
     path.write_text(json.dumps({**json.loads(path.read_text()), "threads": 2}))
-    speed.choose(torch.device("cpu"), tmp_path, seconds=0.01)
+    machine_speed.choose(torch.device("cpu"), tmp_path, seconds=0.01)
     assert json.loads(path.read_text())["measured_by"] == "bench.speed.choose"

@@ -30,14 +30,14 @@ SPEED_PROFILES = ("standard", "paper")   # --speed auto measures only where it p
 
 
 def execution_settings(args) -> tuple:
-    """``--speed auto``: this machine's fastest execution settings (``bench.speed.choose``, cached per machine);
+    """``--speed auto``: this machine's fastest execution settings (``bench.execution.machine_speed.choose``, cached per machine);
     none for ``--speed off``, for ``status`` (they are not in the run keys) and for the tiny profiles."""
     if getattr(args, "speed", "off") != "auto" or getattr(args, "target", "") == "status" \
             or args.profile not in SPEED_PROFILES:
         return ()
     import sys
 
-    from bench.speed import choose
+    from bench.execution.machine_speed import choose
     from core.runtime import limit_threads, pick_device
 
     limit_threads(1)
