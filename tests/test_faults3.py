@@ -608,7 +608,7 @@ def test_a_handled_ctrl_c_exits_130_even_after_an_exec_it_passed_through(tmp_pat
     import sys
 
     (tmp_path / "ctrl_c_in_exec.py").write_text(
-        "import sys\nfrom bench import cli\ntry:\n    exec('raise KeyboardInterrupt', {}, {})\n"
+        "import sys\nfrom bench.options import checks as cli\ntry:\n    exec('raise KeyboardInterrupt', {}, {})\n"
         "except KeyboardInterrupt:\n    sys.exit(cli.interrupted())\n")
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp_path}"}
     p = subprocess.run([sys.executable, "-m", "ctrl_c_in_exec"], capture_output=True, text=True, env=env, timeout=60)

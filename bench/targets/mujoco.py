@@ -77,7 +77,7 @@ def fig7(args, records):
     idve_run, il_run = _fig7_runs(args)
     if len(records) < 2:
         raise UsageError("fig7: the IDVE and IQ-Learn runs did not finish; see `python -m bench.run status fig7`")
-    from bench import fig7_tasks
+    from bench.render import fig7_tasks
     from bench.runs.recovery_record import scorable_class
 
     paths = mujoco_figures.fig7(idve_run, il_run, _out(args))
