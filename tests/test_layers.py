@@ -65,3 +65,76 @@ def test_every_task_sets_cost_and_violation():
         infos[name] = _first_step_info(envs.make_env(name))
     for name, info in infos.items():
         assert "cost" in info and isinstance(info["violation"], bool), name
+
+
+# bench/'s rooms (docs/architecture.md), lowest first; the command lines (bench/*.py: run, data, tune, speed, readme,
+# reference_policies) sit above them all. A room imports only itself and the rooms below it.
+BENCH_ROOMS = ["options", "records", "measure", "runs", "execution", "verdicts", "render", "targets"]
+COMMAND_LINE = "command line"
+
+
+def room_of(module: str) -> str | None:
+    """The room of a ``bench`` module (``bench.render.tables`` -> ``render``), the command line for a top-level one,
+    None outside ``bench``."""
+    parts = module.split(".")
+    if parts[0] != "bench" or len(parts) < 2:
+        return None
+    return parts[1] if parts[1] in BENCH_ROOMS else COMMAND_LINE
+
+
+def _bench_imports(path: Path):
+    """(line, module) of every import, function-local ones included; ``from bench import run`` as ``bench.run``."""
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            yield from ((node.lineno, a.name) for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module == "bench":
+            yield from ((node.lineno, f"bench.{a.name}") for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            yield node.lineno, node.module
+
+
+def upward_room_imports(root: Path = ROOT) -> list[str]:
+    rank = {room: i for i, room in enumerate([*BENCH_ROOMS, COMMAND_LINE])}
+    bad = []
+    for f in sorted((root / "bench").rglob("*.py")):
+        rel = f.relative_to(root)
+        if rel.parts == ("bench", "__init__.py"):
+            continue
+        mine = room_of(".".join(rel.with_suffix("").parts))
+        for line, module in _bench_imports(f):
+            theirs = room_of(module)
+            if theirs is not None and rank[theirs] > rank[mine]:
+                bad.append(f"{rel}:{line} ({mine}) imports {module} ({theirs})")
+    return bad
+
+
+def test_no_bench_room_imports_a_room_above_its_own():
+    assert upward_room_imports() == []
+
+
+def test_every_bench_module_is_in_a_room_or_is_a_command_line():
+    """A new module goes into the room of what it holds; a top-level one is a ``python -m bench.X`` command line."""
+    bench = ROOT / "bench"
+    rooms = {p.name for p in bench.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    assert rooms == set(BENCH_ROOMS)
+    for f in bench.glob("*.py"):
+        if f.name != "__init__.py":
+            assert 'if __name__ == "__main__":' in f.read_text(), f"{f.name} is top-level but not a command line"
+
+
+@pytest.mark.parametrize("module, source, room", [
+    ("render/bad.py", "def f():\n    from bench.targets.registry import TARGETS\n    return TARGETS\n", "render"),
+    ("execution/bad.py", "from bench.render import outputs\n", "execution"),
+    ("options/bad.py", "from bench import run\n", "options"),
+])
+def test_the_room_check_catches_an_upward_import(tmp_path, module, source, room):
+    (tmp_path / "bench" / module).parent.mkdir(parents=True)
+    (tmp_path / "bench" / module).write_text(source)
+    bad = upward_room_imports(tmp_path)
+    assert len(bad) == 1 and bad[0].startswith(f"bench/{module}:") and f"({room}) imports" in bad[0]
+
+
+def test_the_diagram_in_the_docs_names_every_room_in_order():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    where = [text.find(f"|  {room}/ ") for room in BENCH_ROOMS]
+    assert all(i >= 0 for i in where) and where == sorted(where)

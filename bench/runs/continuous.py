@@ -60,7 +60,7 @@ def methods_of(records) -> list[str]:
 HARNESS_VERSION = 1
 # Config fields that change how fast a run goes, not what it learns (rounding aside): a run key holds their defaults
 # whatever the run used (the record holds what it used), so records are found on a machine that picks otherwise
-# (``bench.run --speed auto``, ``bench.speed.choose``).
+# (``bench.run --speed auto``, ``bench.execution.machine_speed.choose``).
 EXECUTION_FIELDS = {"fused_adam": False}
 
 
