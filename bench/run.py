@@ -20,6 +20,7 @@ from bench.measure.seed_scores import LAST_K
 from bench.options import checks as cli
 from bench.options import overrides as config_mod
 from bench.options.checks import UsageError
+from bench.options.run_options import RunOptions
 from bench.records.run_shape import describe_run, in_progress, measured_run_time, time_left
 from bench.render import outputs
 from bench.render.snapshot import snapshot_markdown
@@ -39,6 +40,13 @@ def resolve_overrides(args) -> config_mod.Overrides:
     ov = ov.then(config_mod.parse_set(args.set, names))
     quick = {k: v for k, v in (("lam", args.lam), ("alpha", args.alpha)) if v is not None}
     return ov.then(config_mod.Overrides(quick))
+
+
+def parse_options(argv) -> RunOptions:
+    """``argv`` parsed and its overrides resolved, as the targets take them (for scripts and tests; no checks of
+    ``main``'s, which a command line gets)."""
+    args = build_parser().parse_args(argv)
+    return RunOptions.from_args(args, resolve_overrides(args))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -110,14 +118,14 @@ def main(argv=None) -> int:
     try:
         if args.what and args.target != "status":
             raise UsageError(f"unexpected argument {args.what!r} after target {args.target!r}")
-        args.overrides = resolve_overrides(args)
+        opts = RunOptions.from_args(args, resolve_overrides(args))     # past here, options are this one object
         if args.scheduler and args.backend != "dask":
             raise UsageError("--scheduler is only used with --backend dask")
         if args.backend == "dask" and args.target != "status":
             with dask_client(args.scheduler):   # reachable? (one-line error before anything runs)
                 pass
         if args.target == "status":
-            counts, runs = status(args)
+            counts, runs = status(opts)
             if args.markdown:
                 if not runs or not all(isinstance(r, cont.ContinuousRun) for r in runs):
                     raise UsageError(f"status --markdown: {args.what!r} has no MuJoCo runs; it is for table2, fig6 "
@@ -147,12 +155,13 @@ def main(argv=None) -> int:
             cli.check_output_dir(args.out, create=False)    # unwritable: one line, before any run; creates nothing
         if args.target == "gridworld" and args.json:
             cli.check_output_dir(Path(args.json).parent, create=False)
-        result = run_target(args.target, args)
+        result = run_target(args.target, opts)
     except (UsageError, LayoutError, BackendError, config_mod.ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"error: cannot write {exc.filename or args.out}: {cli.os_reason(exc)}", file=sys.stderr)
+        print(f"error: cannot write {exc.filename or outputs.current_dir() or args.out}: {cli.os_reason(exc)}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return cli.interrupted()

@@ -42,15 +42,14 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
     a current record of a method that learns a cost or recovers a reward but has no ``recovery`` entry: made
     before those metrics existed), each with its projected seconds of one worker."""
     from bench.records.run_shape import is_stale, read_record, run_state
-    from bench.run import build_parser
+    from bench.run import parse_options
     from bench.runs.recovery_record import scorable_class
     from bench.targets.mujoco import _cont_runs
 
     argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
     argv += ["--methods", methods] if methods else []
     argv += ["--tasks", tasks] if tasks else []
-    args = build_parser().parse_args(argv)
-    args.overrides = None
+    args = parse_options(argv)
     todo = []
     for run in _cont_runs(args):
         state = run_state(run)

@@ -173,9 +173,9 @@ def test_table1c_smoke_every_method_and_a_plugin(tmp_path, monkeypatch, capsys):
     (["table1c", "--set", "idve.alpha=-1"], False)])
 def test_only_the_standard_profile_of_every_setting_and_method_is_canonical(argv, canonical):
     from bench.render import outputs
-    from bench.run import build_parser
+    from bench.run import parse_options
 
-    assert outputs.is_canonical(build_parser().parse_args(argv)) is canonical
+    assert outputs.is_canonical(parse_options(argv)) is canonical
 
 
 def test_table1c_bad_profile_is_one_line(capsys):

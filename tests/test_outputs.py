@@ -1,21 +1,21 @@
 """Committed outputs are written only by the canonical runs; every other output names where it came from; a
 target with missing inputs writes nothing; tables read at a glance (ours | paper | mark, footnotes)."""
 
-import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from bench.options.run_options import RunOptions
 from bench.render import outputs
 from bench.render.glance import glance_frame, markdown, read_notes
-from bench.run import build_parser, main
+from bench.run import main, parse_options
 
 
 def parse(*argv):
-    args = build_parser().parse_args(list(argv))
-    return args
+    return parse_options(list(argv))
 
 
 @pytest.mark.parametrize("argv, canonical", [
@@ -98,8 +98,8 @@ def test_report_without_table2_records_says_so_and_judges_nothing(tmp_path):
     empty and the note names the command that makes them."""
     out = tmp_path / "out"
     out.mkdir()
-    args = argparse.Namespace(profile="quick", results=str(tmp_path / "res"), out=str(out), force=False,
-                              methods=None, tasks="blocked-halfcheetah", overrides=None)
+    args = RunOptions(profile="quick", results=str(tmp_path / "res"), out=str(out), force=False,
+                      methods=None, tasks="blocked-halfcheetah", overrides=None)
     from bench.targets.report_inputs import _table2_part
 
     recs, note = _table2_part(args)
@@ -110,18 +110,15 @@ def test_the_canonical_report_is_refused_while_an_input_is_missing(tmp_path, mon
     """A fresh clone has no gridworld records: `report` into paper/ names what to run first and writes nothing
     (so that the committed report never turns to "not run"); into another folder it is written."""
     from bench.options.checks import UsageError
-    from bench.run import build_parser
     from bench.targets.registry import report
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "paper").mkdir()
-    args = build_parser().parse_args(["report", "--out", "paper", "--results", str(tmp_path / "res"),
-                                      "--speed", "off"])
-    args.overrides = None
+    args = parse_options(["report", "--out", "paper", "--results", str(tmp_path / "res"), "--speed", "off"])
     with pytest.raises(UsageError, match=r"inputs are missing: table1 \(300 of 300 runs\).*fig8.*bench.run all"):
         report(args, [])
     assert list((tmp_path / "paper").iterdir()) == []
-    args.out = str(tmp_path / "elsewhere")
+    args = replace(args, out=str(tmp_path / "elsewhere"))
     Path(args.out).mkdir()
     assert Path(report(args, [])["report"]).exists()
 
@@ -157,11 +154,9 @@ def test_the_papers_copy_error_is_data_in_paper_reference():
 
 
 def test_a_report_of_another_profile_goes_to_its_own_folder_and_says_which_profile(tmp_path):
-    import argparse
-
     from bench.render import outputs
 
-    args = argparse.Namespace(target="report", profile="quick", results=str(tmp_path), out=None)
+    args = RunOptions(target="report", profile="quick", results=str(tmp_path), out=None)
     try:
         out = outputs.begin(args)
         assert out.parent == tmp_path / "outputs" and out.name.startswith("report-quick-")
@@ -176,7 +171,7 @@ def test_the_report_links_each_table_and_figure_that_exists_and_names_the_comman
 
     for name in ("table2.md", "table2.csv", "table5.md", "fig6.png", "fig6.pdf"):
         (tmp_path / name).write_text("x")
-    text = Path(write_report({}, tmp_path, argparse.Namespace())["report"]).read_text()
+    text = Path(write_report({}, tmp_path, RunOptions())["report"]).read_text()
     assert "- [Table 2](table2.md) (MuJoCo; [csv](table2.csv))" in text     # only the files that exist are linked
     assert "- [Table 5](table5.md) (MuJoCo datasets)" in text
     assert "- Table 1 (transfer): not made yet, `python -m bench.run table1`" in text

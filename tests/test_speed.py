@@ -83,16 +83,15 @@ def test_flatness_judges_the_last_quarter_against_the_seed_spread():
 
 
 def test_speed_auto_applies_the_cached_choice_to_the_standard_profile_only(tmp_path, monkeypatch):
-    import argparse
-
+    from bench.options.run_options import RunOptions
     from bench.targets.mujoco import _cont_runs
 
     _cache(tmp_path, [{"k": 5, "precision": "fp32", "fused_adam": True, "aggregate_updates_per_s": 44.0},
                       {"k": 5, "precision": "fp32", "fused_adam": False, "aggregate_updates_per_s": 40.0}])
 
     def runs(profile, speed_mode, target="table2"):
-        args = argparse.Namespace(profile=profile, methods="idve,fdvl", tasks="point-wall", results=str(tmp_path),
-                                  force=False, overrides=None, speed=speed_mode, target=target)
+        args = RunOptions(profile=profile, methods="idve,fdvl", tasks="point-wall", results=str(tmp_path),
+                          force=False, overrides=None, speed=speed_mode, target=target)
         return _cont_runs(args)
 
     auto = runs("standard", "auto")

@@ -184,13 +184,12 @@ def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_record
     monkeypatch.chdir(ROOT)
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))     # the run keys name the shipped data
     from bench.records.run_shape import load_records
-    from bench.run import build_parser
+    from bench.run import parse_options
     from bench.runs.reference_policies import load
     from bench.targets.mujoco import _cont_runs
 
     committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
-    args = build_parser().parse_args(["table2", "--speed", "off", "--results", str(ROOT / "results")])
-    args.overrides = None
+    args = parse_options(["table2", "--speed", "off", "--results", str(ROOT / "results")])
     records = load_records(_cont_runs(args))
     assert len(records) == 32
     from bench.render.recovery_table import recovery_verdicts

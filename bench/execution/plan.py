@@ -35,7 +35,7 @@ def parse_methods(text: str | None, methods: dict, half: str, default) -> list[s
 def method_overrides(args, method: str, cfg, private: tuple = (), **extra) -> tuple:
     """The overrides of ``method`` (from ``--config``, ``--set``, ``--lam``, ``--alpha``; see
     ``bench.options.overrides``) with ``extra`` laid over them, as sorted ``(field, value)`` pairs."""
-    ov = args.overrides.for_method(method, cfg, private) if getattr(args, "overrides", None) else {}
+    ov = args.overrides.for_method(method, cfg, private) if args.overrides else {}
     ov.update(extra)
     return tuple(sorted(ov.items()))
 

@@ -22,6 +22,7 @@ REPORT_TARGETS = ("report", "all")   # they judge Table 2 from the records of --
 ARENA_TARGET = "table1c"           # the continuous Table 1 (bench.runs.arena): its own profiles, 5 seeds each
 
 _STAMP: dict | None = None        # the provenance of the target being rendered (None: canonical)
+_OUT: Path | None = None          # its output folder
 
 
 def _kind(target: str) -> str:
@@ -30,40 +31,40 @@ def _kind(target: str) -> str:
 
 def deviations(args) -> dict:
     """The choices of ``args`` that differ from the canonical configuration (empty: canonical)."""
-    target = getattr(args, "target", "")
+    target = args.target or ""
     out = {}
-    if getattr(args, "config", None):
+    if args.config:
         out["config"] = str(args.config)
-    if getattr(args, "set", None):
+    if args.set:
         out["set"] = list(args.set)
-    for name in ("lam", "alpha"):
-        if getattr(args, name, None) is not None:
-            out[name] = getattr(args, name)
-    if getattr(args, "methods", None):
+    for name, value in (("lam", args.lam), ("alpha", args.alpha)):
+        if value is not None:
+            out[name] = value
+    if args.methods:
         out["methods"] = args.methods
     if target == ARENA_TARGET:           # canonical: the standard profile, the four settings, every method, 5 seeds
-        if getattr(args, "profile", COMMITTED_PROFILE) != COMMITTED_PROFILE:
+        if args.profile != COMMITTED_PROFILE:
             out["profile"] = args.profile
-        if getattr(args, "layout", None):
+        if args.layout:
             out["layout"] = str(args.layout)
         return out
     if _kind(target) == "continuous" or target in REPORT_TARGETS:
-        if target != "table5" and getattr(args, "profile", COMMITTED_PROFILE) != COMMITTED_PROFILE:
+        if target != "table5" and args.profile != COMMITTED_PROFILE:
             out["profile"] = args.profile
-        if getattr(args, "tasks", None):
+        if args.tasks:
             from envs import MUJOCO_TASKS
 
             tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
             if sorted(set(tasks)) != sorted(MUJOCO_TASKS):
                 out["tasks"] = tasks
     if _kind(target) != "continuous":
-        if getattr(args, "seeds", DEFAULT_SEEDS) != DEFAULT_SEEDS:
+        if args.seeds != DEFAULT_SEEDS:
             out["seeds"] = args.seeds
-        if getattr(args, "layout", None) or target == "gridworld":
-            out["layout"] = str(getattr(args, "layout", None))
-        if getattr(args, "fractions", None):
+        if args.layout or target == "gridworld":
+            out["layout"] = str(args.layout)
+        if args.fractions:
             out["fractions"] = list(args.fractions)
-        if getattr(args, "expert_fraction", 1.0) != 1.0:
+        if args.expert_fraction != 1.0:
             out["expert_fraction"] = args.expert_fraction
     return out
 
@@ -81,12 +82,12 @@ def is_canonical(args) -> bool:
 def provenance(args) -> dict:
     """What an output came from: target, kind, profile (continuous), the non-canonical choices and their hash."""
     dev = deviations(args)
-    kind = _kind(getattr(args, "target", ""))
-    out = {"target": getattr(args, "target", ""), "kind": kind, "canonical": not dev}
+    kind = _kind(args.target or "")
+    out = {"target": args.target or "", "kind": kind, "canonical": not dev}
     if kind == "continuous" or out["target"] in REPORT_TARGETS:
-        out["profile"] = getattr(args, "profile", COMMITTED_PROFILE)
+        out["profile"] = args.profile
     out["choices"] = dev
-    overrides = getattr(args, "overrides", None)
+    overrides = args.overrides
     if overrides:
         out["overrides"] = [json.loads(canonical_json({"shared": shared, "per_method": pm, "only": only}))
                             for shared, pm, only in overrides.layers if shared or any(pm.values())]
@@ -100,7 +101,7 @@ def output_dir(args) -> Path:
     from bench.options.checks import UsageError
 
     canonical = is_canonical(args)
-    if getattr(args, "out", None):
+    if args.out:
         out = Path(args.out)
         if not canonical and out.resolve() == Path(PAPER_DIR).resolve():
             raise UsageError(f"--out {args.out}: paper/ holds only the canonical runs' outputs; these choices "
@@ -113,7 +114,7 @@ def output_dir(args) -> Path:
         name = f"{prov['target']}-{prov.get('profile', COMMITTED_PROFILE)}"
     else:
         name = prov.get("profile", "gridworld") if prov["kind"] == "continuous" else "gridworld"
-    return Path(getattr(args, "results", "results")) / "outputs" / f"{name}-{prov['choices_hash']}"
+    return Path(args.results) / "outputs" / f"{name}-{prov['choices_hash']}"
 
 
 def describe(dev: dict) -> str:
@@ -121,17 +122,23 @@ def describe(dev: dict) -> str:
 
 
 def begin(args) -> Path:
-    """Resolve the output folder of this command (into ``args.out``) and the stamp its files carry."""
-    global _STAMP
+    """The output folder of this command (``args`` stays as it is: the caller renders with ``out`` set to it), and
+    the stamp its files carry until ``end``."""
+    global _STAMP, _OUT
     out = output_dir(args)
-    args.out = str(out)
+    _OUT = out
     _STAMP = None if is_canonical(args) else provenance(args)
     return out
 
 
 def end() -> None:
-    global _STAMP
-    _STAMP = None
+    global _STAMP, _OUT
+    _STAMP, _OUT = None, None
+
+
+def current_dir() -> Path | None:
+    """The output folder ``begin`` resolved for the target being rendered (None outside one)."""
+    return _OUT
 
 
 def stamp() -> dict | None:

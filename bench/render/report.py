@@ -225,7 +225,7 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
         doc["provenance"] = stamp()
     text = json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
     atomic_write_text(Path(out_dir) / "verdicts.json", text)
-    json_file = getattr(args, "json", None)
+    json_file = args.json
     if json_file:
         atomic_write_text(Path(json_file), text)
     atomic_write_text(path, "\n".join(lines) + "\n")

@@ -25,7 +25,7 @@ def table1c_runs(args) -> list[ArenaRun]:
 
     get_profile(args.profile)
     methods = parse_methods(args.methods)
-    layouts = [args.layout] if getattr(args, "layout", None) else list(SETTINGS)
+    layouts = [args.layout] if args.layout else list(SETTINGS)
     runs = []
     for layout in layouts:
         task = task_name(layout)

@@ -29,7 +29,7 @@ def execute_run(run):
 
 def check_overrides(args, runs) -> None:
     """Every override names a field of a method these runs use, with a value of the right type."""
-    overrides = getattr(args, "overrides", None)
+    overrides = args.overrides
     if not overrides or not runs:
         return
     methods = {}
@@ -50,7 +50,7 @@ def _execute(runs: list, args, label: str) -> list[dict]:
     missing = cont.missing_data(tasks)
     if missing:
         raise UsageError(f"{label}: {len(missing)} dataset(s) cannot be read; first: {missing[0]}")
-    rerun_stale = getattr(args, "rerun_stale", False)
+    rerun_stale = args.rerun_stale
     # continuous runs last minutes to hours: two of them already fill two workers
     serial_below = 2 if tasks else 8
     workers = max(args.jobs, 1)
@@ -102,13 +102,13 @@ def status_hint(name: str, args) -> str:
 
     parts = ["python", "-m", "bench.run", "status", name]
     for flag, attr, default in _RUN_OPTIONS:
-        value = getattr(args, attr, default)
+        value = getattr(args, attr)       # a field of RunOptions, named in _RUN_OPTIONS
         if value is None or value == default:
             continue
-        if isinstance(value, list):
+        if isinstance(value, (list, tuple)):
             value = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
         parts += [flag, str(value)]
-    for item in getattr(args, "set", None) or []:
+    for item in args.set:
         parts += ["--set", item]
     return " ".join(shlex.quote(p) for p in parts)
 

@@ -32,8 +32,7 @@ SPEED_PROFILES = ("standard", "paper")   # --speed auto measures only where it p
 def execution_settings(args) -> tuple:
     """``--speed auto``: this machine's fastest execution settings (``bench.execution.machine_speed.choose``, cached per machine);
     none for ``--speed off``, for ``status`` (they are not in the run keys) and for the tiny profiles."""
-    if getattr(args, "speed", "off") != "auto" or getattr(args, "target", "") == "status" \
-            or args.profile not in SPEED_PROFILES:
+    if args.speed != "auto" or args.target == "status" or args.profile not in SPEED_PROFILES:
         return ()
     import sys
 
@@ -58,7 +57,7 @@ def _cont_runs(args, methods=None, tasks=None) -> list:
 def table2(args, records):
     from bench.render.recovery_table import write as write_recovery
 
-    out = write_table2(records, _out(args), args.profile, getattr(args, "last_k", None))
+    out = write_table2(records, _out(args), args.profile, args.last_k)
     if records:         # beside the table, from the same records (recovery.csv / .md)
         out.update({f"recovery_{k}": v for k, v in write_recovery(records, _out(args)).items()})
     return out

@@ -10,11 +10,12 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from bench.execution.plan import _grid, _out
 from bench.options.checks import UsageError
+from bench.options.run_options import RunOptions
 from bench.records.run_shape import (
     dedupe,
     load_records,
@@ -124,7 +125,7 @@ def all_targets(args, records):
     return done
 
 
-def run_target(name: str, args) -> dict:
+def run_target(name: str, args: RunOptions) -> dict:
     """Run what ``name`` needs and render it into ``outputs.begin``'s folder. A table or figure whose runs did not
     all finish is not written (one line naming what is missing, exit code 2), so a committed output is never
     blanked; the ``gridworld`` target reports a failed method in its JSON instead."""
@@ -132,6 +133,7 @@ def run_target(name: str, args) -> dict:
     if not target.writes_outputs:
         return target.render(args, [])
     out_dir = outputs.begin(args)
+    args = replace(args, out=str(out_dir))
     runs = target.runs(args) if target.runs else []
     check_overrides(args, runs)
     records = _execute(runs, args, name) if runs else []
