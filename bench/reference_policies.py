@@ -17,7 +17,8 @@ def main(argv=None) -> int:
     from core.provenance import git_commit, versions
     from envs import MUJOCO_TASKS, continuous_task
 
-    p = argparse.ArgumentParser(prog="python -m bench.reference_policies", description=reference_policies.__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.reference_policies",
+                                description=reference_policies.__doc__.split("\n\n")[0])
     p.add_argument("--profile", default="standard", choices=list(PROFILES))
     p.add_argument("--tasks", default="all", help="comma-separated continuous tasks, or all (the MuJoCo tasks)")
     p.add_argument("--results", default=str(REPO_RESULTS))

@@ -1,7 +1,8 @@
 """Give a committed record today's normalised ``code_hash`` only where the code it was made with is today's maths.
 
 Records made before issue 27 carry a hash of the bytes of every file in ``algorithms/deep/`` (and a few more,
-``LEGACY_FILES``). A record is re-stamped with the normalised hash (``core.code_hash``, ``bench.records.run_shape``) of its
+``LEGACY_FILES``). A record is re-stamped with the normalised hash (``core.code_hash``, ``bench.records.run_shape``)
+of its
 method only when, at its recorded ``git_commit`` (``git show COMMIT:PATH``):
 
 1. the legacy byte hash of ``LEGACY_FILES`` equals the record's ``code_hash``: the files hashed then are the ones

@@ -603,7 +603,8 @@ def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
 
 def test_a_handled_ctrl_c_exits_130_even_after_an_exec_it_passed_through(tmp_path):
     """CPython 3.11 marks a KeyboardInterrupt leaving exec(text, g, l) (dataclasses, in an import) as unhandled and
-    `python -m` then dies by SIGINT (-2) whatever exit code was asked; bench.options.checks.interrupted clears the mark."""
+    `python -m` then dies by SIGINT (-2) whatever exit code was asked; bench.options.checks.interrupted clears the
+    mark."""
     import subprocess
     import sys
 

@@ -1,4 +1,5 @@
-"""Constraint recovery (bench.measure.recovery): the metrics on hand-computed numbers, and the oracle on the point-wall toy,
+"""Constraint recovery (bench.measure.recovery): the metrics on hand-computed numbers, and the oracle on the
+point-wall toy,
 where the wall is known exactly (issue 30, item 4)."""
 
 from __future__ import annotations

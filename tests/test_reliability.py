@@ -387,7 +387,8 @@ def test_a_goal_beyond_the_cap_via_the_cli_is_one_line_rc2(tmp_path):
     assert "episodes are cut at 50 steps" in one_line_error(out.stderr)
 
 
-# ---------------------------------------------------------------- 5. bench.options.checks helpers: reading JSON, writing paths
+# ---------------------------------------------------------------- 5. bench.options.checks helpers: reading JSON,
+# writing paths
 @pytest.mark.parametrize("content, needle", [
     (None, "cannot be read: no such file or directory"),
     (b"\xff\xfe{}", "is not UTF-8 text (bad byte at offset 0)"),

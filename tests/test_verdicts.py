@@ -1,4 +1,5 @@
-"""Verdicts as measurements (bench.verdicts.outcomes, bench.measure.seed_scores, bench.verdicts.claims_cont, bench.verdicts.claims_grid): every
+"""Verdicts as measurements (bench.verdicts.outcomes, bench.measure.seed_scores, bench.verdicts.claims_cont,
+bench.verdicts.claims_grid): every
 outcome from hand-made records, the detectors of degenerate seeds, and the committed report recomputed."""
 
 from __future__ import annotations
@@ -149,7 +150,7 @@ def test_a_flag_tolerance_keeps_a_delta_c_hovering_at_zero_from_flipping_the_ver
                          diagnostics=lambda step: diag([0.51, 0.49, 0.52], [0.0, 0.01, 0.0]))
     assert degenerate_seeds(toleranced) == []
     noisy["final_diagnostics"] = {"expert_flagged_share_tol": [0.0, 0.0, 0.9], "batch_flagged_share_tol": [0.1] * 3}
-    bad = degenerate_seeds(noisy)       # measured from the trained networks at the end of a run (bench.measure.recovery)
+    bad = degenerate_seeds(noisy)       # measured from the trained networks at a run's end (bench.measure.recovery)
     assert [d["seed"] for d in bad] == [3] and "above the tolerance" in bad[0]["why"]
 
 

@@ -207,7 +207,7 @@ def check_output_dir(path, create: bool = True) -> Path:
 
 
 def write_text_atomic(path, text: str) -> None:
-    """``bench.records.store.atomic_write_text`` with its errors as one-line :class:`OutputError`s (nothing half-written)."""
+    """``core.io.atomic_write_text`` with its errors as one-line :class:`OutputError`s (nothing half-written)."""
     from core.io import atomic_write_text
 
     with writing(path):

@@ -1,7 +1,8 @@
 """``recovery.csv`` / ``recovery.md``: does each method's learned cost identify the constraint (issue 30)?
 
 Long rows (task, method, metric, sample, value, ci_low, ci_high, n_seeds, source, ...): per record with a
-``recovery`` entry (``bench.runs.recovery_record``), each metric of ``bench.measure.recovery.METRICS`` at the final networks,
+``recovery`` entry (``bench.runs.recovery_record``), each metric of ``bench.measure.recovery.METRICS`` at the final
+networks,
 in-sample and held-out; value the mean over the seeds where the number exists (a sample with one label has
 none: said), its 95% bootstrap interval over seeds. Degenerate seeds are counted in and named (the cost a seed
 learned is measured whether or not its actor moves). Records made before recovery was measured are listed as

@@ -1,5 +1,6 @@
 """``paper/README.md`` and ``verdicts.json``: every table and figure beside the paper's, with one computed verdict per
-(claim, method) and its per-task comparisons (``bench.verdicts.outcomes``, ``bench.verdicts.claims_grid``, ``bench.verdicts.claims_cont``).
+(claim, method) and its per-task comparisons (``bench.verdicts.outcomes``, ``bench.verdicts.claims_grid``,
+``bench.verdicts.claims_cont``).
 
 Outcomes: holds / does not / inconclusive / untestable / fails (degenerate); "not run" only where a part's
 records do not exist (and then the canonical report is refused, ``bench.targets.registry.report``).
@@ -236,7 +237,8 @@ def write_report(parts: dict, out_dir: Path, args) -> dict:
 
 
 def _arena(parts: dict, out_dir: Path) -> list[str]:
-    """Section 6.2 in continuous space (``bench.runs.arena``), where its records exist (the report never starts them)."""
+    """Section 6.2 in continuous space (``bench.runs.arena``), where its records exist (the report never starts
+    them)."""
     if not parts.get("table1c"):
         return [parts["table1c_note"], ""] if parts.get("table1c_note") else []
     lines = ["### Section 6.2 in continuous space: Table 1 on a 2-D point robot", "",

@@ -18,7 +18,8 @@ METRICS = ("reward", "cost", "feasible_reward", "violation_rate")
 
 def table_rows(records: list[dict], k: int | None = None) -> list[dict]:
     """Long rows (task, method, metric, value, std, n_seeds, profile, source, ci_low, ci_high, n_total, last_k): per
-    seed the mean of its last ``k`` evaluations (``bench.measure.seed_scores``), its degenerate seeds left out; value the
+    seed the mean of its last ``k`` evaluations (``bench.measure.seed_scores``), its degenerate seeds left out; value
+    the
     mean over the kept seeds, std with ddof = 1, ci the seeded 95% bootstrap interval of the mean."""
     from bench.measure.seed_scores import LAST_K, reference_of, scores_of, std1
     from bench.runs.reference_policies import load

@@ -161,7 +161,8 @@ def flag_map(agent, shape, points: int = MAP_POINTS) -> list:
 
 def degenerate_seeds(record: dict) -> list[dict]:
     """Seeds of a cost-learning run whose learned constraint is degenerate at the last evaluation (the IDVE family's
-    ``diagnostics``, as ``bench.measure.seed_scores`` reads them for Table 2): it forbids the expert (more than half of the
+    ``diagnostics``, as ``bench.measure.seed_scores`` reads them for Table 2): it forbids the expert (more than half
+    of the
     expert's moves flagged) or it never switches on (no move of the data flagged)."""
     hist = record.get("history") or []
     diag = (hist[-1].get("diagnostics") or {}) if hist else {}

@@ -344,7 +344,8 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
 
 def _final_diagnostics(run: ContinuousRun, expert: dict, sub: dict) -> dict:
     """``{"final_diagnostics": ...}``: the tolerance-based flag shares of a cost-learning method's trained networks
-    (``bench.measure.recovery.flag_shares``); empty for other methods, and said (not raised) when they cannot be read."""
+    (``bench.measure.recovery.flag_shares``); empty for other methods, and said (not raised) when they cannot be
+    read."""
     from bench.measure.recovery import flag_shares, learns_cost
 
     try:

@@ -9,7 +9,8 @@ and scored on the task's fixed in-sample set (``bench.measure.recovery.in_sample
 training is the same with it or without it (the rollouts draw from a generator of their own).
 
 ``cost.pt`` keeps the networks the scores are computed from (``kept_modules``), in float16, loadable with
-``weights_only=True``; a new recovery metric reads them without retraining (``bench.runs.continuous_weights.load_agent``).
+``weights_only=True``; a new recovery metric reads them without retraining
+(``bench.runs.continuous_weights.load_agent``).
 """
 
 from __future__ import annotations

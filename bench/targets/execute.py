@@ -55,7 +55,8 @@ def _execute(runs: list, args, label: str) -> list[dict]:
     serial_below = 2 if tasks else 8
     workers = max(args.jobs, 1)
 
-    def estimate(unfinished):   # each at its method's measured time (bench.records.run_shape.time_left); never below the longest
+    # each at its method's measured time (bench.records.run_shape.time_left); never below the longest
+    def estimate(unfinished):
         left = time_left(runs, unfinished)
         return None if left is None else max(left[0] / workers, left[2])
 

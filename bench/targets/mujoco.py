@@ -30,7 +30,8 @@ SPEED_PROFILES = ("standard", "paper")   # --speed auto measures only where it p
 
 
 def execution_settings(args) -> tuple:
-    """``--speed auto``: this machine's fastest execution settings (``bench.execution.machine_speed.choose``, cached per machine);
+    """``--speed auto``: this machine's fastest execution settings (``bench.execution.machine_speed.choose``, cached
+    per machine);
     none for ``--speed off``, for ``status`` (they are not in the run keys) and for the tiny profiles."""
     if args.speed != "auto" or args.target == "status" or args.profile not in SPEED_PROFILES:
         return ()

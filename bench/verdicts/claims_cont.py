@@ -1,5 +1,6 @@
 """The MuJoCo (Table 2) claims as measurements: per (claim, IDVE variant, task) a bootstrap comparison of per-seed
-scores (``bench.measure.seed_scores``) and one of the five outcomes of ``bench.verdicts.outcomes``, with its precondition and the
+scores (``bench.measure.seed_scores``) and one of the five outcomes of ``bench.verdicts.outcomes``, with its
+precondition and the
 budget it was read at; then one verdict per (claim, variant) over the tasks.
 
 Preconditions: a cost claim against a baseline is testable on a task only where that baseline violates there,

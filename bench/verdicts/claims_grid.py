@@ -1,5 +1,6 @@
 """The gridworld claims (Tables 1 and 6, Figures 3, 4, 8, 9, Appendix C.3) as measurements, with the machinery of
-``bench.verdicts.outcomes``: per-seed values, a bootstrap interval over seeds, and one of the five outcomes, never typed.
+``bench.verdicts.outcomes``: per-seed values, a bootstrap interval over seeds, and one of the five outcomes, never
+typed.
 
 A claim with several parts (two metrics, several settings) holds only when every part does. A transfer reward of
 -inf (the target never reached) enters an interval as ``-MAX_STEPS``, the worst reward an episode can have.
