@@ -66,21 +66,22 @@ def nonneg_int(text: str) -> int:
     return _int_at_least(text, 0, "non-negative")
 
 
-def fraction(text: str) -> float:
+def _number(text: str, allowed: str) -> float:
     try:
-        v = float(text)
+        return float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number in (0, 1]") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number {allowed}") from None
+
+
+def fraction(text: str) -> float:
+    v = _number(text, "in (0, 1]")
     if not (0.0 < v <= 1.0):
         raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 1]")
     return v
 
 
 def lam(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number in (0, 1)") from None
+    v = _number(text, "in (0, 1)")
     if not (0.0 < v < 1.0):
         raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 1)")
     return v
@@ -93,10 +94,7 @@ def initial(text: str) -> str:
 
 
 def alpha(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number or -inf") from None
+    v = _number(text, "or -inf")
     if math.isnan(v) or v == math.inf:
         raise argparse.ArgumentTypeError(f"{text!r}: alpha must be a finite number or -inf")
     return v
