@@ -138,3 +138,12 @@ def test_the_diagram_in_the_docs_names_every_room_in_order():
     text = (ROOT / "docs" / "architecture.md").read_text()
     where = [text.find(f"|  {room}/ ") for room in BENCH_ROOMS]
     assert all(i >= 0 for i in where) and where == sorted(where)
+
+
+MAX_MODULE_LINES = 400      # one module one job: a longer one holds two (issue 27)
+
+
+def test_no_bench_module_is_longer_than_the_limit():
+    long = {str(f.relative_to(ROOT)): n for f in (ROOT / "bench").rglob("*.py")
+            if (n := len(f.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert long == {}
