@@ -11,11 +11,12 @@ import pytest
 from bench.options.run_options import RunOptions
 from bench.render import outputs
 from bench.render.glance import glance_frame, markdown, read_notes
-from bench.run import main, parse_options
+from bench.run import build_parser, main, parse_options
 
 
 def parse(*argv):
-    return parse_options(list(argv))
+    """The options of ``argv`` as parsed, their overrides not resolved (no --config file is read)."""
+    return RunOptions.from_args(build_parser().parse_args(list(argv)))
 
 
 @pytest.mark.parametrize("argv, canonical", [
