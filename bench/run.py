@@ -1,6 +1,6 @@
 """``python -m bench.run TARGET``: regenerate a table or figure of the paper, beside its numbers.
 
-Each target (``bench.targets``) declares its grid of runs (methods x layouts x expert fractions x configs x
+Each target (``bench.targets.registry``) declares its grid of runs (methods x layouts x expert fractions x configs x
 seeds), runs what is not yet recorded under ``results/`` (joblib, 2 workers), and renders from the records
 into ``paper/``. This module is the command line only.
 """
@@ -15,15 +15,17 @@ from pathlib import Path
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.tabular.registry import METHODS as GRID_METHODS
-from bench import cli, outputs
-from bench import config as config_mod
-from bench import continuous as cont
-from bench.cont_scores import LAST_K
-from bench.plan import UsageError
-from bench.runs import describe_run, in_progress, measured_run_time, time_left
-from bench.snapshot import snapshot_markdown
-from bench.sweep import BACKENDS, BackendError, dask_client
-from bench.targets import TARGETS, run_target, status, target_lines, targets_markdown
+from bench.execution.sweep import BACKENDS, BackendError, dask_client
+from bench.measure.seed_scores import LAST_K
+from bench.options import checks as cli
+from bench.options import overrides as config_mod
+from bench.options.checks import UsageError
+from bench.options.run_options import RunOptions
+from bench.records.run_shape import describe_run, in_progress, measured_run_time, time_left
+from bench.render import outputs
+from bench.render.snapshot import snapshot_markdown
+from bench.runs import continuous as cont
+from bench.targets.registry import TARGETS, run_target, status, target_lines, targets_markdown
 from envs.gridworld import LayoutError
 
 
@@ -38,6 +40,13 @@ def resolve_overrides(args) -> config_mod.Overrides:
     ov = ov.then(config_mod.parse_set(args.set, names))
     quick = {k: v for k, v in (("lam", args.lam), ("alpha", args.alpha)) if v is not None}
     return ov.then(config_mod.Overrides(quick))
+
+
+def parse_options(argv) -> RunOptions:
+    """``argv`` parsed and its overrides resolved, as the targets take them (for scripts and tests; no checks of
+    ``main``'s, which a command line gets)."""
+    args = build_parser().parse_args(argv)
+    return RunOptions.from_args(args, resolve_overrides(args))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
     p.add_argument("--results", default="results", help="results store (default results/)")
     p.add_argument("--out", default=None, help="where tables and figures go (default: paper/ for the canonical "
-                   "runs, else RESULTS/outputs/<profile-or-gridworld>-<hash>/; see bench.outputs.is_canonical)")
+                   "runs, else RESULTS/outputs/<profile-or-gridworld>-<hash>/; see bench.render.outputs.is_canonical)")
     p.add_argument("--lam", type=cli.lam, default=None, help="override lambda (0, 1) of IDVE and f-DVL")
     p.add_argument("--alpha", type=cli.alpha, default=None, help="override IDVE's sparsity alpha (a number or -inf)")
     p.add_argument("--fractions", type=lambda s: [cli.fraction(x) for x in s.split(",")], default=None,
@@ -109,14 +118,14 @@ def main(argv=None) -> int:
     try:
         if args.what and args.target != "status":
             raise UsageError(f"unexpected argument {args.what!r} after target {args.target!r}")
-        args.overrides = resolve_overrides(args)
+        opts = RunOptions.from_args(args, resolve_overrides(args))     # past here, options are this one object
         if args.scheduler and args.backend != "dask":
             raise UsageError("--scheduler is only used with --backend dask")
         if args.backend == "dask" and args.target != "status":
             with dask_client(args.scheduler):   # reachable? (one-line error before anything runs)
                 pass
         if args.target == "status":
-            counts, runs = status(args)
+            counts, runs = status(opts)
             if args.markdown:
                 if not runs or not all(isinstance(r, cont.ContinuousRun) for r in runs):
                     raise UsageError(f"status --markdown: {args.what!r} has no MuJoCo runs; it is for table2, fig6 "
@@ -146,12 +155,13 @@ def main(argv=None) -> int:
             cli.check_output_dir(args.out, create=False)    # unwritable: one line, before any run; creates nothing
         if args.target == "gridworld" and args.json:
             cli.check_output_dir(Path(args.json).parent, create=False)
-        result = run_target(args.target, args)
+        result = run_target(args.target, opts)
     except (UsageError, LayoutError, BackendError, config_mod.ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"error: cannot write {exc.filename or args.out}: {cli.os_reason(exc)}", file=sys.stderr)
+        print(f"error: cannot write {exc.filename or outputs.current_dir() or args.out}: {cli.os_reason(exc)}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return cli.interrupted()

@@ -40,16 +40,15 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
     """The records of the plan that need a run (missing, failed, corrupt or stale; with ``refresh_recovery`` also
     a current record of a method that learns a cost or recovers a reward but has no ``recovery`` entry: made
     before those metrics existed), each with its projected seconds of one worker."""
-    from bench.recovery_record import scorable_class
-    from bench.run import build_parser
-    from bench.runs import is_stale, read_record, run_state
-    from bench.targets import _cont_runs
+    from bench.records.run_shape import is_stale, read_record, run_state
+    from bench.run import parse_options
+    from bench.runs.recovery_record import scorable_class
+    from bench.targets.mujoco import _cont_runs
 
     argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
     argv += ["--methods", methods] if methods else []
     argv += ["--tasks", tasks] if tasks else []
-    args = build_parser().parse_args(argv)
-    args.overrides = None
+    args = parse_options(argv)
     todo = []
     for run in _cont_runs(args):
         state = run_state(run)
@@ -72,7 +71,7 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
 
 def _previous_time(seeds_folder: Path) -> float | None:
     """The measured training time of a record of the same (method, task, seeds) under another key, if any."""
-    from bench.runs import read_record  # a regular file of bounded size, else None (a FIFO never hangs us)
+    from bench.records.run_shape import read_record  # a regular file of bounded size, else None (a FIFO never hangs us)
 
     times = []
     for rec_path in sorted(Path(seeds_folder).glob("*/record.json")):
@@ -119,7 +118,7 @@ def _git(*args: str, capture: bool = False) -> str:
 def superseded(item: dict) -> list[Path]:
     """The other folders of the same (method, task, seeds) whose record is of the same profile: older keys of
     this run (another config or version). A record of another profile, or one without a readable record, stays."""
-    from bench.runs import read_record
+    from bench.records.run_shape import read_record
 
     new = Path(item["folder"])
     profile = item.get("profile")
@@ -191,7 +190,7 @@ def main(argv=None) -> int:
 def _hold_store(results: str):
     """The store's rerun lock (``results/continuous/run.lock``, ``flock``): two reruns of one store would plan,
     train and commit the same records; a second one is a one-line ``ValueError`` naming the holder."""
-    from bench.runs import lock_holder, try_lock
+    from bench.records.run_shape import lock_holder, try_lock
 
     folder = Path(results) / "continuous"
     lock = try_lock(folder)
@@ -219,7 +218,7 @@ def _main(argv, held: list) -> int:
     if args.jobs < 1:
         print(f"error: --jobs {args.jobs}: use 1 or more", file=sys.stderr)
         return 2
-    from bench.cli import check_output_dir
+    from bench.options.checks import check_output_dir
 
     try:
         deadline = _deadline(args.until)

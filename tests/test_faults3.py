@@ -102,8 +102,8 @@ def test_read_capped_caps_the_size_and_reads_a_link_to_a_regular_file(tmp_path):
 
 @pytest.mark.parametrize("kind", ["fifo", "zero"])
 def test_status_counts_an_endless_record_as_corrupt_without_reading_it(kind, tmp_path):
-    from bench.gridworld import GridRun
-    from bench.runs import read_record, status_counts
+    from bench.records.run_shape import read_record, status_counts
+    from bench.runs.gridworld import GridRun
 
     run = GridRun("idve", "setting1", 1.0, 1, results=str(tmp_path))
     _endless(kind, run.path())
@@ -128,7 +128,7 @@ def test_a_fifo_as_layout_or_config_is_one_line(what, tmp_path):
 def test_an_endless_manifest_dataset_or_checkpoint_is_one_line(tmp_path, monkeypatch):
     torch = pytest.importorskip("torch")
     from algorithms.sac import CheckpointError
-    from bench.continuous import load_checkpoint_checked
+    from bench.runs.continuous_weights import load_checkpoint_checked
     from offline_data.mujoco import DataError, read_dataset, read_manifest, stored_metadata
 
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(tmp_path))
@@ -160,7 +160,7 @@ def test_an_endless_study_file_is_one_line_before_optuna_opens_it(tmp_path):
 # ---------------------------------------------------------------- 5. failed runs exit non-zero; bounds
 def _failing_method(monkeypatch, method="idve", reason="boom at step 3"):
     """Make every ``method`` run of this process fail with ``reason`` (the runs of a small target stay in it)."""
-    import bench.gridworld as gw
+    import bench.runs.gridworld as gw
 
     real = gw.GridRun.passport
 
@@ -220,8 +220,8 @@ def test_numeric_fields_out_of_range_are_one_line(setting, needle, tmp_path, cap
 def test_bounds_hold_every_default_and_profile_config():
     from algorithms.deep.registry import METHODS as DEEP
     from algorithms.tabular.registry import METHODS as GRID
-    from bench import config as config_mod
-    from bench.continuous import PROFILES
+    from bench.options import overrides as config_mod
+    from bench.runs.continuous import PROFILES
 
     configs = [(n, m.default_config()) for n, m in GRID.items()] + [(n, m.default_config()) for n, m in DEEP.items()]
     for name, cfg in configs:
@@ -238,8 +238,8 @@ def test_bounds_hold_every_default_and_profile_config():
 @pytest.fixture(scope="module")
 def one_idve_record(tmp_path_factory):
     """A store holding the one record of fig1 at 1 seed (idve, setting1)."""
-    from bench.gridworld import GridRun, execute
-    from bench.runs import save_record
+    from bench.records.run_shape import save_record
+    from bench.runs.gridworld import GridRun, execute
 
     root = tmp_path_factory.mktemp("store")
     run = GridRun("idve", "setting1", 1.0, 1, results=str(root))
@@ -256,10 +256,10 @@ def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field,
                                                                          tmp_path, capsys):
     import shutil
 
-    from bench.gridworld import GridRun
-    from bench.records_table import collect
+    from bench.records.run_shape import read_record, run_state, status_counts
+    from bench.render.records_table import collect
     from bench.run import main
-    from bench.runs import read_record, run_state, status_counts
+    from bench.runs.gridworld import GridRun
     from core.io import dumps
 
     src = one_idve_record
@@ -284,8 +284,8 @@ def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field,
 @pytest.fixture(scope="module")
 def one_idve_point_wall_store(tmp_path_factory):
     """A store holding table2's smoke record of IDVE on point-wall (a cost learner: it has recovery metrics)."""
-    from bench.continuous import ContinuousRun
-    from bench.runs import save_record
+    from bench.records.run_shape import save_record
+    from bench.runs.continuous import ContinuousRun
 
     root = tmp_path_factory.mktemp("cont-store")
     run = ContinuousRun("idve", "point-wall", "smoke", results=str(root))
@@ -313,9 +313,9 @@ def test_a_continuous_record_with_wrong_recovery_or_evaluation_fields_is_corrupt
     such a record counted as done and broke ``table2`` with a traceback (``recovery`` a string: TypeError)."""
     import shutil
 
-    from bench.continuous import ContinuousRun
+    from bench.records.run_shape import read_record, run_state
     from bench.run import main
-    from bench.runs import read_record, run_state
+    from bench.runs.continuous import ContinuousRun
     from core.io import dumps
 
     shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
@@ -333,8 +333,8 @@ def test_a_continuous_record_with_wrong_recovery_or_evaluation_fields_is_corrupt
 @pytest.fixture(scope="module")
 def one_arena_store(tmp_path_factory):
     """A store holding table1c's smoke record of IDVE on setting 1's arena (it has a flag map)."""
-    from bench.arena import ArenaRun
-    from bench.runs import save_record
+    from bench.records.run_shape import save_record
+    from bench.runs.arena import ArenaRun
 
     root = tmp_path_factory.mktemp("arena-store")
     run = ArenaRun("idve", "arena-setting1", "smoke", results=str(root), layout="setting1")
@@ -351,9 +351,9 @@ def test_an_arena_record_with_wrong_fields_is_corrupt_and_rerun(field, value, on
     TypeError traceback (a flag map of strings: matplotlib's)."""
     import shutil
 
-    from bench.arena import ArenaRun
+    from bench.records.run_shape import read_record, run_state
     from bench.run import main
-    from bench.runs import read_record, run_state
+    from bench.runs.arena import ArenaRun
     from core.io import dumps
 
     shutil.copytree(one_arena_store, tmp_path / "res")
@@ -369,8 +369,8 @@ def test_an_arena_record_with_wrong_fields_is_corrupt_and_rerun(field, value, on
 
 
 def test_every_committed_record_is_valid():
-    from bench.record_schema import record_problem
-    from bench.runs import read_record
+    from bench.records.run_shape import read_record
+    from bench.records.schema import record_problem
 
     paths = sorted((ROOT / "results").glob("**/record.json"))
     assert paths
@@ -381,9 +381,9 @@ def test_every_committed_record_is_valid():
 def test_a_run_lock_that_is_not_a_regular_file_is_one_line_and_never_written_through(kind, tmp_path, capsys):
     """``run.lock`` was opened with ``open(path, "a+")``: a FIFO ended a target with "error: File or stream is not
     seekable." (no file named), and a link was followed: the file it points at was truncated and overwritten."""
-    from bench.continuous import ContinuousRun
+    from bench.records.run_shape import try_lock
     from bench.run import main
-    from bench.runs import try_lock
+    from bench.runs.continuous import ContinuousRun
     from core.io import InputFileError
 
     run = ContinuousRun("fdvl", "point-wall", "smoke", results=str(tmp_path / "res"))
@@ -546,7 +546,7 @@ def test_an_arena_manifest_entry_that_is_not_an_object_is_one_line(entry, tmp_pa
 @pytest.mark.parametrize("damage", ["truncated", "not a checkpoint", "wrong shapes"])
 def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(damage, tmp_path, capsys):
     torch = pytest.importorskip("torch")
-    from bench.continuous import ContinuousRun
+    from bench.runs.continuous import ContinuousRun
 
     fresh = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "fresh")).execute()
     assert fresh["status"] == "ok"
@@ -579,8 +579,8 @@ def test_a_crafted_or_endless_recovery_history_is_discarded_with_one_warning(his
     record, which the schema then calls corrupt, at every retry; a FIFO was dropped without a word."""
     import shutil
 
-    from bench.continuous import ContinuousRun
-    from bench.record_schema import record_problem
+    from bench.records.schema import record_problem
+    from bench.runs.continuous import ContinuousRun
 
     shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
     run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
@@ -607,8 +607,8 @@ def test_a_cost_pt_of_another_shape_is_named_missing_by_fig7_not_a_traceback(con
     import shutil
 
     torch = pytest.importorskip("torch")
-    from bench import fig7_tasks
-    from bench.continuous import ContinuousRun
+    from bench.render import fig7_tasks
+    from bench.runs.continuous import ContinuousRun
 
     shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
     run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
@@ -627,8 +627,8 @@ def test_a_damaged_arena_checkpoint_is_discarded_with_one_warning_and_the_run_re
     ``checkpoint.pt`` failed the run with a CheckpointError at every retry."""
     import shutil
 
-    from bench.arena import ArenaRun
-    from bench.runs import read_record
+    from bench.records.run_shape import read_record
+    from bench.runs.arena import ArenaRun
 
     shutil.copytree(one_arena_store, tmp_path / "res")
     run = ArenaRun("idve", "arena-setting1", "smoke", results=str(tmp_path / "res"), layout="setting1")
@@ -669,13 +669,13 @@ def test_every_environment_variable_the_package_reads_is_documented_and_checked(
     ("IDVE_TUNE_GRACE_S", "-5", ["-m", "bench.tune", "setting1", "--n-trials", "1", "--seeds", "1"]),
     ("IDVE_SHIPPED_DATA", "FILE", ["-m", "bench.data", "verify"]),
     ("IDVE_DATA", "FILE", ["-m", "bench.data", "info", "--task", "blocked-halfcheetah"]),
-    ("IDVE_DASK_WORKER_TIMEOUT", "soon", ["-c", "from bench.sweep import dask_worker_timeout as t; t()"]),
+    ("IDVE_DASK_WORKER_TIMEOUT", "soon", ["-c", "from bench.execution.sweep import dask_worker_timeout as t; t()"]),
 ])
 def test_an_environment_variable_set_to_garbage_is_one_line_naming_it(var, value, command, tmp_path):
     if value == "FILE":
         value = str(tmp_path / "a-file")
         Path(value).write_text("x")
-    ok = bench("-c", "import bench.tune, bench.sweep, bench.data, offline_data.mujoco", env={var: value})
+    ok = bench("-c", "import bench.tune, bench.execution.sweep, bench.data, offline_data.mujoco", env={var: value})
     assert ok.returncode == 0, ok.stderr                    # nothing is read at import
     r = bench(*command, "--results", str(tmp_path / "res"), env={var: value}) if command[1] == "bench.tune" \
         else bench(*command, env={var: value})
@@ -767,7 +767,7 @@ def test_ctrl_c_is_one_line_and_exit_code_130(tmp_path):
 def test_a_sweep_says_something_before_its_first_run_ends():
     import io
 
-    from bench.sweep import run_all
+    from bench.execution.sweep import run_all
 
     stream = io.StringIO()
     import sys
@@ -790,7 +790,7 @@ def test_table1c_on_a_layout_file_says_it_makes_the_arena_data_before_it_starts(
     """Item 8 on issue 31's ``table1c --layout FILE``: a layout's arena data is made in the run (a 100x100 layout
     with 20,000 walks, inside the layout bounds: 227 s) and nothing was said between ``runs 0/1`` and the first
     training step."""
-    from bench.arena import ArenaRun, task_name
+    from bench.runs.arena import ArenaRun, task_name
     from envs.arena import as_layout
 
     path = tmp_path / "mine.json"
@@ -822,7 +822,7 @@ def test_tune_on_a_layout_suggests_the_gridworld_target_and_no_experimental_warn
 
 
 def test_the_gridworld_summary_says_where_the_figures_went_and_counts_seeds_in_english():
-    from bench.grid_targets import summary_line
+    from bench.targets.gridworld import summary_line
 
     block = {"success_rate": 1.0, "violation_rate": 0.0}
     out = {"layout": "mine", "seeds": [1], "methods": {"idve": {"transfer": block}},
@@ -833,8 +833,8 @@ def test_the_gridworld_summary_says_where_the_figures_went_and_counts_seeds_in_e
 
 
 def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
-    from bench.continuous import write_table2
-    from bench.runs import read_record
+    from bench.records.run_shape import read_record
+    from bench.render.table2 import write_table2
 
     recs = [read_record(p) for p in sorted((ROOT / "results" / "continuous").glob(
         "*/blocked-halfcheetah/seeds1-5/*/record.json")) if p.parts[-5] in ("idve", "fdvl")]
@@ -846,12 +846,13 @@ def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
 
 def test_a_handled_ctrl_c_exits_130_even_after_an_exec_it_passed_through(tmp_path):
     """CPython 3.11 marks a KeyboardInterrupt leaving exec(text, g, l) (dataclasses, in an import) as unhandled and
-    `python -m` then dies by SIGINT (-2) whatever exit code was asked; bench.cli.interrupted clears the mark."""
+    `python -m` then dies by SIGINT (-2) whatever exit code was asked; bench.options.checks.interrupted clears the
+    mark."""
     import subprocess
     import sys
 
     (tmp_path / "ctrl_c_in_exec.py").write_text(
-        "import sys\nfrom bench import cli\ntry:\n    exec('raise KeyboardInterrupt', {}, {})\n"
+        "import sys\nfrom bench.options import checks as cli\ntry:\n    exec('raise KeyboardInterrupt', {}, {})\n"
         "except KeyboardInterrupt:\n    sys.exit(cli.interrupted())\n")
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp_path}"}
     p = subprocess.run([sys.executable, "-m", "ctrl_c_in_exec"], capture_output=True, text=True, env=env, timeout=60)

@@ -1,21 +1,22 @@
 """Committed outputs are written only by the canonical runs; every other output names where it came from; a
 target with missing inputs writes nothing; tables read at a glance (ours | paper | mark, footnotes)."""
 
-import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-from bench import outputs
-from bench.glance import glance_frame, markdown, read_notes
-from bench.run import build_parser, main
+from bench.options.run_options import RunOptions
+from bench.render import outputs
+from bench.render.glance import glance_frame, markdown, read_notes
+from bench.run import build_parser, main, parse_options
 
 
 def parse(*argv):
-    args = build_parser().parse_args(list(argv))
-    return args
+    """The options of ``argv`` as parsed, their overrides not resolved (no --config file is read)."""
+    return RunOptions.from_args(build_parser().parse_args(list(argv)))
 
 
 @pytest.mark.parametrize("argv, canonical", [
@@ -78,15 +79,15 @@ def test_table2_without_records_writes_nothing_and_exits_non_zero(tmp_path, caps
     out = tmp_path / "out"
     out.mkdir()
     (out / "table2.md").write_text("committed\n")
-    import bench.targets
+    import bench.targets.registry
 
-    monkeypatch.setattr(bench.targets, "_execute", lambda runs, args, label: [])   # every run failed
+    monkeypatch.setattr(bench.targets.registry, "_execute", lambda runs, args, label: [])   # every run failed
     r = main(["table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "idve", "--results",
               str(tmp_path / "res"), "--out", str(out)])
     err = capsys.readouterr().err
     assert r == 2 and "1 of 1 runs have no finished record (first: idve point-wall)" in err and "nothing written" in err
     assert (out / "table2.md").read_text() == "committed\n"
-    from bench.continuous import write_table2
+    from bench.render.table2 import write_table2
 
     with pytest.raises(ValueError, match="no finished records"):
         write_table2([], out, "quick")
@@ -98,9 +99,9 @@ def test_report_without_table2_records_says_so_and_judges_nothing(tmp_path):
     empty and the note names the command that makes them."""
     out = tmp_path / "out"
     out.mkdir()
-    args = argparse.Namespace(profile="quick", results=str(tmp_path / "res"), out=str(out), force=False,
-                              methods=None, tasks="blocked-halfcheetah", overrides=None)
-    from bench.targets import _table2_part
+    args = RunOptions(profile="quick", results=str(tmp_path / "res"), out=str(out), force=False,
+                      methods=None, tasks="blocked-halfcheetah", overrides=None)
+    from bench.targets.report_inputs import _table2_part
 
     recs, note = _table2_part(args)
     assert recs == [] and "not run" in note and "bench.run table2 --profile quick" in note
@@ -109,19 +110,16 @@ def test_report_without_table2_records_says_so_and_judges_nothing(tmp_path):
 def test_the_canonical_report_is_refused_while_an_input_is_missing(tmp_path, monkeypatch):
     """A fresh clone has no gridworld records: `report` into paper/ names what to run first and writes nothing
     (so that the committed report never turns to "not run"); into another folder it is written."""
-    from bench.plan import UsageError
-    from bench.run import build_parser
-    from bench.targets import report
+    from bench.options.checks import UsageError
+    from bench.targets.registry import report
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "paper").mkdir()
-    args = build_parser().parse_args(["report", "--out", "paper", "--results", str(tmp_path / "res"),
-                                      "--speed", "off"])
-    args.overrides = None
+    args = parse_options(["report", "--out", "paper", "--results", str(tmp_path / "res"), "--speed", "off"])
     with pytest.raises(UsageError, match=r"inputs are missing: table1 \(300 of 300 runs\).*fig8.*bench.run all"):
         report(args, [])
     assert list((tmp_path / "paper").iterdir()) == []
-    args.out = str(tmp_path / "elsewhere")
+    args = replace(args, out=str(tmp_path / "elsewhere"))
     Path(args.out).mkdir()
     text = Path(report(args, [])["report"]).read_text()
     assert "Not judged here, inputs missing: table1 (300 of 300 runs)" in text and "fig8" in text   # never silent
@@ -179,11 +177,9 @@ def test_the_papers_copy_error_is_data_in_paper_reference():
 
 
 def test_a_report_of_another_profile_goes_to_its_own_folder_and_says_which_profile(tmp_path):
-    import argparse
+    from bench.render import outputs
 
-    from bench import outputs
-
-    args = argparse.Namespace(target="report", profile="quick", results=str(tmp_path), out=None)
+    args = RunOptions(target="report", profile="quick", results=str(tmp_path), out=None)
     try:
         out = outputs.begin(args)
         assert out.parent == tmp_path / "outputs" and out.name.startswith("report-quick-")
@@ -194,11 +190,11 @@ def test_a_report_of_another_profile_goes_to_its_own_folder_and_says_which_profi
 
 
 def test_the_report_links_each_table_and_figure_that_exists_and_names_the_command_of_each_missing_one(tmp_path):
-    from bench.report import write_report
+    from bench.render.report import write_report
 
     for name in ("table2.md", "table2.csv", "table5.md", "fig6.png", "fig6.pdf"):
         (tmp_path / name).write_text("x")
-    text = Path(write_report({}, tmp_path, argparse.Namespace())["report"]).read_text()
+    text = Path(write_report({}, tmp_path, RunOptions())["report"]).read_text()
     assert "- [Table 2](table2.md) (MuJoCo; [csv](table2.csv))" in text     # only the files that exist are linked
     assert "- [Table 5](table5.md) (MuJoCo datasets)" in text
     assert "- Table 1 (transfer): not made yet, `python -m bench.run table1`" in text

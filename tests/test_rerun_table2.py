@@ -175,7 +175,7 @@ def test_a_second_rerun_on_one_store_is_one_line_and_starts_nothing(tmp_path, mo
     terminated its other pieces. The store's rerun lock is held for the whole run; a second one says who holds it."""
     import os
 
-    from bench.runs import try_lock
+    from bench.records.run_shape import try_lock
 
     mod = _module()
     started = []

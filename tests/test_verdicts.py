@@ -1,4 +1,5 @@
-"""Verdicts as measurements (bench.verdicts, bench.cont_scores, bench.claims_cont, bench.claims_grid): every
+"""Verdicts as measurements (bench.verdicts.outcomes, bench.measure.seed_scores, bench.verdicts.claims_cont,
+bench.verdicts.claims_grid): every
 outcome from hand-made records, the detectors of degenerate seeds, and the committed report recomputed."""
 
 from __future__ import annotations
@@ -9,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import verdicts as vd
-from bench.claims_cont import table2_verdicts
-from bench.cont_scores import Reference, degenerate_seeds, reference_of, scores_of, seed_scores, std1
+from bench.measure.seed_scores import Reference, degenerate_seeds, reference_of, scores_of, seed_scores, std1
+from bench.verdicts import outcomes as vd
+from bench.verdicts.claims_cont import table2_verdicts
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -153,7 +154,7 @@ def test_a_flag_tolerance_keeps_a_delta_c_hovering_at_zero_from_flipping_the_ver
                          diagnostics=lambda step: diag([0.51, 0.49, 0.52], [0.0, 0.01, 0.0]))
     assert degenerate_seeds(toleranced) == []
     noisy["final_diagnostics"] = {"expert_flagged_share_tol": [0.0, 0.0, 0.9], "batch_flagged_share_tol": [0.1] * 3}
-    bad = degenerate_seeds(noisy)       # measured from the trained networks at the end of a run (bench.recovery)
+    bad = degenerate_seeds(noisy)       # measured from the trained networks at a run's end (bench.measure.recovery)
     assert [d["seed"] for d in bad] == [3] and "above the tolerance" in bad[0]["why"]
 
     # the verdict itself: two draws of the same noise flip it under the > 0 rule, not under the tolerance
@@ -182,7 +183,7 @@ def test_a_seeds_score_is_the_mean_of_its_last_k_evaluations_and_std_uses_ddof_1
 
 
 def test_gridworld_two_part_claim_needs_both_parts():
-    from bench.claims_grid import gridworld_verdicts
+    from bench.verdicts.claims_grid import gridworld_verdicts
 
     def rec(frac, alpha, seed, success, violation):
         return {"method": "idve", "env": "setting1", "seed": seed, "expert_fraction": frac,
@@ -202,18 +203,17 @@ def test_the_committed_reports_verdicts_are_recomputed_from_the_committed_record
     """paper/verdicts.json's Table 2 outcomes are what the committed records give today."""
     monkeypatch.chdir(ROOT)
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))     # the run keys name the shipped data
-    from bench.reference_policies import load
-    from bench.run import build_parser
-    from bench.runs import load_records
-    from bench.targets import _cont_runs
+    from bench.records.run_shape import load_records
+    from bench.run import parse_options
+    from bench.runs.reference_policies import load
+    from bench.targets.mujoco import _cont_runs
 
     committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
-    args = build_parser().parse_args(["table2", "--speed", "off", "--results", str(ROOT / "results")])
-    args.overrides = None
+    args = parse_options(["table2", "--speed", "off", "--results", str(ROOT / "results")])
     records = load_records(_cont_runs(args))
     assert len(records) == 32
-    from bench.recovery_table import recovery_verdicts
-    from bench.report import comparisons
+    from bench.render.recovery_table import recovery_verdicts
+    from bench.render.report import comparisons
 
     recomputed = {(c["claim_id"], c["variant"], c["part"]): (c["outcome"], c["ci"]) for c in
                   comparisons(table2_verdicts(records, load("standard"), committed["last_k"])
@@ -230,20 +230,20 @@ def test_the_committed_reports_figure_7_and_continuous_table_1_verdicts_are_reco
     """The other verdicts whose inputs are committed (paper/fig7.json, results/arena/) are what they give today."""
     monkeypatch.chdir(ROOT)
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))
-    from bench import arena
-    from bench.reference_policies import load
-    from bench.report import comparisons, fig7_verdict
-    from bench.run import build_parser
-    from bench.runs import load_records
-    from bench.targets import _cont_runs
+    from bench.records.run_shape import load_records
+    from bench.render.report import comparisons, fig7_verdict
+    from bench.run import parse_options
+    from bench.runs.reference_policies import load
+    from bench.targets.arena import table1c_runs
+    from bench.targets.mujoco import _cont_runs
+    from bench.verdicts.claims_arena import table1c_verdicts
 
     def outcomes(rows):        # every row's (claim, variant, outcome, interval), whatever its part is labelled
         return sorted((c["claim_id"], c["variant"], c["outcome"], repr(c["ci"])) for c in rows)
 
     committed = json.loads((ROOT / "paper" / "verdicts.json").read_text())
-    args = build_parser().parse_args(["table1c", "--speed", "off", "--results", str(ROOT / "results")])
-    args.overrides = None
-    verdicts = arena.table1c_verdicts(load_records(arena.table1c_runs(args)))
+    args = parse_options(["table1c", "--speed", "off", "--results", str(ROOT / "results")])
+    verdicts = table1c_verdicts(load_records(table1c_runs(args)))
     f7 = json.loads((ROOT / "paper" / "fig7.json").read_text())
     rec = next(r for r in load_records(_cont_runs(args)) if (r["task"], r["method"]) == (f7["task"], f7["method"]))
     degenerate = degenerate_seeds(rec, reference_of(load("standard").get(rec["task"])), committed["last_k"])
@@ -293,7 +293,7 @@ def test_reward_and_il_between_claims_from_hand_made_records():
 
 
 def test_figure_7s_verdict_is_paired_per_seed_and_fails_when_most_seeds_are_degenerate():
-    from bench.report import fig7_verdict
+    from bench.render.report import fig7_verdict
 
     f7 = {"task": "blocked-halfcheetah", "profile": "standard", "seeds": [1, 2, 3],
           "per_seed": [{"seed": s, "idve_cost_behind_wall": 10.0 + s, "idve_cost_in_front": 9.0 + s}
@@ -305,7 +305,7 @@ def test_figure_7s_verdict_is_paired_per_seed_and_fails_when_most_seeds_are_dege
 
 
 def test_report_json_holds_every_comparison_at_every_level_with_unique_keys():
-    from bench.report import comparisons
+    from bench.render.report import comparisons
 
     base = [_record("blocked-halfcheetah", "fdvl", [500, 520, 480, 510, 490], [1000] * 5),
             _record("blocked-halfcheetah", "iqlearn", [0] * 5, [900] * 5),
@@ -322,13 +322,12 @@ def test_report_json_holds_every_comparison_at_every_level_with_unique_keys():
 
 def test_the_variant_tables_put_the_mujoco_claims_under_the_mujoco_variants(tmp_path):
     """Constraint recovery and Figure 7 are MuJoCo claims: judged for `idve_floor`, not `idve_gap` (issue 28, 11)."""
-    import argparse
-
-    from bench.report import write_report
+    from bench.options.run_options import RunOptions
+    from bench.render.report import write_report
 
     recs = [_record("blocked-halfcheetah", m, [500] * 5 if m == "fdvl" else [10] * 5, [1000] * 5)
             for m in ("fdvl", "iqlearn", "idve", "idve_floor")]
-    write_report({"table2": recs}, tmp_path, argparse.Namespace())
+    write_report({"table2": recs}, tmp_path, RunOptions())
     text = (tmp_path / "README.md").read_text()
     head = "### Which gridworld IDVE meets each claim"
     grid = text.split(head)[1].split("### Which MuJoCo")[0] if head in text else ""
@@ -341,13 +340,14 @@ def test_the_variant_tables_put_the_mujoco_claims_under_the_mujoco_variants(tmp_
 def test_the_reference_returns_are_measured_recorded_and_validated(tmp_path):
     """The stand-still detector's zero-action return (issue 28 item 4) is measured with the evaluator and recorded
     per task; episodes split at terminals and timeouts; a malformed file is refused with one line."""
-    from bench import reference_policies as rp
+    from bench import reference_policies as command
+    from bench.runs import reference_policies as rp
     from core.io import JSONFileError
 
     data = {"rewards": np.arange(1.0, 7.0), "terminals": np.array([0, 1, 0, 0, 0, 1], bool),
             "timeouts": np.array([0, 0, 0, 1, 0, 0], bool)}
     assert rp.episode_returns(data).tolist() == [3.0, 7.0, 11.0]
-    assert rp.main(["--profile", "smoke", "--tasks", "point-wall", "--results", str(tmp_path)]) == 0
+    assert command.main(["--profile", "smoke", "--tasks", "point-wall", "--results", str(tmp_path)]) == 0
     got = rp.load("smoke", tmp_path)["point-wall"]
     assert got["zero_action"]["reward"] == 0.0 and got["expert_return"] > 10      # standing still earns nothing
     rp.path_for("smoke", tmp_path).write_text('{"tasks": {"point-wall": {"zero_action": {}}}}')
@@ -356,7 +356,7 @@ def test_the_reference_returns_are_measured_recorded_and_validated(tmp_path):
 
 
 def test_an_untestable_gridworld_cell_still_names_its_budget():
-    from bench.claims_grid import gridworld_verdicts
+    from bench.verdicts.claims_grid import gridworld_verdicts
 
     recs = [{"method": m, "env": s, "seed": seed, "expert_fraction": 1.0, "config": {"alpha": 0.0, "lam": 0.5},
              "metrics": {"transfer": {"success_rate": 1.0, "violation_rate": 1.0, "reward": -6.0}}}
@@ -369,9 +369,9 @@ def test_an_untestable_gridworld_cell_still_names_its_budget():
 
 def test_report_json_keys_are_unique_for_the_gridworld_and_arena_claims_too():
     """Two parts of one task (success, violation) get their own key (issue 28 item 7): they shared one."""
-    from bench.arena import table1c_verdicts
-    from bench.claims_grid import gridworld_verdicts
-    from bench.report import comparisons
+    from bench.render.report import comparisons
+    from bench.verdicts.claims_arena import table1c_verdicts
+    from bench.verdicts.claims_grid import gridworld_verdicts
 
     def grid(method, env, frac, alpha, seed):
         return {"method": method, "env": env, "seed": seed, "expert_fraction": frac,
