@@ -439,3 +439,19 @@ def test_a_run_stopped_after_its_first_evaluation_resumes_with_that_evaluations_
     done = cont.execute(run)
     assert done["status"] == "ok" and [h["step"] for h in done["recovery"]["history"]] == [20, 40]
     assert done["recovery"]["history"][0] == kept                        # the first piece's, not recomputed
+
+
+def test_a_finished_run_reads_its_networks_back_once_for_every_end_measurement(tmp_path, monkeypatch):
+    """The flag shares, the recovery entry and cost.pt read one agent loaded once at the end (beside one load per
+    evaluation for its scores); the final in-sample scores are the last evaluation's, taken on the same networks."""
+    from bench.runs import continuous as cont
+
+    calls = []
+    real = cont.load_agent
+    monkeypatch.setattr(cont, "load_agent", lambda run, *a, **k: calls.append(run.method) or real(run, *a, **k))
+    run = cont.ContinuousRun("idve_code", "point-wall", "smoke", results=str(tmp_path / "res"))
+    record = cont._train(run)
+    r = record["recovery"]
+    assert record["status"] == "ok" and "final_diagnostics" in record and run.cost_networks().exists()
+    assert len(calls) == len(record["history"]) + 1 == 3       # 2 evaluations, then once at the end
+    assert r["final"]["in_sample"] == r["history"][-1]["in_sample"] and r["missing_steps"] == [] == r["errors"]

@@ -312,14 +312,11 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
         record["history"] = out["history"]
         if out["status"] == "ok":
             record["final"] = out["final"]
-            record.update(_final_diagnostics(run, expert, sub))
+            agent = _finished_agent(run)       # read back once for every measurement below
+            record.update(_final_diagnostics(agent, expert, sub))
             if tracker is not None:
-                record.update(_final_recovery(run, tracker, prof))
-                if "recovery" in record:     # evaluations whose scores are not in the history, named
-                    scored = {h["step"] for h in record["recovery"]["history"]}
-                    record["recovery"]["missing_steps"] = [h["step"] for h in out["history"]
-                                                           if h["step"] not in scored]
-                    record["recovery"]["errors"] = tracker.errors
+                record.update(_final_recovery(run, tracker, prof, agent, [h["step"] for h in out["history"]]))
+            del agent
         record["degenerate_seeds"] = detect_degenerate(record)    # its final_diagnostics where they were measured
         record["degenerate"] = bool(record["degenerate_seeds"])
         if out["status"] == "ok":
@@ -342,26 +339,38 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
     return record
 
 
-def _final_diagnostics(run: ContinuousRun, expert: dict, sub: dict) -> dict:
+def _finished_agent(run: ContinuousRun):
+    """The trained agent from the finished run's checkpoint, or the error that kept it from loading (each
+    measurement below says it, none fails the finished run)."""
+    try:
+        return load_agent(run)
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:
+        return exc
+
+
+def _final_diagnostics(agent, expert: dict, sub: dict) -> dict:
     """``{"final_diagnostics": ...}``: the tolerance-based flag shares of a cost-learning method's trained networks
     (``bench.measure.recovery.flag_shares``); empty for other methods, and said (not raised) when they cannot be
     read."""
     from bench.measure.recovery import flag_shares, learns_cost
 
     try:
-        agent = load_agent(run)
+        if isinstance(agent, Exception):
+            raise agent
         return {"final_diagnostics": flag_shares(agent, expert, sub)} if learns_cost(agent) else {}
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
         return {"final_diagnostics_error": f"{type(exc).__name__}: {exc}"}
 
 
-def _final_recovery(run: ContinuousRun, tracker: RecoveryTracker, prof: Profile) -> dict:
+def _final_recovery(run: ContinuousRun, tracker: RecoveryTracker, prof: Profile, agent, eval_steps: list[int]) -> dict:
     """``{"recovery": ...}`` (``bench.runs.recovery_record``) and ``cost.pt`` beside the record; said (not raised)
     when it cannot be measured: a finished run is not failed by its measurement."""
     run.cost_networks().unlink(missing_ok=True)      # never an older run's beside this record
     try:
-        out = tracker.finish(env_factory(run.task, prof.eval_max_steps), prof.eval_max_steps)
-        save_cost_networks(load_agent(run), run.cost_networks())
+        if isinstance(agent, Exception):
+            raise agent
+        out = tracker.finish(agent, env_factory(run.task, prof.eval_max_steps), prof.eval_max_steps, eval_steps)
+        save_cost_networks(agent, run.cost_networks())
         return {"recovery": out}
     except Exception as exc:  # noqa: BLE001  (a finished run is not failed by its measurement)
         return {"recovery_error": f"{type(exc).__name__}: {exc}"[:500]}

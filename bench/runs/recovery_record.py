@@ -75,18 +75,25 @@ class RecoveryTracker:
                              "in_sample": rc.summary(rc.recovery(agent, self.sample), list(agent.seeds))})
         atomic_write_text(self.path, json.dumps({"history": self.history}) + "\n")
 
-    def finish(self, env_fn, max_steps: int | None) -> dict:
-        agent = self.load(self.run)
+    def finish(self, agent, env_fn, max_steps: int | None, eval_steps: list[int]) -> dict:
+        """The record's ``recovery`` entry for the finished ``agent`` (loaded once by the caller): its held-out
+        scores, its in-sample ones (the last evaluation's when they were taken at the agent's step: the same
+        networks on the same sample), and the evaluations (``eval_steps``) whose scores are missing or failed."""
         fresh = rc.heldout(agent, env_fn, self.run.task, max_steps=max_steps)
         seeds = list(agent.seeds)
+        last = self.history[-1] if self.history else None
+        in_sample = (last["in_sample"] if last is not None and last["step"] == int(agent.step)
+                     else rc.summary(rc.recovery(agent, self.sample), seeds))
+        scored = {h["step"] for h in self.history}
         return {"scorer": "Q^c and delta^c" if rc.learns_cost(agent) else "-r_hat (negated recovered reward)",
                 "labels": {"in_sample": rc.label_counts(self.sample), "heldout": rc.label_counts(fresh)},
                 "heldout_protocol": {"episodes_per_seed": rc.HELDOUT_EPISODES, "action_noise": rc.HELDOUT_NOISE,
                                      "reset_seed": rc.HELDOUT_SEED, "max_steps": max_steps},
                 "history": self.history,
-                "final": {"in_sample": rc.summary(rc.recovery(agent, self.sample), seeds),
-                          "heldout": rc.summary(rc.recovery(agent, fresh), seeds)},
-                "kept_modules": list(kept_modules(agent))}
+                "final": {"in_sample": in_sample, "heldout": rc.summary(rc.recovery(agent, fresh), seeds)},
+                "kept_modules": list(kept_modules(agent)),
+                "missing_steps": [step for step in eval_steps if step not in scored],
+                "errors": self.errors}
 
 
 def save_cost_networks(agent, path: Path) -> Path:
