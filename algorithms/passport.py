@@ -3,7 +3,7 @@
 A built-in method is a passport in ``algorithms/tabular/registry.py`` or ``algorithms/deep/registry.py``; a method
 from outside the package is the same passport in any importable module, named on the command line as
 ``--methods MODULE:ATTR`` (``docs/extending.md``). ``module`` is which code it is: its record's ``code_hash`` covers
-that module and what it imports inside ``algorithms/`` (``bench.runs``), so an edit elsewhere leaves its records
+that module and what it imports inside ``algorithms/`` (``bench.records.run_shape``), so an edit elsewhere leaves its records
 current. ``entry`` and ``config`` name attributes of ``module`` (strings, so reading a label or a version imports
 nothing) or are the objects themselves.
 """
@@ -31,12 +31,12 @@ class Method:
     # the targets it appears in ("table1", "fig3", "table2", ...): every target's method list is derived from these;
     # ("table1", 2) places it second there (the paper's row order), a bare tag after the built-in methods
     tags: tuple = ()
-    private: tuple = ()         # config fields that shared overrides leave alone (``bench.config``)
+    private: tuple = ()         # config fields that shared overrides leave alone (``bench.options.overrides``)
     # its own per-task (deep) defaults, ((task, ((field, value), ...)), ...), applied after the half's ENV_OVERRIDES
     task_overrides: tuple = ()
     # tabular: runs whose configs give the same ``stack_key(config)`` (not None), on one layout, may be trained
     # together by ``train_stacked(configs, datasets) -> [TabularResult]``, the same numbers as one by one
-    # (``bench.gridworld.stacks``); names of attributes of ``module`` or the callables
+    # (``bench.runs.gridworld.stacks``); names of attributes of ``module`` or the callables
     stack_key: str | Callable | None = None
     train_stacked: str | Callable | None = None
 

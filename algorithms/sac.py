@@ -68,7 +68,7 @@ def load_weights(path: str | Path, map_location=None):
 def load_checked(path: str | Path, map_location=None):
     """:func:`load_weights` of a regular file of at most ``MAX_CHECKPOINT_BYTES`` (a FIFO, a device or an endless
     file is a one-line :class:`CheckpointError`, never read). Kept apart from ``load_weights``, which the continuous
-    methods' code hash covers (``bench.runs``): its callers in bench check the file themselves."""
+    methods' code hash covers (``bench.records.run_shape``): its callers in bench check the file themselves."""
     try:
         check_regular_file(path, "checkpoint", MAX_CHECKPOINT_BYTES)
     except InputFileError as exc:

@@ -22,7 +22,7 @@ from envs.gridworld import (  # noqa: F401
 
 GRIDWORLD_ID = "idve/Gridworld-v0"
 POINT_WALL_ID = "idve/PointWall-v0"
-# the continuous Table 1 (``bench.arena``): a 2-D point in a gridworld layout's arena (``envs.arena``);
+# the continuous Table 1 (``bench.runs.arena``): a 2-D point in a gridworld layout's arena (``envs.arena``);
 # ``gymnasium.make(POINT_ARENA_ID, layout="setting2", transfer=True)``
 POINT_ARENA_ID = "idve/PointArena-v0"
 

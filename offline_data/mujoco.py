@@ -1,6 +1,6 @@
 """Offline data of the four MuJoCo tasks (Appendix A.2, Table 5): file format, store, checks, statistics,
 subsampling. Loading never generates anything: a missing file is a one-line ``DataError`` naming the
-command that makes it (``python -m bench.data make``, implemented in ``bench.datagen``).
+command that makes it (``python -m bench.data make``, implemented in ``bench.runs.datagen``).
 
 Two kinds per task:
 

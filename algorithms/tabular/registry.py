@@ -5,7 +5,7 @@ Adding a method is one file in ``algorithms/tabular`` (a frozen config dataclass
 (``--methods MODULE:ATTR``, ``docs/extending.md``). ``version`` enters every run key: bump it by hand when the
 method's maths changes, so its old records are not reused (a refactor that changes no maths keeps them). Its
 ``tags`` place it in Table 1, Table 6 and Figures 3, 4, 8 (the paper's row order). A method whose runs can be
-solved as one stacked problem names ``stack_key`` and ``train_stacked`` too (``bench.gridworld.stacks``).
+solved as one stacked problem names ``stack_key`` and ``train_stacked`` too (``bench.runs.gridworld.stacks``).
 """
 
 from __future__ import annotations
