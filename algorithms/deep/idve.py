@@ -335,8 +335,8 @@ class IDVE(FDVL):
     def diagnostics(self, data: OfflineData) -> dict:
         """Per seed, on fixed samples of the data: ``expert_flagged_share`` (expert moves with delta^c > 0),
         ``batch_flagged_share`` (moves of a half/half batch with delta^c > 0) and ``actor_weight_mass`` (mean of
-        line 9's weight). Most expert moves flagged, or a mass near 0, mark a degenerate run (``bench.measure.seed_scores``).
-        delta^c is the one the reward side reads (``reward_side_cost``)."""
+        line 9's weight). Most expert moves flagged, or a mass near 0, mark a degenerate run
+        (``bench.measure.seed_scores``). delta^c is the one the reward side reads (``reward_side_cost``)."""
         k = len(self.seeds)
         expert, sub = data.diagnostic_batch("expert", k), data.diagnostic_batch("suboptimal", k)
         batch = self.scaled({key: torch.cat([expert[key], sub[key]], dim=1) for key in expert}, data)
