@@ -4,8 +4,8 @@ A built-in method is a passport in ``algorithms/tabular/registry.py`` or ``algor
 from outside the package is the same passport in any importable module, named on the command line as
 ``--methods MODULE:ATTR`` (``docs/extending.md``). ``module`` is which code it is: its record's ``code_hash`` covers
 that module and what it imports inside ``algorithms/`` (``bench.records.run_shape``), so an edit elsewhere leaves
-its records current. ``entry`` and ``config`` name attributes of ``module`` (strings, so reading a label or a version imports
-nothing) or are the objects themselves.
+its records current. ``entry`` and ``config`` name attributes of ``module`` (strings, so reading a label or a
+version imports nothing) or are the objects themselves.
 """
 
 from __future__ import annotations
