@@ -3,7 +3,7 @@
     python -m bench.data make --task NAME|all [--kind expert|suboptimal|all] [--force] [--keep-run]
     python -m bench.data make --task arena|arena-SETTING [--force]    (the point-arena data, datasets/arena)
     python -m bench.data info --task NAME|all [--json]
-    python -m bench.data verify [--task NAME|all] [--json]      (shipped files against datasets/mujoco/manifest.json)
+    python -m bench.data verify [--task NAME|arena|arena-SETTING|all] [--json]    (shipped files against their manifest)
     python -m bench.data ship --task NAME|all [--kind K]        (promote made files into datasets/mujoco)
     python -m bench.data train-expert --task NAME [--steps N] [--seed S]     (resumes from experts/NAME/)
     python -m bench.data eval-expert --task NAME|all [--episodes 10] [--json]
@@ -198,7 +198,13 @@ def cmd_ship(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    rows = verify_rows(_tasks(args.task), _kinds(args.kind))
+    from bench.runs.dataset_files import arena_verify_rows
+    from envs import SETTINGS
+
+    settings = arena_settings(args.task)
+    rows = [] if settings is not None else verify_rows(_tasks(args.task), _kinds(args.kind))
+    if settings or args.task == "all":
+        rows += arena_verify_rows(settings or SETTINGS, _kinds(args.kind))
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
@@ -325,8 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--kind", default="suboptimal", help="expert, suboptimal or all (default suboptimal)")
     s.set_defaults(fn=cmd_ship)
 
-    v = sub.add_parser("verify", help="check every shipped file against datasets/mujoco/manifest.json")
-    v.add_argument("--task", default="all", help=f"one of {names} or all (default all)")
+    v = sub.add_parser("verify", help="check every shipped file against its manifest (datasets/mujoco/manifest.json,"
+                       " datasets/arena/manifest.json)")
+    v.add_argument("--task", default="all", help=f"one of {names}, arena, arena-SETTING or all (default all)")
     v.add_argument("--kind", default="all", help="expert, suboptimal or all")
     v.add_argument("--json", action="store_true", help="print the rows as JSON")
     v.set_defaults(fn=cmd_verify)

@@ -542,6 +542,39 @@ def test_an_arena_manifest_entry_that_is_not_an_object_is_one_line(entry, tmp_pa
         json.loads((ROOT / "datasets" / "arena" / "manifest.json").read_text())["files"]["setting1/expert"]["checksum"]
 
 
+@pytest.mark.parametrize("damage", ["other content", "truncated"])
+def test_verify_checks_the_arena_files_against_their_manifest(damage, tmp_path, monkeypatch, capsys):
+    """``bench.data verify`` checked only datasets/mujoco (``--task arena-setting1`` was "unknown task"): it checks
+    datasets/arena against its manifest too, one line per file, a mismatch naming the file and ``git checkout``."""
+    import shutil
+
+    import offline_data.arena as arena_data
+    from bench.data import main as data_main
+    from envs import SETTINGS
+
+    shipped = tmp_path / "arena"
+    shutil.copytree(ROOT / "datasets" / "arena", shipped)
+    monkeypatch.setattr(arena_data, "arena_dir", lambda: shipped)
+    assert data_main(["verify", "--task", "arena-setting1"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and all(line.startswith("arena-setting1") and line.endswith(" ok") for line in lines)
+    data_main(["verify", "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["task"] for r in rows if r["task"].startswith("arena-")] == [f"arena-{s}" for s in SETTINGS
+                                                                          for _ in range(2)]
+    assert all(r["ok"] for r in rows if r["task"].startswith("arena-"))
+    bad = shipped / "setting1" / "expert.npz"
+    if damage == "other content":
+        shutil.copy(shipped / "setting2" / "expert.npz", bad)     # a whole dataset, not the one in the manifest
+    else:
+        bad.write_bytes(bad.read_bytes()[:300])
+    assert data_main(["verify", "--task", "arena"]) == 1
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 2 * len(SETTINGS) and sum(not line.endswith(" ok") for line in out) == 1, out
+    line = next(line for line in out if not line.endswith(" ok"))
+    assert line.startswith("arena-setting1") and str(bad) in line and f"git checkout -- {bad}" in line, line
+
+
 # ---------------------------------------------------------------- 7. a damaged checkpoint is discarded
 @pytest.mark.parametrize("damage", ["truncated", "not a checkpoint", "wrong shapes"])
 def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(damage, tmp_path, capsys):

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from bench.data import main as data_main
-from envs import MUJOCO_TASKS
+from envs import MUJOCO_TASKS, SETTINGS
 from offline_data import mujoco as om
 
 pytest.importorskip("mujoco")
@@ -23,7 +23,7 @@ def real_shipped_data(monkeypatch):
 def test_all_eight_files_are_shipped_and_match_the_manifest(capsys):
     assert data_main(["verify", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert len(rows) == 2 * len(MUJOCO_TASKS) and all(r["ok"] for r in rows)
+    assert len(rows) == 2 * len(MUJOCO_TASKS) + 2 * len(SETTINGS) and all(r["ok"] for r in rows)   # arena too
     assert data_main(["info", "--task", "all", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert all(r["present"] and r["checksum_ok"] for r in info)

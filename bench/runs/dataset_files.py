@@ -1,6 +1,7 @@
 """The MuJoCo dataset files: what each holds (``bench.data info``), what the shipped datasets' manifest
 (``datasets/mujoco/manifest.json``) records of each file (checksums, size, the command that makes it again, Table 5's
-statistics), and each shipped file checked against it (``bench.data verify``)."""
+statistics), and each shipped file checked against it (``bench.data verify``, which checks the point-arena files of
+``datasets/arena`` against their manifest too)."""
 
 from __future__ import annotations
 
@@ -115,15 +116,9 @@ def _matching_entry(entry, checksum: str, sha: str) -> dict:
 
 def restore_command(path: Path) -> str:
     """How to get a shipped file and the manifest back as committed: ``git checkout -- datasets/...``."""
-    from offline_data.mujoco import ROOT, manifest_path
+    from offline_data.mujoco import manifest_path
 
-    def rel(p: Path) -> str:
-        try:
-            return str(Path(p).resolve().relative_to(ROOT))
-        except ValueError:
-            return str(p)
-
-    return f"git checkout -- {rel(path)} {rel(manifest_path())}"
+    return f"git checkout -- {_relative(path)} {_relative(manifest_path())}"
 
 
 def check_manifest_entries(setting: str, root: Path | None = None) -> None:
@@ -139,3 +134,46 @@ def check_manifest_entries(setting: str, root: Path | None = None) -> None:
             path = manifest_file(root)
             raise DataError(f"{path}: entry {name!r} is not an object with a checksum; restore it with: git checkout "
                             f"-- {path} (or remake: python -m bench.data make --task arena-{setting})")
+
+
+def arena_verify_rows(settings, kinds, root: Path | None = None) -> list[dict]:
+    """Each shipped point-arena file (``datasets/arena``) against the arena manifest, as ``verify_rows`` does for
+    the MuJoCo files: present, content checksum (``offline_data.arena.read_arena_file``: damage, metadata, manifest)
+    and file sha256. A manifest that does not read is a one-line ``DataError``."""
+    from core.io import file_sha256
+    from offline_data.arena import data_file, manifest_file, read_arena_file, read_manifest
+    from offline_data.mujoco import DataError
+
+    files = read_manifest(root)
+    rows = []
+    for setting in settings:
+        for kind in kinds:
+            path = data_file(setting, kind, root)
+            entry = files.get(f"{setting}/{kind}")
+            row = {"task": f"arena-{setting}", "kind": kind, "path": str(path), "present": path.exists(),
+                   "in_manifest": entry is not None, "ok": False}
+            if row["present"] and entry is not None:
+                if not (isinstance(entry, dict) and isinstance(entry.get("checksum"), str)
+                        and isinstance(entry.get("file_sha256"), str)):
+                    row["error"] = f"the manifest entry {setting}/{kind} has no checksum or file_sha256"
+                else:
+                    try:
+                        read_arena_file(setting, kind, root)
+                        row["checksum_ok"] = True
+                        row["file_sha256_ok"] = file_sha256(path) == entry["file_sha256"]
+                        row["ok"] = row["file_sha256_ok"]
+                    except DataError as exc:     # its own restore hint is replaced by the row's, below
+                        row["error"] = str(exc).partition("; restore it with")[0]
+            if not row["ok"]:
+                row["restore"] = f"git checkout -- {_relative(path)} {_relative(manifest_file(root))}"
+            rows.append(row)
+    return rows
+
+
+def _relative(path: Path) -> str:
+    from offline_data.mujoco import ROOT
+
+    try:
+        return str(Path(path).resolve().relative_to(ROOT))
+    except ValueError:
+        return str(path)
