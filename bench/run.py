@@ -101,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", nargs="?", const="-", help="gridworld: also write the JSON to this file; "
                    "report: also write every verdict as JSON to this file; status: print the counts as JSON")
     r = p.add_argument_group("results target")
-    r.add_argument("--csv", help="results: write every record as one tidy CSV table to this file")
+    r.add_argument("--csv", help="results: write every record (runs/, continuous/ and arena/ under --results) as one "
+                                 "tidy CSV table to this file")
     r.add_argument("--parquet", help="results: the same table as Parquet (needs pyarrow)")
     return p
 

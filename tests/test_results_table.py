@@ -5,6 +5,7 @@ import shutil
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from bench.run import main
 
@@ -41,6 +42,37 @@ def test_every_record_as_one_tidy_table(tmp_path, capsys):
     assert sorted(set(cont_rows.seed)) == [1, 2, 3] and set(cont_rows.profile) == {"quick"}
     assert len(cont_rows) == 3 * 4 and set(cont_rows.metric) == {"reward", "cost", "feasible_reward", "violation_rate"}
     assert len(set(df.key_hash)) == 2
+
+
+def test_the_committed_arena_records_are_exported_too(tmp_path, capsys):
+    """``results --csv`` read only ``runs/`` and ``continuous/``: the committed arena records (``table1c``) were left
+    out without a word."""
+    import json
+
+    committed = sorted(ROOT.glob("results/arena/**/record.json"))
+    assert len(committed) >= 40
+    res = tmp_path / "res"
+    for rec_path in committed[:2]:
+        copy = res / rec_path.relative_to(ROOT / "results")
+        copy.parent.mkdir(parents=True)
+        shutil.copy(rec_path, copy)
+    csv = tmp_path / "all.csv"
+    assert main(["results", "--csv", str(csv), "--results", str(res)]) == 0
+    assert "2 records" in capsys.readouterr().err
+    df = pd.read_csv(csv)
+    assert set(df.kind) == {"arena"} and df.path.nunique() == 2
+    rec = json.loads(committed[0].read_text())
+    rows = df[df.path == str(res / committed[0].relative_to(ROOT / "results"))]
+    assert set(rows.task) == {rec["task"]} and set(rows.setting) == {rec["layout"]["name"]}
+    assert set(rows.method) == {rec["method"]} and set(rows.profile) == {rec["profile"]}
+    by = rows.set_index(["metric", "seed"]).value
+    seed = rec["seeds"][1]
+    assert by[("transfer.success_rate", seed)] == pytest.approx(rec["transfer"]["per_seed"][1]["success_rate"])
+    assert by[("training.return", seed)] == pytest.approx(rec["training"]["per_seed"][1]["return"])
+    assert by[("reward", seed)] == pytest.approx(rec["final"]["per_seed"][1]["reward"])
+    planner = rows[rows.metric == "planner.transfer"]
+    assert len(planner) == 1 and planner.seed.isna().all() and planner.value.iloc[0] == rec["planner"]["transfer"]
+    assert "config.lam" in df.columns
 
 
 def test_parquet_needs_pyarrow(tmp_path, capsys):

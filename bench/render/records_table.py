@@ -1,9 +1,13 @@
 """``python -m bench.run results --csv FILE [--parquet FILE] [--results DIR]``: every run record as one tidy table.
 
-One row per (record, metric) and, for continuous records (seeds stacked in one run), per seed: kind
-(gridworld / continuous), method, setting (gridworld) or task (continuous), expert fraction, profile, seed,
-metric, value, key hash, status, path and the config fields flattened (``config.lam``). Records that cannot
-be read are listed on stderr as corrupt, by path, and skipped.
+Every record under ``runs/`` (gridworld), ``continuous/`` (Table 2) and ``arena/`` (the continuous Table 1,
+``table1c``). One row per (record, metric) and, for continuous and arena records (seeds stacked in one run), per
+seed: kind (gridworld / continuous / arena), method, setting (gridworld: the setting; arena: the layout's name) or
+task (continuous, arena), expert fraction, profile, seed, metric, value, key hash, status, path and the config fields
+flattened (``config.lam``). An arena record gives the final evaluation's metrics (as a continuous record), each seed's
+``training.METRIC`` and ``transfer.METRIC`` (return, success rate, violation rate, cost, reward) and, with no seed,
+``planner.training`` / ``planner.transfer`` (the planner's rewards). Records that cannot be read are listed on stderr
+as corrupt, by path, and skipped.
 """
 
 from __future__ import annotations
@@ -48,12 +52,15 @@ def record_rows(rec: dict, path: Path) -> list[dict]:
     """The tidy rows of one record (none for a failed run: its status is counted instead)."""
     config = _flat("config", rec.get("config") or {})
     if "task" in rec:
-        base = {"kind": "continuous", "method": rec["method"], "setting": None, "task": rec["task"],
+        arena = str(rec["task"]).startswith("arena-")
+        base = {"kind": "arena" if arena else "continuous", "method": rec["method"],
+                "setting": (rec.get("layout") or {}).get("name") if arena else None, "task": rec["task"],
                 "expert_fraction": None, "profile": rec.get("profile"), "key_hash": rec.get("key_hash"),
                 "status": rec.get("status"), "path": str(path), **config}
         per_seed = (rec.get("final") or {}).get("per_seed") or []
-        return [{**base, "seed": seed, "metric": m, "value": _value(p.get(m))}
+        rows = [{**base, "seed": seed, "metric": m, "value": _value(p.get(m))}
                 for seed, p in zip(rec.get("seeds", []), per_seed) for m in CONT_METRICS if m in p]
+        return rows + _arena_rows(rec, base) if arena else rows
     base = {"kind": "gridworld", "method": rec["method"], "setting": rec.get("env"), "task": None,
             "expert_fraction": rec.get("expert_fraction"), "profile": None, "seed": rec.get("seed"),
             "key_hash": rec.get("key_hash"), "status": rec.get("status"), "path": str(path), **config}
@@ -64,12 +71,22 @@ def record_rows(rec: dict, path: Path) -> list[dict]:
     return rows
 
 
+def _arena_rows(rec: dict, base: dict) -> list[dict]:
+    """An arena record's own rows: each seed's training and transfer evaluation, the planner's two rewards."""
+    rows = [{**base, "seed": seed, "metric": f"{part}.{m}", "value": _value(v)}
+            for part in ("training", "transfer")
+            for seed, p in zip(rec.get("seeds", []), (rec.get(part) or {}).get("per_seed") or [])
+            for m, v in p.items()]
+    return rows + [{**base, "seed": None, "metric": f"planner.{part}", "value": _value(v)}
+                   for part, v in (rec.get("planner") or {}).items()]
+
+
 def collect(results: str | Path, err=None) -> tuple[pd.DataFrame, dict]:
-    """All records under ``results`` (``runs/`` and ``continuous/``) as one frame, plus counts."""
+    """All records under ``results`` (``runs/``, ``continuous/`` and ``arena/``) as one frame, plus counts."""
     err = err or sys.stderr
     root = Path(results)
     rows, counts = [], {"records": 0, "corrupt": 0, "failed": 0}
-    for path in sorted([*root.glob("runs/**/record.json"), *root.glob("continuous/**/record.json")]):
+    for path in sorted(p for room in ("runs", "continuous", "arena") for p in root.glob(f"{room}/**/record.json")):
         rec = read_record(path)
         problem = "unreadable" if rec is None else (
             "no method, task or env" if "method" not in rec or not ({"task", "env"} & set(rec))
