@@ -25,7 +25,7 @@ from bench.records.run_shape import describe_run, in_progress, measured_run_time
 from bench.render import outputs
 from bench.render.snapshot import snapshot_markdown
 from bench.runs import continuous as cont
-from bench.targets.registry import TARGETS, run_target, status, target_lines, targets_markdown
+from bench.targets.registry import TARGETS, check_seeds_given, run_target, status, target_lines, targets_markdown
 from envs.gridworld import LayoutError
 
 
@@ -62,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", action="store_true", help="with --list-targets: a Markdown table; with status "
                    "table2: the done records' reward / cost as a task x method Markdown table")
     p.add_argument("what", nargs="?", help=argparse.SUPPRESS)
-    p.add_argument("--seeds", type=cli.seed_count, default=5, help="seeds 1..N (default 5, Table 4)")
+    p.add_argument("--seeds", type=cli.seed_count, default=None,     # None: not given (RunOptions' default, 5)
+                   help="seeds 1..N (default 5, Table 4); table2, fig6, fig7, table1c: their --profile fixes the seeds")
     p.add_argument("--jobs", type=cli.worker_count, default=2, help="joblib workers (default 2, one thread each)")
     p.add_argument("--force", action="store_true", help="rerun runs that are already recorded")
     p.add_argument("--results", default="results", help="results store (default results/)")
@@ -119,6 +120,8 @@ def main(argv=None) -> int:
     try:
         if args.what and args.target != "status":
             raise UsageError(f"unexpected argument {args.what!r} after target {args.target!r}")
+        if args.seeds is not None:
+            check_seeds_given(args.what if args.target == "status" else args.target, args.profile)
         opts = RunOptions.from_args(args, resolve_overrides(args))     # past here, options are this one object
         if args.scheduler and args.backend != "dask":
             raise UsageError("--scheduler is only used with --backend dask")

@@ -758,6 +758,20 @@ def test_too_many_seeds_is_one_line_at_once(argv, capsys):
     assert "allowed: 1..100" in one_line_error(capsys.readouterr().err)
 
 
+@pytest.mark.parametrize("argv, fixed", [(["table2", "--profile", "smoke"], "--profile smoke: 1 seed)"),
+                                         (["table1c"], "--profile standard: 5 seeds)"),
+                                         (["status", "table2", "--profile", "quick"], "--profile quick: 3 seeds)")])
+def test_seeds_given_to_a_target_whose_profile_fixes_them_is_one_line(argv, fixed, tmp_path, capsys):
+    """``--seeds N`` was ignored without a word by ``table2`` and ``table1c`` (their profile fixes the seeds)."""
+    from bench.run import main, parse_options
+
+    assert main([*argv, "--seeds", "3", "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 2
+    line = one_line_error(capsys.readouterr().err)
+    assert "--seeds" in line and fixed in line and "choose the seeds with --profile" in line, line
+    assert not (tmp_path / "res").exists() and not (tmp_path / "out").exists()
+    assert parse_options(["table1"]).seeds == 5 and parse_options(["table1", "--seeds", "3"]).seeds == 3
+
+
 @pytest.mark.parametrize("argv", [["table1c", "--profile", "smoke", "--jobs", "100000000"],
                                   ["status", "table2", "--jobs", "100000"]])
 def test_too_many_workers_is_one_line_at_once(argv, tmp_path, capsys):

@@ -49,4 +49,6 @@ class RunOptions:
         values = dict(vars(args))
         values["fractions"] = None if values.get("fractions") is None else tuple(values["fractions"])
         values["set"] = tuple(values.get("set") or ())
+        if values.get("seeds") is None:         # the parser's None: --seeds not given
+            values["seeds"] = cls.seeds
         return cls(**values, overrides=overrides)

@@ -24,6 +24,8 @@ from bench.records.run_shape import (
 )
 from bench.render import outputs
 from bench.render.records_table import results_table
+from bench.runs.arena import get_profile as arena_profile
+from bench.runs.continuous import get_profile as cont_profile
 from bench.targets import arena as arena_target
 from bench.targets.execute import RunsFailed, _execute, _files, _what, check_overrides, status_hint
 from bench.targets.gridworld import (
@@ -44,6 +46,7 @@ from bench.targets.gridworld import (
     fig8,
     fig9,
     gridworld,
+    seeds_text,
     table1,
     table6,
     table_runs,
@@ -63,6 +66,7 @@ class Target:
     render: Callable
     runs: Callable | None = None
     writes_outputs: bool = True      # False: writes no table or figure (no output folder, no provenance)
+    profile_seeds: Callable | None = None     # profile name -> its seed count, where the profile fixes the seeds
 
 
 # ---------------------------------------------------------------- report
@@ -217,6 +221,7 @@ TARGETS: dict[str, Target] = {
             "toy / smoke on point-wall: ~20-40 s",
             table2,
             _cont_runs,
+            profile_seeds=lambda profile: cont_profile(profile).seeds,
         ),
         Target(
             "fig6",
@@ -224,6 +229,7 @@ TARGETS: dict[str, Target] = {
             "as table2",
             fig6,
             _cont_runs,
+            profile_seeds=lambda profile: cont_profile(profile).seeds,
         ),
         Target(
             "fig7",
@@ -231,6 +237,7 @@ TARGETS: dict[str, Target] = {
             "as table2 for 2 runs",
             fig7,
             _fig7_runs,
+            profile_seeds=lambda profile: cont_profile(profile).seeds,
         ),
         Target(
             "table1c",
@@ -241,6 +248,7 @@ TARGETS: dict[str, Target] = {
             "smoke: ~20-60 s",
             lambda args, records: arena_target.table1c(args, records),
             lambda args: arena_target.table1c_runs(args),
+            profile_seeds=lambda profile: arena_profile(profile).seeds,
         ),
         Target(
             "table5",
@@ -298,6 +306,15 @@ def targets_markdown() -> str:
     lines = ["| target | what | expected wall time (2 cores, after set-up) |", "|---|---|---|"]
     lines += [f"| `{n}` | {h.replace('|', '/')} | {e} |" for n, h, e in target_lines()]
     return "\n".join(lines) + "\n"
+
+
+def check_seeds_given(name: str, profile: str) -> None:
+    """``--seeds`` given with a target whose profile fixes the seeds (Table 2, its figures, ``table1c``): a one-line
+    ``UsageError`` instead of ignoring it."""
+    target = TARGETS.get(name)
+    if target is not None and target.profile_seeds is not None:
+        raise UsageError(f"--seeds: {name} takes its seeds from its profile (--profile {profile}: "
+                         f"{seeds_text(target.profile_seeds(profile))}); choose the seeds with --profile, not --seeds")
 
 
 def status(args) -> tuple[dict, list]:
