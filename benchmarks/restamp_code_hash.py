@@ -68,7 +68,12 @@ def verdict(path: Path) -> tuple[str | None, str]:
     """``(new hash or None, why)`` for one record file."""
     from core.code_hash import at_commit
 
-    record = json.loads(path.read_text())
+    try:
+        record = json.loads(record_text(path))
+    except (ValueError, RecursionError) as exc:      # InputFileError and UnicodeDecodeError included
+        return None, f"it does not read: {exc}"
+    if not isinstance(record, dict):
+        return None, "it is not a JSON object"
     old = record.get("code_hash")
     commit = str(record.get("git_commit") or "").removesuffix("-dirty")
     if not old or not commit:
@@ -86,6 +91,15 @@ def verdict(path: Path) -> tuple[str | None, str]:
     if then != now:
         return None, f"its code at {commit[:10]} normalises to {then}, the code now to {now}"
     return now, f"code at {commit[:10]} normalises to today's {now}"
+
+
+def record_text(path: Path) -> str:
+    """A record's text, read only when it is a regular file of at most the records' cap (a FIFO or a link to an
+    endless device is a one-line error, never read)."""
+    from bench.records.run_shape import MAX_RECORD_BYTES
+    from core.io import read_capped
+
+    return read_capped(path, "record", MAX_RECORD_BYTES).decode("utf-8")
 
 
 def committed_records() -> list[Path]:
@@ -107,7 +121,12 @@ def main(argv=None) -> int:
             kept += why != "already current"
             print(f"kept  {rel}: {why}")
             continue
-        text = path.read_text()
+        try:
+            text = record_text(path)       # read by verdict a moment ago; checked again
+        except ValueError as exc:
+            print(f"kept  {rel}: it does not read: {exc}")
+            kept += 1
+            continue
         old = json.loads(text)["code_hash"]
         needle = f'"code_hash": "{old}"'
         if text.count(needle) != 1:

@@ -27,6 +27,8 @@ import sys
 import time
 from pathlib import Path
 
+MAX_CURVE_BYTES = 16 * 2**20       # a curve of 100k updates every 5k is a few kB
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
@@ -83,14 +85,27 @@ def main(argv=None) -> int:
     folder = (Path(args.results) / "training-length" / args.method / args.task
               / f"seeds{'-'.join(map(str, seeds))}-steps{args.steps}-every{args.every}")
     out = folder / "curve.json"
+    from core.io import InputFileError, read_capped, read_json
+
     if args.json:
         if not out.exists():
             print(f"error: {out}: not run yet", file=sys.stderr)
             return 2
-        print(out.read_text())
+        try:
+            print(read_capped(out, "curve", MAX_CURVE_BYTES).decode("utf-8"))
+        except (InputFileError, UnicodeDecodeError) as exc:
+            print(f"error: {exc if isinstance(exc, InputFileError) else f'{out} is not UTF-8'}", file=sys.stderr)
+            return 2
         return 0
     ckpt = folder / "checkpoint.pt"
-    previous = json.loads(out.read_text()) if out.exists() else None
+    try:
+        previous = read_json(out, "curve", MAX_CURVE_BYTES) if out.exists() else None
+    except InputFileError as exc:
+        print(f"error: {exc}; delete it to train again", file=sys.stderr)
+        return 2
+    if previous is not None and not isinstance(previous, dict):
+        print(f"error: curve {str(out)!r} is not a JSON object; delete it to train again", file=sys.stderr)
+        return 2
     finished = previous is not None and previous.get("status") == "ok"
     if finished and not ckpt.exists():
         print(f"{out}: done already (its checkpoint is gone, so its curve stays as it is); delete it to train again",

@@ -404,6 +404,34 @@ def test_a_run_lock_that_is_not_a_regular_file_is_one_line_and_never_written_thr
     assert victim.read_text() == "precious\n"
 
 
+def _benchmark(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("kind", ["fifo", "link to /dev/zero"])
+def test_the_benchmarks_never_read_an_endless_record_or_curve(kind, tmp_path, capsys):
+    """``benchmarks/restamp_code_hash.py`` and ``benchmarks/training_length.py`` read records and curves under
+    results/ with a plain ``read_text()``: a FIFO hung them, a link to /dev/zero grew until memory ran out."""
+    restamp = _benchmark("restamp_code_hash")
+    with within(20):
+        new, why = restamp.verdict(_endless(kind, tmp_path / "rec" / "record.json"))
+    assert new is None and "does not read" in why and "only a regular file is read" in why, why
+    tl = _benchmark("training_length")
+    folder = tmp_path / "training-length" / "fdvl" / "blocked-walker" / "seeds101-steps100-every50"
+    _endless(kind, folder / "curve.json")
+    argv = ["--seeds", "101", "--steps", "100", "--every", "50", "--results", str(tmp_path)]
+    for extra in (["--json"], []):
+        with within(20):
+            assert tl.main([*argv, *extra]) == 2
+        line = one_line_error(capsys.readouterr().err)
+        assert str(folder / "curve.json") in line and "only a regular file is read" in line, line
+
+
 # ---------------------------------------------------------------- 2. concurrent identical runs
 def test_two_identical_gridworld_runs_on_one_store_share_the_run_and_both_succeed(tmp_path):
     import subprocess
