@@ -907,6 +907,20 @@ def test_the_gridworld_summary_says_where_the_figures_went_and_counts_seeds_in_e
     assert "5 seeds" in summary_line({**out, "seeds": [1, 2, 3, 4, 5]}, "g.json")
 
 
+@pytest.mark.parametrize("busy, says", [(1, "1 run is being trained by another process"),
+                                        (2, "2 runs are being trained by another process")])
+def test_runs_trained_elsewhere_are_counted_in_english(busy, says, monkeypatch, capsys):
+    """"1 runs are being trained by another process"."""
+    from bench.options.run_options import RunOptions
+    from bench.targets import execute
+
+    monkeypatch.setattr(execute, "run_all", lambda *a, **k: {"ran": 0, "skipped": 0, "failed": 0, "busy": busy})
+    assert execute._execute([], RunOptions(target="table2"), "table2") == []
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert says in line and "python -m bench.run status table2" in line, line
+    assert ("1 runs" not in line) and (line.endswith("shows it)") == (busy == 1)), line
+
+
 def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
     from bench.records.run_shape import read_record
     from bench.render.table2 import write_table2

@@ -67,9 +67,15 @@ def _execute(runs: list, args, label: str) -> list[dict]:
     if summary["failed"]:
         print_failures(runs, label)
     if summary["busy"]:
-        print(f"[{label}] {summary['busy']} runs are being trained by another process; rerun when it has finished "
-              f"(`{status_hint(label, args)}` shows them)", file=sys.stderr)
+        print(busy_line(label, summary["busy"], status_hint(label, args)), file=sys.stderr)
     return load_records(runs)
+
+
+def busy_line(label: str, busy: int, hint: str) -> str:
+    """What a target says of its runs that another process is training (``1 run is``, ``2 runs are``)."""
+    runs, them = ("1 run is", "it") if busy == 1 else (f"{busy} runs are", "them")
+    return (f"[{label}] {runs} being trained by another process; rerun when it has finished (`{hint}` shows "
+            f"{them})")
 
 
 MAX_FAILURE_LINES = 20
