@@ -682,6 +682,23 @@ def test_a_cost_pt_of_another_shape_is_named_missing_by_fig7_not_a_traceback(con
     assert [m["method"] for m in missing] == ["idve"] and str(run.cost_networks()) in missing[0]["why"], missing
 
 
+def test_fig7_names_cost_pt_among_the_files_it_looked_for(one_idve_point_wall_store, tmp_path):
+    """A run with none of its network files: the line named checkpoint.pt, weights.pt and figure.pt, not cost.pt,
+    which fig7 reads too (issue 30)."""
+    import shutil
+
+    from bench.render import fig7_tasks
+    from bench.runs.continuous import ContinuousRun
+
+    shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    for saved in (run.checkpoint(), run.weights(), run.figure_weights(), run.cost_networks()):
+        saved.unlink(missing_ok=True)
+    fig7_tasks.draw([run], tmp_path / "out")
+    missing = json.loads((tmp_path / "out" / "fig7_tasks.json").read_text())["missing"]
+    assert "no checkpoint.pt, weights.pt, figure.pt or cost.pt" in missing[0]["why"], missing
+
+
 def test_a_damaged_arena_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(one_arena_store, tmp_path,
                                                                                       capsys):
     """Item 7 for issue 31's arena runs (``bench.arena.train_arena`` did not call the discard): a truncated

@@ -121,8 +121,8 @@ def save_figure_weights(run: ContinuousRun, state: dict | None = None) -> Path |
 def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None, first: Path | None = None):
     """The trained agent of a finished run. Without ``needs``: its whole state from the checkpoint, else its
     networks from ``weights.pt``. With ``needs`` (the networks a figure calls): the networks alone, from the
-    checkpoint, ``weights.pt`` or ``figure.pt``, whichever is there first and holds them all, into a freshly
-    seeded agent, so that a figure's sampling is the same from every source (the other networks stay
+    checkpoint, ``weights.pt``, ``figure.pt`` or ``cost.pt``, whichever is there first and holds them all, into a
+    freshly seeded agent, so that a figure's sampling is the same from every source (the other networks stay
     untrained: call only what ``needs`` covers)."""
     from core.runtime import pick_device
 
@@ -148,6 +148,6 @@ def load_agent(run: ContinuousRun, needs: tuple[str, ...] | None = None, first: 
                 module.load_state_dict(saved["modules"][name])
         agent.step = saved["step"]
         return agent
-    raise FileNotFoundError(f"{run.folder()}: no checkpoint.pt, weights.pt or figure.pt with the networks needed; "
-                            f"rerun it with `python -m bench.run table2 --profile {run.profile} --tasks {run.task} "
-                            f"--methods {run.method} --force`")
+    raise FileNotFoundError(f"{run.folder()}: no checkpoint.pt, weights.pt, figure.pt or cost.pt with the networks "
+                            f"needed; rerun it with `python -m bench.run table2 --profile {run.profile} --tasks "
+                            f"{run.task} --methods {run.method} --force`")
