@@ -404,6 +404,34 @@ def test_a_run_lock_that_is_not_a_regular_file_is_one_line_and_never_written_thr
     assert victim.read_text() == "precious\n"
 
 
+def _benchmark(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("kind", ["fifo", "link to /dev/zero"])
+def test_the_benchmarks_never_read_an_endless_record_or_curve(kind, tmp_path, capsys):
+    """``benchmarks/restamp_code_hash.py`` and ``benchmarks/training_length.py`` read records and curves under
+    results/ with a plain ``read_text()``: a FIFO hung them, a link to /dev/zero grew until memory ran out."""
+    restamp = _benchmark("restamp_code_hash")
+    with within(20):
+        new, why = restamp.verdict(_endless(kind, tmp_path / "rec" / "record.json"))
+    assert new is None and "does not read" in why and "only a regular file is read" in why, why
+    tl = _benchmark("training_length")
+    folder = tmp_path / "training-length" / "fdvl" / "blocked-walker" / "seeds101-steps100-every50"
+    _endless(kind, folder / "curve.json")
+    argv = ["--seeds", "101", "--steps", "100", "--every", "50", "--results", str(tmp_path)]
+    for extra in (["--json"], []):
+        with within(20):
+            assert tl.main([*argv, *extra]) == 2
+        line = one_line_error(capsys.readouterr().err)
+        assert str(folder / "curve.json") in line and "only a regular file is read" in line, line
+
+
 # ---------------------------------------------------------------- 2. concurrent identical runs
 def test_two_identical_gridworld_runs_on_one_store_share_the_run_and_both_succeed(tmp_path):
     import subprocess
@@ -542,6 +570,39 @@ def test_an_arena_manifest_entry_that_is_not_an_object_is_one_line(entry, tmp_pa
         json.loads((ROOT / "datasets" / "arena" / "manifest.json").read_text())["files"]["setting1/expert"]["checksum"]
 
 
+@pytest.mark.parametrize("damage", ["other content", "truncated"])
+def test_verify_checks_the_arena_files_against_their_manifest(damage, tmp_path, monkeypatch, capsys):
+    """``bench.data verify`` checked only datasets/mujoco (``--task arena-setting1`` was "unknown task"): it checks
+    datasets/arena against its manifest too, one line per file, a mismatch naming the file and ``git checkout``."""
+    import shutil
+
+    import offline_data.arena as arena_data
+    from bench.data import main as data_main
+    from envs import SETTINGS
+
+    shipped = tmp_path / "arena"
+    shutil.copytree(ROOT / "datasets" / "arena", shipped)
+    monkeypatch.setattr(arena_data, "arena_dir", lambda: shipped)
+    assert data_main(["verify", "--task", "arena-setting1"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and all(line.startswith("arena-setting1") and line.endswith(" ok") for line in lines)
+    data_main(["verify", "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["task"] for r in rows if r["task"].startswith("arena-")] == [f"arena-{s}" for s in SETTINGS
+                                                                          for _ in range(2)]
+    assert all(r["ok"] for r in rows if r["task"].startswith("arena-"))
+    bad = shipped / "setting1" / "expert.npz"
+    if damage == "other content":
+        shutil.copy(shipped / "setting2" / "expert.npz", bad)     # a whole dataset, not the one in the manifest
+    else:
+        bad.write_bytes(bad.read_bytes()[:300])
+    assert data_main(["verify", "--task", "arena"]) == 1
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 2 * len(SETTINGS) and sum(not line.endswith(" ok") for line in out) == 1, out
+    line = next(line for line in out if not line.endswith(" ok"))
+    assert line.startswith("arena-setting1") and str(bad) in line and f"git checkout -- {bad}" in line, line
+
+
 # ---------------------------------------------------------------- 7. a damaged checkpoint is discarded
 @pytest.mark.parametrize("damage", ["truncated", "not a checkpoint", "wrong shapes"])
 def test_a_damaged_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(damage, tmp_path, capsys):
@@ -619,6 +680,23 @@ def test_a_cost_pt_of_another_shape_is_named_missing_by_fig7_not_a_traceback(con
     fig7_tasks.draw([run], tmp_path / "out")
     missing = json.loads((tmp_path / "out" / "fig7_tasks.json").read_text())["missing"]
     assert [m["method"] for m in missing] == ["idve"] and str(run.cost_networks()) in missing[0]["why"], missing
+
+
+def test_fig7_names_cost_pt_among_the_files_it_looked_for(one_idve_point_wall_store, tmp_path):
+    """A run with none of its network files: the line named checkpoint.pt, weights.pt and figure.pt, not cost.pt,
+    which fig7 reads too (issue 30)."""
+    import shutil
+
+    from bench.render import fig7_tasks
+    from bench.runs.continuous import ContinuousRun
+
+    shutil.copytree(one_idve_point_wall_store, tmp_path / "res")
+    run = ContinuousRun("idve", "point-wall", "smoke", results=str(tmp_path / "res"))
+    for saved in (run.checkpoint(), run.weights(), run.figure_weights(), run.cost_networks()):
+        saved.unlink(missing_ok=True)
+    fig7_tasks.draw([run], tmp_path / "out")
+    missing = json.loads((tmp_path / "out" / "fig7_tasks.json").read_text())["missing"]
+    assert "no checkpoint.pt, weights.pt, figure.pt or cost.pt" in missing[0]["why"], missing
 
 
 def test_a_damaged_arena_checkpoint_is_discarded_with_one_warning_and_the_run_restarts(one_arena_store, tmp_path,
@@ -723,6 +801,20 @@ def test_too_many_seeds_is_one_line_at_once(argv, capsys):
         main(argv)
     assert exit_.value.code == 2
     assert "allowed: 1..100" in one_line_error(capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("argv, fixed", [(["table2", "--profile", "smoke"], "--profile smoke: 1 seed)"),
+                                         (["table1c"], "--profile standard: 5 seeds)"),
+                                         (["status", "table2", "--profile", "quick"], "--profile quick: 3 seeds)")])
+def test_seeds_given_to_a_target_whose_profile_fixes_them_is_one_line(argv, fixed, tmp_path, capsys):
+    """``--seeds N`` was ignored without a word by ``table2`` and ``table1c`` (their profile fixes the seeds)."""
+    from bench.run import main, parse_options
+
+    assert main([*argv, "--seeds", "3", "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 2
+    line = one_line_error(capsys.readouterr().err)
+    assert "--seeds" in line and fixed in line and "choose the seeds with --profile" in line, line
+    assert not (tmp_path / "res").exists() and not (tmp_path / "out").exists()
+    assert parse_options(["table1"]).seeds == 5 and parse_options(["table1", "--seeds", "3"]).seeds == 3
 
 
 @pytest.mark.parametrize("argv", [["table1c", "--profile", "smoke", "--jobs", "100000000"],
@@ -830,6 +922,20 @@ def test_the_gridworld_summary_says_where_the_figures_went_and_counts_seeds_in_e
     line = summary_line(out, "g.json")
     assert "1 seed)" in line and "1 seeds" not in line and "figures in /x/out/" in line
     assert "5 seeds" in summary_line({**out, "seeds": [1, 2, 3, 4, 5]}, "g.json")
+
+
+@pytest.mark.parametrize("busy, says", [(1, "1 run is being trained by another process"),
+                                        (2, "2 runs are being trained by another process")])
+def test_runs_trained_elsewhere_are_counted_in_english(busy, says, monkeypatch, capsys):
+    """"1 runs are being trained by another process"."""
+    from bench.options.run_options import RunOptions
+    from bench.targets import execute
+
+    monkeypatch.setattr(execute, "run_all", lambda *a, **k: {"ran": 0, "skipped": 0, "failed": 0, "busy": busy})
+    assert execute._execute([], RunOptions(target="table2"), "table2") == []
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert says in line and "python -m bench.run status table2" in line, line
+    assert ("1 runs" not in line) and (line.endswith("shows it)") == (busy == 1)), line
 
 
 def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
