@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
 
 def limit_threads(n: int = 1) -> None:
     """One BLAS / torch thread per worker (two threads in each of two workers on a 2-core machine
@@ -12,12 +15,12 @@ def limit_threads(n: int = 1) -> None:
         threadpool_limits(n)
     except ImportError:  # pragma: no cover
         pass
-    try:
-        import torch
-
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(n)
-    except ImportError:  # pragma: no cover
-        pass
+    else:   # torch is not loaded (a gridworld worker need not pay its ~3 s import): it takes the count when it is
+        for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ[name] = str(n)
 
 
 def pick_device(name: str = "auto"):

@@ -13,6 +13,7 @@ Everything is deterministic for a seed; each purpose draws from its own generato
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -156,12 +157,21 @@ def make_dataset(layout: GridLayout, expert_fraction: float, seed: int, max_expe
     shortest-safe-path transitions) and self-avoiding random walks."""
     if not (0.0 < expert_fraction <= 1.0):
         raise ValueError(f"expert_fraction {expert_fraction!r} is outside (0, 1]")
-    mdp = GridMDP(layout)
-    paths = expert_paths(mdp, make_rng(seed, "expert-paths"), max_expert_paths)
-    expert_all = Transitions.from_paths(paths, mdp)
+    expert_all, suboptimal, n_paths = _seed_data(layout, int(seed), int(max_expert_paths))
     n_keep = max(1, int(round(expert_fraction * len(expert_all))))
     keep = np.sort(make_rng(seed, "expert-fraction").choice(len(expert_all), size=n_keep, replace=False))
     expert = expert_all.subset(keep)
+    return GridDataset(layout, expert, suboptimal, float(expert_fraction), int(seed), n_paths)
+
+
+@lru_cache(maxsize=64)
+def _seed_data(layout: GridLayout, seed: int, max_expert_paths: int) -> tuple[Transitions, Transitions, int]:
+    """What a dataset's expert fraction does not change: every expert transition, the random walks and the number of
+    expert paths, made once per (layout, seed) in a process (a sweep makes the same walks for every method and
+    fraction). The arrays are read-only: the datasets of one seed share them."""
+    mdp = GridMDP(layout)
+    paths = expert_paths(mdp, make_rng(seed, "expert-paths"), max_expert_paths)
+    expert_all = Transitions.from_paths(paths, mdp)
 
     walk_rng = make_rng(seed, "random-walks")
     starts = [mdp.start] * layout.walks_from_start
@@ -170,4 +180,7 @@ def make_dataset(layout: GridLayout, expert_fraction: float, seed: int, max_expe
     walks = [random_walk(mdp, s, walk_rng) for s in starts if not mdp.terminal[s]]
     walks = [w for w in walks if w]
     suboptimal = Transitions.from_paths(walks, mdp)
-    return GridDataset(layout, expert, suboptimal, float(expert_fraction), int(seed), len(paths))
+    for part in (expert_all, suboptimal):
+        for array in (part.states, part.actions, part.next_states, part.episode):
+            array.setflags(write=False)
+    return expert_all, suboptimal, len(paths)

@@ -1,3 +1,8 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -54,3 +59,31 @@ def test_open_grid_with_many_paths_is_sampled():
     lay = layout_from_dict({"name": "open", "shape": [12, 30], "start": [0, 0], "goal": [11, 29], "unsafe": []})
     ds = make_dataset(lay, 1.0, 1, max_expert_paths=50)
     assert ds.n_expert_paths == 50
+
+
+def test_cached_seed_data_equals_a_fresh_build_and_is_read_only():
+    """A sweep makes a seed's walks once (``_seed_data``): the datasets equal those of an empty cache, the walks
+    are the same for every expert fraction of a seed, and no caller can change the shared arrays."""
+    from offline_data import gridworld as og
+
+    lay = get_layout("setting3")
+    warm = [make_dataset(lay, f, 2) for f in (0.1, 1.0)]
+    og._seed_data.cache_clear()
+    cold = [make_dataset(lay, f, 2) for f in (0.1, 1.0)]
+    for w, c in zip(warm, cold):
+        for part in ("expert", "suboptimal"):
+            for name in ("states", "actions", "next_states", "episode"):
+                assert np.array_equal(getattr(getattr(w, part), name), getattr(getattr(c, part), name))
+    assert warm[0].suboptimal.states is warm[1].suboptimal.states
+    with pytest.raises(ValueError, match="read-only"):
+        warm[0].suboptimal.states[0] = 0
+
+
+def test_limit_threads_does_not_load_torch_but_a_later_import_gets_one_thread():
+    code = ("import sys; from core.runtime import limit_threads; limit_threads(1); "
+            "assert 'torch' not in sys.modules; import torch; print(torch.get_num_threads())")
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120,
+                         cwd=str(Path(__file__).resolve().parent.parent))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "1"
