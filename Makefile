@@ -4,6 +4,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# test workers (pytest-xdist); 0 runs the suite in one process
+TEST_WORKERS ?= 2
 
 .PHONY: setup test test-all table1 table6 all bench clean-results data table5 lint readme
 
@@ -17,10 +19,10 @@ $(STAMP): requirements.txt pyproject.toml
 setup: $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-all: $(STAMP)
-	$(PY) -m pytest -q -m ""
+	$(PY) -m pytest -q -m "" -n $(TEST_WORKERS) --dist loadfile
 
 table1: $(STAMP)
 	$(PY) -m bench.run table1

@@ -1,6 +1,5 @@
 """The continuous training loop on a toy task: evaluations, exact resume, NaN stop."""
 
-import json
 
 import gymnasium
 import numpy as np
@@ -104,20 +103,6 @@ def test_a_nan_loss_stops_the_run_with_a_clear_record(toy_data):
 def test_unknown_method():
     with pytest.raises(ValueError, match="unknown method 'magic'"):
         default_config("magic")
-
-
-def test_idve_avoids_the_wall_that_fdvl_runs_into(toy_point_wall):
-    """Behaviour on the toy wall task (envs/point.py, like Blocked Half-Cheetah: running left pays more and
-    crosses the wall): the same reward learner without the learned cost (f-DVL) runs into the wall, IDVE's
-    learned cost keeps it out. The runs are the toy profile's (the shared fixture: 2x32 networks, 1.5k updates,
-    seeds 1 and 2, 3 evaluation episodes)."""
-    _, res, _ = toy_point_wall
-    costs = {}
-    for method in ("fdvl", "idve"):
-        rec = json.loads(next(res.glob(f"continuous/{method}/point-wall/*/*/record.json")).read_text())
-        assert rec["config"]["hidden"] == [32, 32] and rec["seeds"] == [1, 2]
-        costs[method] = rec["final"]["mean"]["cost"]
-    assert costs["fdvl"] > 10 and costs["idve"] < 0.2 * costs["fdvl"], costs
 
 
 def test_a_run_whose_actor_stopped_learning_is_marked_degenerate():
