@@ -163,6 +163,8 @@ def main(argv=None) -> int:
     except (UsageError, LayoutError, BackendError, config_mod.ConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        raise                   # the reader of stdout went away: cli.exit_with ends quietly
     except OSError as exc:
         print(f"error: cannot write {exc.filename or outputs.current_dir() or args.out}: {cli.os_reason(exc)}",
               file=sys.stderr)
@@ -179,4 +181,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.exit_with(main)

@@ -109,6 +109,8 @@ def main(argv=None) -> int:
         return 2
     except KeyboardInterrupt:
         return cli.interrupted("the finished trials are kept in the study; --resume continues it")
+    except BrokenPipeError:
+        raise
     except OSError as exc:     # a full disk or a store that went away mid-study: trials so far are kept
         print(f"error: cannot write {exc.filename or args.results}: {cli.os_reason(exc)}", file=sys.stderr)
         return 2
@@ -320,4 +322,4 @@ def plot_study(study, out_dir: Path) -> list[str]:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.exit_with(main)

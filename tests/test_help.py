@@ -114,3 +114,14 @@ def test_readme_check_fails_on_a_block_without_its_end_marker(tmp_path, monkeypa
     assert readme.main(["--check"]) == 1
     assert "without a well-formed end marker: table2-claims" in capsys.readouterr().err
     assert readme.main([]) == 1 and "old" in page.read_text()        # nothing rewritten
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    """`bench.run --list-targets | head -1`: the pipe is closed; no traceback, no "cannot write", exit 141 (SIGPIPE's
+    shell code), as a Unix tool."""
+    proc = subprocess.Popen([sys.executable, "-m", "bench.run", "--list-targets"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()            # the reader is gone before the command writes (its imports take a second)
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == "", err

@@ -121,6 +121,23 @@ def interrupted(what: str = "the runs recorded so far are kept; the same command
     return INTERRUPTED_RC
 
 
+BROKEN_PIPE_RC = 141    # 128 + SIGPIPE: what a shell reports for a Unix tool whose reader went away
+
+
+def exit_with(main) -> None:
+    """``sys.exit(main())`` for a command line, quiet when the reader of its stdout goes away
+    (``python -m bench.run status table2 | head -1``): no message and no traceback, exit code 141 as for a Unix tool
+    ended by SIGPIPE."""
+    try:
+        code = main()
+        sys.stdout.flush()
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)    # the interpreter's last flush would fail again
+        os.dup2(devnull, sys.stdout.fileno())
+        code = BROKEN_PIPE_RC
+    sys.exit(code)
+
+
 def forget_unhandled_interrupt() -> None:
     """Clear CPython's "unhandled KeyboardInterrupt" flag after we handled the interrupt.
 
