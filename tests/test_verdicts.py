@@ -53,6 +53,8 @@ def test_combining_parts_and_tasks():
     assert vd.at_least([H, H, I, N], 3) == I
     assert vd.at_least([H, H, N, D], 3) == N
     assert vd.at_least([H, U, U, U], 3) == U
+    assert vd.at_least([D, D, D, D], 3) == D and vd.at_least([H, H, D, U], 3) == D   # degeneracy rules it out
+    assert vd.at_least([H, D, D, I], 3) == D and vd.at_least([H, I, I, D], 3) == I
 
 
 def _record(task, method, costs, rewards, *, seeds=None, diagnostics=None, steps=(1000, 2000, 3000), warmup=0):

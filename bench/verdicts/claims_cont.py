@@ -209,7 +209,8 @@ def table2_verdicts(records: list[dict], references: dict, k: int = LAST_K, vari
             if cid == "t2-reward-vs-il":
                 need = math.ceil(0.75 * len(parts))
                 outcome = vd.at_least(outcomes, need)
-                how = f"holds on {outcomes.count(vd.HOLDS)} of {len(parts)} tasks (needs {need})"
+                how = f"holds on {outcomes.count(vd.HOLDS)} of {len(parts)} tasks (needs {need}); " + ", ".join(
+                    f"{p.task}: {p.outcome}" for p in parts)
             else:
                 outcome = vd.every(outcomes)
                 testable = [p for p in parts if p.outcome != vd.UNTESTABLE]

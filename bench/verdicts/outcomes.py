@@ -140,8 +140,9 @@ def all_parts(outcomes) -> str:
 
 
 def at_least(outcomes, k: int) -> str:
-    """A claim on at least ``k`` of the tasks: ``holds`` once ``k`` parts hold, ``does not`` once fewer than ``k``
-    can still hold (a degenerate or untestable part cannot), else ``inconclusive``; ``untestable`` when fewer than
+    """A claim on at least ``k`` of the tasks: ``holds`` once ``k`` parts hold; once fewer than ``k`` can still hold
+    (a degenerate or untestable part cannot), ``does not`` where a part does not (as in :func:`every`), else ``fails
+    (degenerate)`` (degenerate parts are what rule it out); else ``inconclusive``; ``untestable`` when fewer than
     ``k`` parts are testable at all."""
     outcomes = _checked(outcomes)
     held = outcomes.count(HOLDS)
@@ -152,7 +153,7 @@ def at_least(outcomes, k: int) -> str:
     if testable < k:
         return UNTESTABLE
     if held + open_ < k:
-        return DOES_NOT
+        return DOES_NOT if DOES_NOT in outcomes or DEGENERATE not in outcomes else DEGENERATE
     return INCONCLUSIVE
 
 
