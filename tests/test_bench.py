@@ -82,7 +82,7 @@ def test_records_carry_provenance_and_rerun_skips(smoke_all, capsys):
     records = list(results.glob("runs/*/*/seed*/*/record.json"))
     assert records
     rec = json.loads(records[0].read_text())
-    assert {"config", "seed", "git_commit", "versions", "metrics", "values", "key_hash"} <= set(rec)
+    assert {"config", "seed", "git_commit", "versions", "machine", "metrics", "values", "key_hash"} <= set(rec)
     capsys.readouterr()
     assert main(["table6", "--seeds", "1", "--out", str(out), "--results", str(results), *SHORT]) == 0
     assert "24 of 24 runs already recorded, skipped" in capsys.readouterr().err

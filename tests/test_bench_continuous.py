@@ -46,7 +46,7 @@ def test_records_carry_curves_and_rerun_skips(smoke, capsys):
     assert len(recs) == len(DEEP_METHODS)
     rec = json.loads(recs[0].read_text())
     assert rec["status"] == "ok" and [h["step"] for h in rec["history"]] == [20, 40]
-    assert {"config", "seeds", "git_commit", "versions", "key_hash"} <= set(rec)
+    assert {"config", "seeds", "git_commit", "versions", "machine", "key_hash"} <= set(rec)
     capsys.readouterr()
     assert main(["fig6", *args]) == 0
     n = len(DEEP_METHODS)

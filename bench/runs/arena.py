@@ -29,7 +29,7 @@ from bench.runs import continuous as cont
 from bench.runs.continuous import ContinuousRun, Profile
 from bench.runs.continuous_weights import discard_damaged_checkpoint
 from core.io import config_hash
-from core.provenance import git_commit, versions
+from core.provenance import git_commit, machine, versions
 
 IDVE_VARIANTS = ("idve", "idve_code")
 METRICS = ("reward", "success_rate", "violation_rate")
@@ -191,7 +191,7 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
     record = {"method": run.method, "task": run.task, "layout": run.layout_json(), "profile": run.profile,
               "seeds": run.seeds(), "config": cfg.to_dict(), "key_hash": run.key_hash(), "key": run.key(),
               "code_hash": run.code_hash(), "data": arena_identity(run.layout), "git_commit": git_commit(),
-              "versions": versions()}
+              "versions": versions(), "machine": machine()}
     t0 = time.perf_counter()
     try:
         if not is_builtin(run.layout):     # made here, minutes for many walks: said before it starts

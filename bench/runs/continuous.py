@@ -44,7 +44,7 @@ from bench.runs.continuous_weights import (
 )
 from bench.runs.recovery_record import RecoveryTracker, save_cost_networks, scorable_class
 from core.io import atomic_write_text, config_hash, read_json
-from core.provenance import git_commit, versions
+from core.provenance import git_commit, machine, versions
 from envs import CONTINUOUS_TASKS, MUJOCO_TASKS, TOY_TASKS, continuous_task  # noqa: F401
 from offline_data import data_identity, task_data
 
@@ -276,7 +276,8 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
     cfg = run.config()
     record = {"method": run.method, "task": run.task, "profile": run.profile, "seeds": run.seeds(),
               "config": cfg.to_dict(), "key_hash": run.key_hash(), "key": run.key(), "code_hash": run.code_hash(),
-              "data": data_identity(run.task), "git_commit": git_commit(), "versions": versions()}
+              "data": data_identity(run.task), "git_commit": git_commit(), "versions": versions(),
+              "machine": machine()}
     t0, before = time.perf_counter(), 0.0
     try:
         expert, sub = task_data(run.task)

@@ -29,7 +29,7 @@ from bench.records.run_shape import (  # noqa: F401
     try_lock,
 )
 from core.io import config_hash
-from core.provenance import git_commit, versions
+from core.provenance import git_commit, machine, versions
 from envs.gridworld import ENV_VERSION, GridMDP, get_layout, layout_from_dict
 from offline_data.gridworld import DATA_VERSION, make_dataset
 
@@ -194,6 +194,7 @@ def _header(run: GridRun, layout, cfg) -> dict:
         "method": run.method, "env": layout.name, "seed": run.seed, "expert_fraction": run.expert_fraction,
         "config": cfg.to_dict(), "layout": layout.to_json(), "key_hash": run.key_hash(), "key": run.key(),
         "code_hash": run.code_hash(), "git_commit": git_commit(), "versions": versions(),
+        "machine": machine(),
     }
 
 
