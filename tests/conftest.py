@@ -16,3 +16,17 @@ def one_thread_per_process():
     from core.runtime import limit_threads
 
     limit_threads(1)
+
+
+# The test files with the longest set-ups and runs (pytest --durations, 2026-12-18), run first: the 2 workers of the
+# README's test command take files in collection order, so a long file taken last would leave one worker idle
+# while the other finishes it.
+LONGEST_FIRST = ("test_bench.py", "test_sweeps.py", "test_toy_profile.py", "test_rerun_table2.py",
+                 "test_bench_continuous.py", "test_gpu_check.py", "test_compiled_update.py", "test_code_hash.py",
+                 "test_reliability.py", "test_faults3.py", "test_arena.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Run the files of :data:`LONGEST_FIRST` first, in that order; the rest as collected (a stable sort)."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONGEST_FIRST)))

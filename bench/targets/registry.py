@@ -163,8 +163,8 @@ TARGETS: dict[str, Target] = {
             "table1",
             "Table 1: transfer reward / success / cost, 3 expert fractions x 4 settings x 5 methods "
             "(f-DVL, IDVE w/o S, idve, idve_code, idve_gap)",
-            "~40 s (the Adam-solved IDVE runs of a layout as one stacked problem; 56 s from scratch against 113 s "
-            "one by one, load ~3)",
+            "~15 s on 2 quiet cores (13 s measured from an empty store, numba cache warm; ~50 s beside two busy "
+            "processes)",
             table1,
             table_runs(TABLE1_METHODS, TABLE1_FRACTIONS),
         ),
@@ -201,7 +201,7 @@ TARGETS: dict[str, Target] = {
         Target(
             "fig8",
             "Figure 8: transfer success rate vs expert fraction, one line per alpha, per IDVE variant",
-            "~8 min (3,000 runs: 1,000 per variant, stacked per layout)",
+            "~3 min (3,000 runs: 1,000 per variant, stacked per layout; 188 s measured on 2 quiet cores)",
             fig8,
             _fig89_runs,
         ),
