@@ -41,27 +41,33 @@ ISA_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")   # what 
 CPUINFO_MAX_BYTES = 4 * 2**20
 
 
-@lru_cache(maxsize=1)
 def machine() -> dict:
     """The CPU a record was made on: its model, architecture, logical CPU count and the vector / matrix extensions
-    among :data:`ISA_FLAGS` it has. Float results of the deep methods can differ between CPUs (torch picks other
-    kernels with AVX-512 or AMX); the same config and seed give the same numbers on the same machine."""
-    model, flags = platform.processor() or None, set()
+    among :data:`ISA_FLAGS` it has (None where the system does not say: no ``/proc/cpuinfo``). Float results of the
+    deep methods can differ between CPUs (torch picks other kernels with AVX-512 or AMX); the same config and seed
+    give the same numbers on the same machine. A fresh dict each call."""
+    info = _machine()
+    return {**info, "isa": None if info["isa"] is None else list(info["isa"])}
+
+
+@lru_cache(maxsize=1)
+def _machine() -> dict:
+    model, flags = None, None
     try:
         with open("/proc/cpuinfo", "rb") as fh:          # Linux; a pseudo file, read capped all the same
             text = fh.read(CPUINFO_MAX_BYTES).decode("utf-8", "replace")
-        for line in text.splitlines():
+        for line in text.splitlines():                   # the first CPU's block
             key, _, value = line.partition(":")
             if key.strip() == "model name" and value.strip():
                 model = value.strip()
             elif key.strip() == "flags":
                 flags = set(value.split())
-            if model and flags:
+            if model and flags is not None:
                 break
     except OSError:
         pass
-    return {"cpu": model, "arch": platform.machine(), "logical_cpus": os.cpu_count(),
-            "isa": [f for f in ISA_FLAGS if f in flags]}
+    return {"cpu": model or platform.processor() or None, "arch": platform.machine(), "logical_cpus": os.cpu_count(),
+            "isa": None if flags is None else tuple(f for f in ISA_FLAGS if f in flags)}
 
 
 def provenance() -> dict:

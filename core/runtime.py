@@ -7,20 +7,20 @@ import sys
 
 
 def limit_threads(n: int = 1) -> None:
-    """One BLAS / torch thread per worker (two threads in each of two workers on a 2-core machine
-    runs about ten times slower)."""
+    """``n`` BLAS / torch threads in this process (two threads in each of two workers on a 2-core machine run about
+    ten times slower): the BLAS libraries loaded now, torch if it is loaded, and ``OMP_NUM_THREADS`` /
+    ``MKL_NUM_THREADS`` for a torch imported later and for the child processes."""
     try:
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(n)
     except ImportError:  # pragma: no cover
         pass
-    torch = sys.modules.get("torch")
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):   # a torch imported later takes it (and so do children)
+        os.environ[name] = str(n)
+    torch = sys.modules.get("torch")    # not imported here: a gridworld worker need not pay its ~3 s import
     if torch is not None:
         torch.set_num_threads(n)
-    else:   # torch is not loaded (a gridworld worker need not pay its ~3 s import): it takes the count when it is
-        for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ[name] = str(n)
 
 
 def pick_device(name: str = "auto"):

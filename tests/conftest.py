@@ -19,8 +19,8 @@ def one_thread_per_process():
 
 
 # The test files with the longest set-ups and runs (pytest --durations, 2026-12-18), run first: the 2 workers of the
-# README's test command take files in collection order, so a long file taken last would leave one worker idle
-# while the other finishes it.
+# README's test command take files in collection order (``--no-loadscope-reorder``: xdist would otherwise order them
+# by their number of tests), so a long file taken last would leave one worker idle while the other finishes it.
 LONGEST_FIRST = ("test_bench.py", "test_sweeps.py", "test_toy_profile.py", "test_rerun_table2.py",
                  "test_bench_continuous.py", "test_gpu_check.py", "test_compiled_update.py", "test_code_hash.py",
                  "test_reliability.py", "test_faults3.py", "test_arena.py")

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from bench.run import build_parser
 from bench.targets.registry import TARGETS, target_lines, targets_markdown
 
@@ -125,3 +127,36 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 141, err
     assert err == "", err
+
+
+def test_a_command_started_with_stdout_closed_still_succeeds():
+    out = subprocess.run(["bash", "-c", f"'{sys.executable}' -m bench.run --list-targets >&-"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "Traceback" not in out.stderr, out.stderr
+
+
+def test_a_broken_pipe_that_is_not_stdout_is_one_line_exit_2(capsys):
+    from bench.options import checks as cli
+
+    def main():
+        raise BrokenPipeError(32, "Broken pipe", "/tmp/some.fifo")
+
+    with pytest.raises(SystemExit) as stop:
+        cli.exit_with(main)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "/tmp/some.fifo" in err and "reader went away" in err
+
+
+def test_a_progress_line_to_a_broken_stderr_stops_nothing(monkeypatch):
+    from bench.options import checks as cli
+
+    class Gone:
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(sys, "stderr", Gone())
+    cli.stderr_line("[task] step 1000/20000")      # no exception: the run goes on

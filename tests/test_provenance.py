@@ -12,11 +12,11 @@ def test_machine_names_the_cpu_and_its_vector_extensions(monkeypatch):
     real_open = builtins.open
     monkeypatch.setattr(builtins, "open", lambda p, *a, **k: io.BytesIO(cpuinfo.encode())
                         if str(p) == "/proc/cpuinfo" else real_open(p, *a, **k))
-    provenance.machine.cache_clear()
+    provenance._machine.cache_clear()
     try:
         m = provenance.machine()
     finally:
-        provenance.machine.cache_clear()
+        provenance._machine.cache_clear()
     assert m["cpu"] == "Intel(R) Xeon(R) Platinum 8480+"
     assert m["isa"] == ["avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16"]
     assert isinstance(m["logical_cpus"], int) and m["arch"]
@@ -27,15 +27,17 @@ def test_machine_without_cpuinfo_still_answers(monkeypatch):
         raise FileNotFoundError(p)
 
     monkeypatch.setattr(builtins, "open", no_file)
-    provenance.machine.cache_clear()
+    provenance._machine.cache_clear()
     try:
         m = provenance.machine()
     finally:
-        provenance.machine.cache_clear()
-    assert m["isa"] == [] and "cpu" in m
+        provenance._machine.cache_clear()
+    assert m["isa"] is None and "cpu" in m          # unknown, not "no AVX2"
 
 
 def test_this_machine():
     m = provenance.machine()
-    assert m["logical_cpus"] >= 1 and isinstance(m["isa"], list)
+    assert m["logical_cpus"] >= 1 and (m["isa"] is None or isinstance(m["isa"], list))
     assert provenance.provenance()["machine"] == m
+    m["cpu"] = "changed"                    # a record's copy: the next record is not changed with it
+    assert provenance.machine()["cpu"] != "changed"

@@ -55,6 +55,7 @@ def test_combining_parts_and_tasks():
     assert vd.at_least([H, U, U, U], 3) == U
     assert vd.at_least([D, D, D, D], 3) == D and vd.at_least([H, H, D, U], 3) == D   # degeneracy rules it out
     assert vd.at_least([H, D, D, I], 3) == D and vd.at_least([H, I, I, D], 3) == I
+    assert vd.at_least([H, D, D, N], 3) == N                  # a part that does not decides, as in every()
 
 
 def _record(task, method, costs, rewards, *, seeds=None, diagnostics=None, steps=(1000, 2000, 3000), warmup=0):

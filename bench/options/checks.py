@@ -127,15 +127,40 @@ BROKEN_PIPE_RC = 141    # 128 + SIGPIPE: what a shell reports for a Unix tool wh
 def exit_with(main) -> None:
     """``sys.exit(main())`` for a command line, quiet when the reader of its stdout goes away
     (``python -m bench.run status table2 | head -1``): no message and no traceback, exit code 141 as for a Unix tool
-    ended by SIGPIPE."""
+    ended by SIGPIPE. A broken pipe elsewhere (a ``--json`` FIFO whose reader left) is one line, exit 2."""
     try:
         code = main()
-        sys.stdout.flush()
-    except BrokenPipeError:
+        if sys.stdout is not None:
+            sys.stdout.flush()
+    except BrokenPipeError as exc:
+        if not _stream_gone(sys.stdout):
+            print(f"error: cannot write {exc.filename or 'a pipe'}: its reader went away", file=sys.stderr)
+            sys.exit(2)
         devnull = os.open(os.devnull, os.O_WRONLY)    # the interpreter's last flush would fail again
         os.dup2(devnull, sys.stdout.fileno())
         code = BROKEN_PIPE_RC
     sys.exit(code)
+
+
+def _stream_gone(stream) -> bool:
+    """Whether ``stream`` is a pipe or socket whose reader has gone (poll reports an error on its descriptor)."""
+    try:
+        import select
+
+        poller = select.poll()
+        poller.register(stream.fileno(), select.POLLERR)
+        return bool(poller.poll(0))
+    except (AttributeError, OSError, ValueError):
+        return False
+
+
+def stderr_line(text: str) -> None:
+    """A progress line on stderr. A reader that went away (``bench.run table2 2>&1 | head``) stops nothing: the runs go
+    on and their records land."""
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except (BrokenPipeError, ValueError, AttributeError):
+        pass
 
 
 def forget_unhandled_interrupt() -> None:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.options import checks as cli
 from bench.runs import continuous as cont
 from bench.runs.continuous import ContinuousRun, Profile
 from bench.runs.continuous_weights import discard_damaged_checkpoint
@@ -210,7 +211,7 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
             discard_damaged_checkpoint(run, cfg, data, device)
         out = train(run.method, cfg, data, env_fn(run.layout, False), run.seeds(), prof.steps, prof.eval_every,
                     prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
-                    log=lambda m: print(f"[{run.task}] {m}", file=sys.stderr, flush=True), on_eval=on_eval)
+                    log=lambda m: cli.stderr_line(f"[{run.task}] {m}"), on_eval=on_eval)
         record["status"], record["history"] = out["status"], out["history"]
         if out["status"] != "ok":
             record["error"] = out["error"]

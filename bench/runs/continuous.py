@@ -23,6 +23,7 @@ from algorithms.deep.registry import ENV_OVERRIDES, get_method
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.passport import tagged
 from bench.measure.seed_scores import degenerate_seeds as detect_degenerate
+from bench.options import checks as cli
 from bench.options import overrides as config_mod
 from bench.records.run_shape import (  # noqa: F401
     BUSY,
@@ -308,7 +309,7 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
         out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
                     prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
                     eval_max_steps=prof.eval_max_steps,
-                    log=lambda m: print(f"[{run.task}] {m}", file=sys.stderr, flush=True), on_eval=timed_eval)
+                    log=lambda m: cli.stderr_line(f"[{run.task}] {m}"), on_eval=timed_eval)
         record["status"] = out["status"]
         record["history"] = out["history"]
         if out["status"] == "ok":

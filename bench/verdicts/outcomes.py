@@ -153,7 +153,7 @@ def at_least(outcomes, k: int) -> str:
     if testable < k:
         return UNTESTABLE
     if held + open_ < k:
-        return DOES_NOT if DOES_NOT in outcomes or DEGENERATE not in outcomes else DEGENERATE
+        return DOES_NOT if DOES_NOT in outcomes else DEGENERATE   # (no part does not: degenerate ones do)
     return INCONCLUSIVE
 
 
