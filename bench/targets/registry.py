@@ -283,7 +283,7 @@ TARGETS: dict[str, Target] = {
             "all",
             "every gridworld table and figure in dependency order, then paper/README.md (the MuJoCo "
             "targets take hours and run on their own)",
-            "~5 min from scratch (estimated from its parts; fig8's sweep most of it); ~15 s once recorded",
+            "~5 min from scratch (284 s measured on 2 quiet cores; fig8's sweep most of it); ~15 s once recorded",
             all_targets,
         ),
     ]
