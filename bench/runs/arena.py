@@ -17,7 +17,6 @@ Records: ``results/arena/<method>/arena-<layout>/seeds1-5/<key hash>/record.json
 
 from __future__ import annotations
 
-import sys
 import time
 import traceback
 from dataclasses import dataclass
@@ -200,8 +199,8 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
 
             lay = as_layout(run.layout)
             walks = lay.walks_from_start + sum(n for _, n in lay.walk_starts)
-            print(f"[{run.task}] [{run.method}] making the arena data of {run.layout} ({walks} random walks; once per "
-                  "process; a built-in setting's is shipped)", file=sys.stderr, flush=True)
+            cli.stderr_line(f"[{run.task}] [{run.method}] making the arena data of {run.layout} ({walks} random walks; "
+                            "once per process; a built-in setting's is shipped)")
         expert, sub = arena_data(run.layout)
         if run.force:
             run.checkpoint().unlink(missing_ok=True)
@@ -235,8 +234,8 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
             record["transfer_wall_s"] = time.perf_counter() - t1
             record["planner"] = {"training": planner_reward(run.layout, False), "transfer": planner_reward(run.layout)}
             moved_mean = record["transfer"]["mean"]
-            print(f"[{run.task}] [{run.method}] transfer ({kind}): success {moved_mean['success_rate']:.2f} "
-                  f"violation {moved_mean['violation_rate']:.2f}", file=sys.stderr, flush=True)
+            cli.stderr_line(f"[{run.task}] [{run.method}] transfer ({kind}): success {moved_mean['success_rate']:.2f} "
+                            f"violation {moved_mean['violation_rate']:.2f}")
         record["degenerate_seeds"] = degenerate_seeds(record)
         record["degenerate"] = bool(record["degenerate_seeds"])
         record["device"] = str(device)

@@ -13,7 +13,6 @@ made in-process, for smoke runs and examples. A key: ``bench.records.run_shape``
 from __future__ import annotations
 
 import json
-import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -325,7 +324,7 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
             try:           # the figures' copy of the networks: its failure does not fail a finished run
                 save_weights(run)
             except (OSError, RuntimeError, ValueError) as exc:
-                print(f"[{run.task}] [{run.method}] weights.pt not written: {exc}", file=sys.stderr, flush=True)
+                cli.stderr_line(f"[{run.task}] [{run.method}] weights.pt not written: {exc}")
         else:
             record["error"] = out["error"]
         record["device"] = str(device)
