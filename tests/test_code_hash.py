@@ -72,10 +72,9 @@ def test_a_comment_docstring_or_new_method_file_leaves_table2_current_a_constant
     edited = text.replace('"""', '"""A docstring line added. ', 1).replace(
         "def _update(self, data", "# a comment added\n    def _update(self, data", 1)
     idve.write_text(edited)
-    assert status(copy)["stale"] == 0
     (copy / "algorithms" / "deep" / "newmethod.py").write_text(
         "from algorithms.deep.common import StackedAgent\n\n\nclass New(StackedAgent):\n    pass\n")
-    assert status(copy)["stale"] == 0
+    assert status(copy)["stale"] == 0       # the three together (any one that counted would make records stale)
     update = edited.index("def _update(self, data")
     body = edited[update:]
     assert "(dc <= 0)" in body

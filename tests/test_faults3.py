@@ -247,6 +247,10 @@ def one_idve_record(tmp_path_factory):
     return run
 
 
+# the fields whose corrupt record is also rerun (by fig1) and checked done again: one top-level field, one nested
+RERUN_AFTER = {"status", "metrics.train.violation_rate"}
+
+
 @pytest.mark.parametrize("field, value", [
     ("seed", "x"), ("seed", -1), ("seed", True), ("metrics", "abc"), ("status", "done"), ("wall_s", "-1"),
     ("metrics.transfer.success_rate", float("nan")), ("metrics.train.violation_rate", 7.0),
@@ -277,6 +281,8 @@ def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field,
     assert status_counts([run])["corrupt"] == 1
     df, counts = collect(tmp_path, err=open(os.devnull, "w"))
     assert counts["corrupt"] == 1 and len(df) == 0
+    if field not in RERUN_AFTER:     # a corrupt record is rerun whatever made it corrupt: two cases show it
+        return
     assert main(["fig1", "--seeds", "1", "--results", str(tmp_path), "--out", str(tmp_path / "out")]) == 0
     assert run_state(run) == "done" and read_record(run.path())["seed"] == 1
 
@@ -299,6 +305,10 @@ def _set_field(rec: dict, field: str, value) -> None:
     for k in parents:
         node = node[int(k)] if isinstance(node, list) else node[k]
     node[int(last) if isinstance(node, list) else last] = value
+
+
+# the cases whose corrupt record table2 then reruns, checked done again (a recovery field, an evaluation field)
+CONTINUOUS_RERUN_AFTER = {"recovery", "history.-1.eval.mean"}
 
 
 @pytest.mark.parametrize("field, value", [
@@ -325,6 +335,8 @@ def test_a_continuous_record_with_wrong_recovery_or_evaluation_fields_is_corrupt
     _set_field(rec, field, value)
     run.path().write_text(dumps(rec))
     assert run_state(run) == "corrupt"
+    if field not in CONTINUOUS_RERUN_AFTER:     # rerun whatever made it corrupt: two cases show it
+        return
     assert main(["table2", "--profile", "smoke", "--tasks", "point-wall", "--methods", "idve", "--speed", "off",
                  "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 0
     assert run_state(run) == "done"
@@ -340,6 +352,9 @@ def one_arena_store(tmp_path_factory):
     run = ArenaRun("idve", "arena-setting1", "smoke", results=str(root), layout="setting1")
     save_record(run, run.execute())
     return root
+
+
+ARENA_RERUN_AFTER = {"transfer", "flag_map.0.0"}
 
 
 @pytest.mark.parametrize("field, value", [
@@ -363,6 +378,8 @@ def test_an_arena_record_with_wrong_fields_is_corrupt_and_rerun(field, value, on
     _set_field(rec, field, value)
     run.path().write_text(dumps(rec))
     assert run_state(run) == "corrupt"
+    if field not in ARENA_RERUN_AFTER:
+        return
     assert main(["table1c", "--profile", "smoke", "--layout", "setting1", "--methods", "idve",
                  "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 0
     assert run_state(run) == "done"

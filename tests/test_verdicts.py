@@ -390,3 +390,23 @@ def test_report_json_keys_are_unique_for_the_gridworld_and_arena_claims_too():
     rows = comparisons(gridworld_verdicts({"table1": t1, "fig8": f8}) + table1c_verdicts([arena]))
     keys = [(r["claim_id"], r["variant"], r["part"]) for r in rows]
     assert len(rows) > 30 and sorted(k for k in set(keys) if keys.count(k) > 1) == []
+
+
+def test_the_report_reads_table_2_records_without_measuring_this_machines_speed(monkeypatch, tmp_path):
+    """The report only reads records: it keys the standard profile's runs without ``--speed auto``'s measurement
+    (~5 s of updates and a cache file under ``results/speed/``), which only a run that trains needs."""
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))
+    from bench.execution import machine_speed
+    from bench.run import parse_options
+    from bench.targets.report_inputs import _table2_part
+
+    def measured(*a, **k):
+        raise AssertionError("the report measured the machine's speed")
+
+    monkeypatch.setattr(machine_speed, "choose", measured)
+    args = parse_options(["report", "--results", str(ROOT / "results"), "--out", str(tmp_path / "out")])
+    assert args.speed == "auto" and args.profile == "standard"
+    records, why = _table2_part(args)
+    assert len(records) == 32 and why == ""
+    assert not (tmp_path / "out").exists()

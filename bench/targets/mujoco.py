@@ -44,12 +44,14 @@ def execution_settings(args) -> tuple:
     return tuple(sorted(choose(pick_device(), args.results, log=lambda m: print(m, file=sys.stderr)).items()))
 
 
-def _cont_runs(args, methods=None, tasks=None) -> list:
+def _cont_runs(args, methods=None, tasks=None, read_only: bool = False) -> list:
+    """The continuous runs of ``args``; ``read_only``: for a reader of their records (the report), which never trains,
+    so measures no execution settings (they are not in the run keys)."""
     cont.get_profile(args.profile)
     methods = methods or parse_methods(args.methods)
     extras = {m: method_overrides(args, m, get_method(m).default_config(), get_method(m).private) for m in methods}
     tasks = tasks or _tasks(args)
-    execution = execution_settings(args)         # after the input is checked: bad input measures nothing
+    execution = () if read_only else execution_settings(args)    # after the input is checked: bad input: none
     return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force, extra=extras[m],
                                execution=execution, source=source_of(m))
             for t in tasks for m in methods]

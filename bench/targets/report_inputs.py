@@ -53,7 +53,7 @@ def _table2_part(args) -> tuple[list, str]:
     are judged from each record's history (``bench.measure.seed_scores``). Without every record: none, and the note says
     what is missing."""
     try:
-        runs = _cont_runs(args)
+        runs = _cont_runs(args, read_only=True)
         recs = load_records(runs)
         why = "" if len(recs) == len(runs) else (
             f"{len(runs) - len(recs)} of {len(runs)} {args.profile}-profile records are not under "
