@@ -213,4 +213,6 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    from bench.options.checks import exit_with
+
+    exit_with(main)      # a reader of stdout that went away: quiet, exit 141

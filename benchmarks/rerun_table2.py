@@ -292,8 +292,10 @@ def _main(argv, held: list) -> int:
 
 
 if __name__ == "__main__":
+    from bench.options.checks import exit_with
+
     try:
-        sys.exit(main())
+        exit_with(main)      # a reader of stdout that went away: quiet, exit 141
     except KeyboardInterrupt:
         print("interrupted: the records committed so far are kept; the same command resumes", file=sys.stderr)
         sys.exit(130)

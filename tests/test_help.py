@@ -160,3 +160,28 @@ def test_a_progress_line_to_a_broken_stderr_stops_nothing(monkeypatch):
 
     monkeypatch.setattr(sys, "stderr", Gone())
     cli.stderr_line("[task] step 1000/20000")      # no exception: the run goes on
+
+
+def test_every_command_line_ends_through_exit_with():
+    """Each module with a ``__main__`` block (``bench/``, ``benchmarks/``) ends through ``checks.exit_with``: a reader
+    of its stdout that goes away (``benchmarks/restamp_code_hash.py --check | head -1``) ends it quietly with exit 141,
+    where ``sys.exit(main())`` printed a BrokenPipeError traceback."""
+    import ast
+
+    mains = []
+    for path in sorted([*ROOT.glob("bench/**/*.py"), *ROOT.glob("benchmarks/*.py")]):
+        tree = ast.parse(path.read_text())
+        for stmt in tree.body:
+            if isinstance(stmt, ast.If) and "__main__" in ast.unparse(stmt.test):
+                mains.append(path)
+                assert "exit_with(main)" in ast.unparse(stmt), f"{path.relative_to(ROOT)} ends without exit_with"
+    assert len(mains) >= 14
+
+
+def test_a_benchmark_whose_reader_goes_away_ends_quietly():
+    proc = subprocess.Popen([sys.executable, "benchmarks/restamp_code_hash.py", "--check"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "Traceback" not in err, err
