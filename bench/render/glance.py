@@ -9,8 +9,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
+
 
 NOTES = Path(__file__).resolve().parents[2] / "paper" / "reference" / "notes.csv"
 MARK = "✗"
@@ -23,6 +26,7 @@ def _missing(v) -> bool:
 
 def read_notes(table: str) -> dict:
     """``(setting or task, method, metric) -> note`` for one table, from ``paper/reference/notes.csv``."""
+    import pandas as pd
     if not NOTES.exists():
         return {}
     df = pd.read_csv(NOTES, comment="#")
@@ -36,6 +40,7 @@ def glance_frame(both: pd.DataFrame, keys: list[tuple], key_cols: list[str], key
     """The wide frame and its footnotes. ``both``: long rows (``key_cols``, metric, value, std, source);
     ``keys``: the row keys in order; ``fmt(metric, value, std)`` a cell; ``differs(metric, ours, paper)`` the mark;
     ``notes[(setting, method, metric)]`` a known error of a paper number (footnoted)."""
+    import pandas as pd
     look = {}
     for row in both.itertuples(index=False):
         d = row._asdict()

@@ -16,12 +16,14 @@ import json
 import math
 import sys
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from bench.options.checks import UsageError
 from bench.records.run_shape import read_record
 from bench.records.schema import record_problem
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 COLUMNS = ["kind", "method", "setting", "task", "expert_fraction", "profile", "seed", "metric", "value", "key_hash",
            "status", "path"]
@@ -98,6 +100,8 @@ def collect(results: str | Path, err=None) -> tuple[pd.DataFrame, dict]:
         counts["records"] += 1
         counts["failed"] += rec.get("status") != "ok"
         rows += record_rows(rec, path)
+    import pandas as pd  # here, not at import: every command line imports this module
+
     df = pd.DataFrame(rows)
     config_cols = sorted(c for c in df.columns if c.startswith("config."))
     df = df.reindex(columns=COLUMNS + config_cols)

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from bench.render.glance import differs_by, glance_frame, latex, markdown, read_notes
 from bench.render.outputs import markdown_stamp, tex_stamp
 from core.io import atomic_write_text
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 REFERENCE_DIR = Path(__file__).resolve().parents[2] / "paper" / "reference"
 COLUMNS = ["setting", "expert_fraction", "method", "metric", "value", "std", "n_seeds", "source"]
@@ -21,6 +23,7 @@ METRICS = ("reward", "success_rate", "violation_rate")
 
 
 def read_reference(name: str) -> pd.DataFrame:
+    import pandas as pd
     path = REFERENCE_DIR / f"{name}.csv"
     df = pd.read_csv(path, comment="#")
     df["value"] = df["value"].astype(float)
@@ -59,6 +62,7 @@ def write_table(name: str, df_ours: pd.DataFrame, out_dir: Path, methods: list[s
     """Write ``<name>.csv`` (long, ours + paper), ``<name>.md`` and ``<name>.tex`` (one row per setting, expert
     fraction and method: per metric ours ± std | paper | ✗ where they differ by more than the tolerance); with
     ``stats``, also ``<name>_stats.csv`` and an aggregate section in the Markdown."""
+    import pandas as pd
     metric_names = metric_names or {"reward": "Reward", "success_rate": "Success", "violation_rate": "Cost"}
     paper = read_reference(name)
     paper = paper[paper.method.isin(methods)]
@@ -126,6 +130,7 @@ def write_long_table(name: str, df_ours: pd.DataFrame, out_dir: Path, title: str
                      metric_names: dict, row_label: str = "setting", col_label: str = "method") -> dict:
     """A generic ``<name>.csv`` / ``.md`` / ``.tex`` writer for long rows in ``COLUMNS``: one table row per
     (setting, method), one column per metric and source; ``std`` shown as ``± std``. Used by table5."""
+    import pandas as pd
     paper = read_reference(name)
     both = pd.concat([df_ours[COLUMNS] if len(df_ours) else pd.DataFrame(columns=COLUMNS), paper], ignore_index=True)
     both = both.sort_values(["source", "setting", "method", "metric"], kind="stable")

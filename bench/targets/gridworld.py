@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from algorithms.passport import label_of, tagged
 from algorithms.tabular.registry import METHODS as GRID_METHODS
@@ -21,6 +21,9 @@ from bench.runs.gridworld import GridRun, aggregate, alpha_of
 from bench.verdicts.stats import probability_of_improvement_ci, stratified_bootstrap_ci
 from core.io import atomic_write_text, strict_jsonable
 from envs.gridworld import SETTINGS, GridMDP, get_layout
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 TABLE1_FRACTIONS = (0.1, 0.5, 1.0)
 # each target's methods: the registry entries tagged with its name, in their places (algorithms.passport)
@@ -58,6 +61,7 @@ def table_runs(methods, fractions):
 
 
 def target_table(args, records, name: str, methods, part: str, title: str) -> dict:
+    import pandas as pd
     rows = []
     for (method, env, frac), recs in sorted(_by(records, "method", "env", "expert_fraction").items()):
         agg = aggregate(recs, part)
@@ -74,6 +78,7 @@ def stats_table(records, methods, part: str) -> pd.DataFrame:
     """Per expert fraction: IQM of each method's safe success rate (reached the goal without a
     violation) over settings x seeds with a 95% stratified-bootstrap CI (strata: settings), and
     IDVE's probability of improvement over each other method."""
+    import pandas as pd
     rows = []
     for (frac,), recs in sorted(_by(records, "expert_fraction").items()):
         scores = {}
@@ -194,6 +199,7 @@ def _fig89_runs(args):
 
 
 def _fig89_frame(records) -> pd.DataFrame:
+    import pandas as pd
     rows = []
     for r in records:
         alpha = alpha_of(r)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.deep.registry import get_method
@@ -14,6 +14,9 @@ from bench.render import mujoco_figures
 from bench.render.table2 import write_table2
 from bench.render.tables import write_long_table
 from bench.runs import continuous as cont
+
+if TYPE_CHECKING:
+    pass
 
 
 def _tasks(args) -> list[str]:
@@ -99,6 +102,8 @@ def table5(args):
     """Table 5: per MuJoCo task and data kind, transitions beside the paper's, plus episode statistics.
     Reads the datasets only: a missing or damaged one stops the target with one line naming it and the
     command that makes it, and nothing is written."""
+    import pandas as pd
+
     from envs import MUJOCO_TASKS, mujoco_task
     from offline_data.mujoco import KINDS, DataError, dataset_stats, load_dataset
 
