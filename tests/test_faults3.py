@@ -251,11 +251,14 @@ def one_idve_record(tmp_path_factory):
 RERUN_AFTER = {"status", "metrics.train.violation_rate"}
 
 
-@pytest.mark.parametrize("field, value", [
+GRID_CASES = [
     ("seed", "x"), ("seed", -1), ("seed", True), ("metrics", "abc"), ("status", "done"), ("wall_s", "-1"),
     ("metrics.transfer.success_rate", float("nan")), ("metrics.train.violation_rate", 7.0),
     ("metrics.transfer.reward", "high"), ("values.flagged", [["a", 1]]), ("values.reward_value", [1.0, "x"]),
-])
+]
+
+
+@pytest.mark.parametrize("field, value", GRID_CASES)
 def test_a_record_of_the_right_key_with_wrong_fields_is_corrupt_and_rerun(field, value, one_idve_record,
                                                                          tmp_path, capsys):
     import shutil
@@ -311,12 +314,15 @@ def _set_field(rec: dict, field: str, value) -> None:
 CONTINUOUS_RERUN_AFTER = {"recovery", "history.-1.eval.mean"}
 
 
-@pytest.mark.parametrize("field, value", [
+CONTINUOUS_CASES = [
     ("recovery", "x"), ("recovery.final.in_sample", "x"), ("recovery.final.heldout", [{"seed": 1, "auc_qc": 7.0}]),
     ("recovery.labels.in_sample.unsafe", "many"), ("recovery.history.0.step", "20"),
     ("history.-1.eval.mean", "high"), ("history.-1.eval.per_seed.0.reward", "high"),
     ("history.-1.eval.mean.violation_rate", 3.0), ("degenerate_seeds", [{"seed": "x"}]),
-])
+]
+
+
+@pytest.mark.parametrize("field, value", CONTINUOUS_CASES)
 def test_a_continuous_record_with_wrong_recovery_or_evaluation_fields_is_corrupt_and_rerun(
         field, value, one_idve_point_wall_store, tmp_path):
     """Issue 33 item 4 on Table 2's newer fields (issue 30's ``recovery``, the evaluations, the degenerate seeds):
@@ -357,10 +363,13 @@ def one_arena_store(tmp_path_factory):
 ARENA_RERUN_AFTER = {"transfer", "flag_map.0.0"}
 
 
-@pytest.mark.parametrize("field, value", [
+ARENA_CASES = [
     ("transfer", "x"), ("training.per_seed", "x"), ("transfer.mean.success_rate", 3.0), ("planner.transfer", "far"),
     ("flag_map", "x"), ("flag_map.0.0", 2.0), ("layout.shape", [1]), ("layout", "setting9"),
-])
+]
+
+
+@pytest.mark.parametrize("field, value", ARENA_CASES)
 def test_an_arena_record_with_wrong_fields_is_corrupt_and_rerun(field, value, one_arena_store, tmp_path):
     """Item 4 on issue 31's arena records: ``transfer`` a string counted as done and broke ``table1c`` with a
     TypeError traceback (a flag map of strings: matplotlib's)."""
@@ -383,6 +392,13 @@ def test_an_arena_record_with_wrong_fields_is_corrupt_and_rerun(field, value, on
     assert main(["table1c", "--profile", "smoke", "--layout", "setting1", "--methods", "idve",
                  "--results", str(tmp_path / "res"), "--out", str(tmp_path / "out")]) == 0
     assert run_state(run) == "done"
+
+
+def test_the_rerun_cases_are_parametrized_cases():
+    """A renamed case would silently skip every rerun: each field named for a rerun is one of its test's cases."""
+    for rerun, cases in ((RERUN_AFTER, GRID_CASES), (CONTINUOUS_RERUN_AFTER, CONTINUOUS_CASES),
+                         (ARENA_RERUN_AFTER, ARENA_CASES)):
+        assert len(rerun) == 2 and rerun <= {field for field, _ in cases}
 
 
 def test_every_committed_record_is_valid():

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.deep.registry import get_method
 from algorithms.passport import source_of, tagged
@@ -14,9 +12,6 @@ from bench.render import mujoco_figures
 from bench.render.table2 import write_table2
 from bench.render.tables import write_long_table
 from bench.runs import continuous as cont
-
-if TYPE_CHECKING:
-    pass
 
 
 def _tasks(args) -> list[str]:
@@ -89,7 +84,7 @@ def fig7(args, records):
     # every task and every cost-learning method of Table 2, from the networks their runs kept (trains nothing)
     methods = [m for m in cont.CONT_METHODS if scorable_class(get_method(m).agent_class())]
     tasks = _tasks(args)
-    return paths + fig7_tasks.draw(_cont_runs(args, methods, tasks), _out(args))
+    return paths + fig7_tasks.draw(_cont_runs(args, methods, tasks, read_only=True), _out(args))
 
 
 TABLE5_METRICS = {"transitions": "Transitions", "episodes": "Episodes", "episodes_with_violation": "Violating episodes",
