@@ -1,5 +1,5 @@
 # Two commands on a fresh machine: `make table1` (the main job) and `make test`.
-# Each creates .venv and installs the pinned dependencies on first use.
+# Each creates .venv, installs the pinned dependencies and compiles the gridworld's numba kernels on first use.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -14,6 +14,7 @@ $(STAMP): requirements.txt pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m bench.warm_kernels
 	touch $(STAMP)
 
 setup: $(STAMP)

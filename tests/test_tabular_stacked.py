@@ -121,3 +121,18 @@ def test_a_stacked_runs_record_is_its_record_alone(tmp_path):
         for rec_ in (rec, alone):
             rec_.pop("wall_s")
         assert repr(rec) == repr(alone)
+
+
+def test_the_set_up_warm_up_compiles_every_cached_kernel_the_runs_use():
+    """``make setup`` runs ``bench.warm_kernels``: afterwards numba's cache holds the stacked Adam kernels and the
+    value iteration (their index files beside the modules), so a fresh clone's first ``table1`` compiles nothing."""
+    from pathlib import Path
+
+    from bench import warm_kernels
+
+    root = Path(__file__).resolve().parent.parent
+    assert "$(PY) -m bench.warm_kernels" in (root / "Makefile").read_text()       # in the set-up recipe
+    assert warm_kernels.main([]) == 0
+    cached = {p.name.split("-")[0] for p in root.glob("*/**/__pycache__/*.nbi")}
+    assert {"adam_jit.adam_reward_stacked", "adam_jit.adam_cost_stacked", "adam_jit._adam_state",
+            "value_iteration_jit.value_iteration"} <= cached, cached
