@@ -1,12 +1,13 @@
 """Compile the numba kernels of the gridworld once, at set-up, into numba's on-disk cache.
 
-The tabular solvers' compiled loops (``algorithms.tabular.adam_jit``'s stacked Adam kernels and
-``envs.value_iteration_jit``) are compiled on their first call and cached beside their modules (``__pycache__``).
-On a fresh clone that first call lands in the first run of ``bench.run table1``, in each of its workers at once (each
+The tabular solvers' compiled loops (``algorithms.tabular.adam_jit``'s Adam kernels, stacked and of one problem, and
+``envs.value_iteration_jit``) are compiled on their first call and cached beside their modules (``__pycache__``). On
+a fresh clone that first call lands in the first run of ``bench.run table1``, in each of its workers at once (each
 compiles the same kernels): seconds of every worker before the first run. ``make setup`` runs this module once, so
-the targets and the tests start from the cache. It runs the real code path (a stacked solve of two short-schedule
-``idve`` runs and one ``idve_code`` run on setting 1, the transfer evaluation's value iteration), so the kernels are
-compiled for the argument types the runs pass. Nothing is written outside a temporary folder and numba's cache.
+the targets and the tests start from the cache. It runs the real code path (stacked solves of two short-schedule
+``idve`` and two ``idve_code`` runs on setting 1, one ``idve_wo_a`` run solved alone, the transfer evaluation's
+value iteration), so the kernels are compiled for the argument types the runs pass. Nothing is written outside a
+temporary folder and numba's cache.
 
     python -m bench.warm_kernels          # prints what it compiled and how long it took
 """
@@ -29,6 +30,7 @@ def warm() -> float:
     with tempfile.TemporaryDirectory(prefix="idve-warm-") as tmp:
         runs = [GridRun(method, "setting1", 1.0, seed, overrides=SHORT, results=tmp)
                 for method in ("idve", "idve_code") for seed in (1, 2)]
+        runs.append(GridRun("idve_wo_a", "setting1", 1.0, 1, overrides=SHORT, results=tmp))  # alone: one problem
         for task in stacks(runs, 1):
             records = execute_stack(getattr(task, "runs", (task,)))
             bad = [r for r in records if r.get("status") != "ok"]

@@ -124,7 +124,7 @@ def test_a_stacked_runs_record_is_its_record_alone(tmp_path):
 
 
 def test_the_set_up_warm_up_compiles_every_cached_kernel_the_runs_use():
-    """``make setup`` runs ``bench.warm_kernels``: afterwards numba's cache holds the stacked Adam kernels and the
+    """``make setup`` runs ``bench.warm_kernels``: afterwards numba's cache holds the Adam kernels and the
     value iteration (their index files beside the modules), so a fresh clone's first ``table1`` compiles nothing."""
     from pathlib import Path
 
@@ -135,4 +135,5 @@ def test_the_set_up_warm_up_compiles_every_cached_kernel_the_runs_use():
     assert warm_kernels.main([]) == 0
     cached = {p.name.split("-")[0] for p in root.glob("*/**/__pycache__/*.nbi")}
     assert {"adam_jit.adam_reward_stacked", "adam_jit.adam_cost_stacked", "adam_jit._adam_state",
+            "adam_jit.adam_reward", "adam_jit.adam_cost",
             "value_iteration_jit.value_iteration"} <= cached, cached

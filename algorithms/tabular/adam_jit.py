@@ -12,7 +12,8 @@ the results do not depend on the CPU's BLAS kernels. IDVE's values are sensitive
 (a kink can flip): the same data with the transitions in another order give setting-1 value sums that differ by
 ~2% and one flagged cell more or less (``paper/DEVIATIONS.md`` row 30).
 
-Imported only where a solver runs (numba compiles on the first call, ~5 s per process). The helpers are inlined
+Imported only where a solver runs; numba compiles each kernel on its first call and caches it on disk
+(``cache=True``; ``make setup`` compiles them: ``bench.warm_kernels``). The helpers are inlined
 by hand: as numba functions (even ``inline="always"``) they made a step 8x slower.
 """
 
@@ -22,7 +23,7 @@ import numpy as np
 from numba import njit
 
 
-@njit
+@njit(cache=True)
 def adam_reward(x0, steps, lr, nxt, cur, gamma, half_base, coef, linear, b1=0.9, b2=0.999, eps=1e-8):
     """Adam on Eq 13's gradient (``idve.reward_value_grad``): A^T (coef * max(0, half_base + A p / 2)) + linear."""
     x = x0.copy()
@@ -54,7 +55,7 @@ def adam_reward(x0, steps, lr, nxt, cur, gamma, half_base, coef, linear, b1=0.9,
     return x
 
 
-@njit
+@njit(cache=True)
 def adam_cost(x0, steps, lr, nxt, cur, gamma, dr, alpha, no_clip, code, sign, ew, l1, vw,
               b1=0.9, b2=0.999, eps=1e-8):
     """Adam on Eq 12's gradient (``code=False``: ``sign`` +1 on T^e, -1 on T^v) or the authors' ``dualV``
