@@ -9,7 +9,7 @@ the targets and the tests start from the cache. It runs the real code path (stac
 value iteration), so the kernels are compiled for the argument types the runs pass. Nothing is written outside a
 temporary folder and numba's cache.
 
-    python -m bench.warm_kernels          # prints what it compiled and how long it took
+    python -m bench.warm_kernels          # says how long it took (~15 s cold, ~2 s once cached)
 """
 
 from __future__ import annotations

@@ -133,7 +133,8 @@ def test_the_set_up_warm_up_compiles_every_cached_kernel_the_runs_use():
     root = Path(__file__).resolve().parent.parent
     assert "$(PY) -m bench.warm_kernels" in (root / "Makefile").read_text()       # in the set-up recipe
     assert warm_kernels.main([]) == 0
-    cached = {p.name.split("-")[0] for p in root.glob("*/**/__pycache__/*.nbi")}
+    cached = {p.name.split("-")[0] for part in ("algorithms", "envs")
+              for p in (root / part).glob("**/__pycache__/*.nbi")}
     assert {"adam_jit.adam_reward_stacked", "adam_jit.adam_cost_stacked", "adam_jit._adam_state",
             "adam_jit.adam_reward", "adam_jit.adam_cost",
             "value_iteration_jit.value_iteration"} <= cached, cached
