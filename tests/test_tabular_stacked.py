@@ -138,3 +138,18 @@ def test_the_set_up_warm_up_compiles_every_cached_kernel_the_runs_use():
     assert {"adam_jit.adam_reward_stacked", "adam_jit.adam_cost_stacked", "adam_jit._adam_state",
             "adam_jit.adam_reward", "adam_jit.adam_cost",
             "value_iteration_jit.value_iteration"} <= cached, cached
+
+
+def test_a_stack_is_padded_to_whole_vector_blocks_only_where_its_remainder_is_large():
+    from algorithms.tabular.adam_jit import COST_BLOCK, REWARD_BLOCK, pad_lanes, padded_lanes
+
+    assert [padded_lanes(n, 16) for n in (1, 5, 6, 15, 16, 17, 22, 45, 48)] == [1, 5, 16, 16, 16, 17, 32, 48, 48]
+    assert [padded_lanes(n, 8) for n in (1, 2, 3, 7, 9, 11)] == [1, 2, 8, 8, 9, 16]
+    # the bit-for-bit test above stacks len(CASES) problems: padded in both phases, so padding is what it checks
+    assert padded_lanes(len(CASES), REWARD_BLOCK) > len(CASES) and padded_lanes(len(CASES), COST_BLOCK) > len(CASES)
+    a = np.arange(6.0).reshape(2, 3)
+    padded = pad_lanes(a, 5)
+    assert padded.shape == (2, 5) and padded.flags.c_contiguous
+    assert np.array_equal(padded[:, :3], a) and not padded[:, 3:].any()
+    with pytest.raises(ValueError, match="width 2 is below the 3 problems"):
+        pad_lanes(a, 2)

@@ -113,6 +113,28 @@ def free_index(states: np.ndarray, free: np.ndarray) -> np.ndarray:
 # have no branch. error_model="numpy" drops the divide-by-zero check that keeps a loop from vectorising (no divisor
 # here can be 0). Each problem's result is bit for bit its own adam_reward / adam_cost result
 # (tests/test_tabular_stacked.py).
+# LLVM vectorises the problem loop in blocks (here, AVX2: 8 problems in adam_reward_stacked, 16 in
+# adam_cost_stacked); the problems past the last whole block run one at a time, ~3x slower each (measured: the cost
+# kernel at 15 problems 13.4 ns a problem and transition, at 16 4.6 ns). So a stack is padded with idle problems
+# (all weights 0: their x, m, v stay 0) up to a whole block when its remainder is more than a third of one.
+REWARD_BLOCK, COST_BLOCK = 8, 16
+
+
+def padded_lanes(n: int, block: int) -> int:
+    """How many problems to solve ``n`` of them in: ``n``, or ``n`` up to a whole ``block`` when its remainder
+    (one problem at a time, ~3x the cost of a vectorised one) is more than a third of a block."""
+    rest = n % block
+    return n if 3 * rest <= block else n + block - rest
+
+
+def pad_lanes(a: np.ndarray, width: int) -> np.ndarray:
+    """``a`` with its last (problem) axis zero-padded to ``width``, C-contiguous."""
+    extra = width - a.shape[-1]
+    if extra < 0:
+        raise ValueError(f"pad_lanes: width {width} is below the {a.shape[-1]} problems")
+    return np.ascontiguousarray(a if extra == 0 else np.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, extra)]))
+
+
 @njit(error_model="numpy", cache=True)
 def adam_reward_stacked(x0, steps, lr, nxt, cur, gamma, half_base, coef, linear, b1=0.9, b2=0.999, eps=1e-8):
     """``adam_reward`` for ``x0`` [F + 1, B] (row F: terminals, 0); ``nxt``, ``cur`` [T] row indices (uint64);

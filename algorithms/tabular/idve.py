@@ -495,10 +495,15 @@ def _reward_phase(stack: _Stack, tables, reward_values, lams, mu0s, steps, lr, m
 
     terms = [_reward_terms(t, rv, lam, mu0, mask, shift, gamma)
              for t, rv, lam, mu0, mask, shift in zip(tables, reward_values, lams, mu0s, masks, shifts)]
+    width = adam_jit.padded_lanes(stack.n, adam_jit.REWARD_BLOCK)
+
+    def pad(a):
+        return adam_jit.pad_lanes(a, width)
+
     x = adam_jit.adam_reward_stacked(
-        stack.start(reward_values), int(steps), float(lr), stack.nxt, stack.cur, float(gamma),
-        stack.per_row([h for _, h, _, _ in terms]),
-        stack.per_row([c for _, _, c, _ in terms]), np.stack([lin for _, _, _, lin in terms], axis=1))
+        pad(stack.start(reward_values)), int(steps), float(lr), stack.nxt, stack.cur, float(gamma),
+        pad(stack.per_row([h for _, h, _, _ in terms])),
+        pad(stack.per_row([c for _, _, c, _ in terms])), pad(np.stack([lin for _, _, _, lin in terms], axis=1)))
     out = []
     for b, rv in enumerate(reward_values):
         v = rv.copy()
@@ -519,12 +524,15 @@ def _cost_phase(stack: _Stack, configs, tables, delta_rs, experts, violations, e
     vw = [w if is_code else -np.where(e, 1.0, -1.0) for w, is_code, e in zip(violation_ws, code, experts)]
     rows = stack.per_row(used, used, dtype=bool).any(axis=1)   # only rows some problem uses (Eq 12 has no others)
 
+    width = adam_jit.padded_lanes(stack.n, adam_jit.COST_BLOCK)
+
     def per_row(values):
-        return np.ascontiguousarray(stack.per_row(values, used)[rows])
+        return adam_jit.pad_lanes(stack.per_row(values, used)[rows], width)
 
     x = adam_jit.adam_cost_stacked(
-        stack.start(), int(configs[0].cost_steps), float(configs[0].lr), stack.nxt[rows], stack.cur[rows],
-        float(gamma), per_row(delta_rs), np.array([c.alpha for c in configs], dtype=float), per_row(ew),
+        adam_jit.pad_lanes(stack.start(), width), int(configs[0].cost_steps), float(configs[0].lr),
+        stack.nxt[rows], stack.cur[rows], float(gamma), per_row(delta_rs),
+        adam_jit.pad_lanes(np.array([c.alpha for c in configs], dtype=float), width), per_row(ew),
         per_row([(10.0 / c.expert_weight) * w for c, w in zip(configs, ew)]), per_row(vw))
     out = []
     for b, t in enumerate(tables):
