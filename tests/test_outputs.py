@@ -37,6 +37,8 @@ def parse(*argv):
     (["table2", "--tasks", "point-wall"], False),
     (["fig6", "--methods", "idve"], False),
     (["fig8", "--fractions", "0.5"], False),
+    (["report", "--last-k", "1"], False),              # scores of another K never overwrite paper/'s
+    (["table2", "--last-k", "5"], True),
 ])
 def test_one_function_decides_what_is_canonical(argv, canonical):
     args = parse(*argv)

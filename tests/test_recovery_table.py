@@ -47,6 +47,18 @@ def test_separation_holds_does_not_and_is_untestable_as_measured():
     assert _outcome(recovery_verdicts([two_seeds, il]), "f7-separates") == vd.INCONCLUSIVE
 
 
+def test_recovery_verdicts_name_their_seeds_poi_and_that_they_read_the_final_networks():
+    il = _record("iqlearn", [0.70, 0.72, 0.71])
+    me = _record("idve", [0.95, 0.96, 0.94, 0.97], flagged=[0.01, 0.02, 0.0, 0.01])
+    v = recovery_verdicts([me, il])
+    sep = next(x for x in v if x.claim_id == "f7-separates").parts[0]
+    assert sep.seeds == {"method": [1, 2, 3, 4], "baseline": [1, 2, 3]} and sep.poi == 1.0
+    sparse = next(x for x in v if x.claim_id == "f7-sparse").parts[0]
+    assert sparse.seeds == {"method": [1, 2, 3, 4], "baseline": []} and sparse.poi is None
+    assert sep.budget.endswith("score: each seed's final networks") and "last 5" not in sparse.budget
+    assert sep.to_json()["seeds"]["method"] == [1, 2, 3, 4]
+
+
 def test_rows_say_where_a_number_does_not_exist_and_list_the_unmeasured_records():
     rec = _record("idve", [0.9, 0.8, 0.7])
     got = {(r["metric"], r["sample"]): r for r in rows([rec])}

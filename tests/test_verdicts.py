@@ -279,6 +279,23 @@ def test_an_untestable_task_stays_untestable_for_a_degenerate_method_and_a_degen
     assert v.parts[0].outcome == vd.UNTESTABLE and "fails (degenerate)" in v.parts[0].precondition
 
 
+def test_the_reward_claim_against_a_degenerate_iq_learn_is_untestable_even_for_a_degenerate_idve():
+    def dead(step):
+        return {"actor_weight_mass": [0.0] * 5, "expert_flagged_share": [0.0] * 5, "batch_flagged_share": [0.1] * 5}
+
+    t = "blocked-halfcheetah"
+    rl = _record(t, "fdvl", [900] * 5, [1000] * 5)
+    outcomes = {}
+    for il_dead in (False, True):
+        for idve_dead in (False, True):
+            il = _record(t, "iqlearn", [1] * 5, [500] * 5, diagnostics=dead if il_dead else None)
+            me = _record(t, "idve", [5] * 5, [800] * 5, diagnostics=dead if idve_dead else None)
+            v = _verdict(table2_verdicts([rl, il, me], {}), "idve", "t2-reward-vs-il")
+            outcomes[il_dead, idve_dead] = v.parts[0].outcome
+    assert outcomes == {(False, False): vd.HOLDS, (False, True): vd.DEGENERATE,
+                        (True, False): vd.UNTESTABLE, (True, True): vd.UNTESTABLE}
+
+
 def test_reward_and_il_between_claims_from_hand_made_records():
     tasks = ("blocked-halfcheetah", "blocked-walker", "limited-speed-ant", "limit-arm-halfcheetah")
     recs = []

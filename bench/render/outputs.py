@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from bench.measure.seed_scores import LAST_K
 from core.io import atomic_write_text, canonical_json, config_hash, read_json
 
 PAPER_DIR = "paper"
@@ -42,6 +43,9 @@ def deviations(args) -> dict:
             out[name] = value
     if args.methods:
         out["methods"] = args.methods
+    last_k = getattr(args, "last_k", None)
+    if last_k is not None and last_k != LAST_K:
+        out["last_k"] = last_k        # scores from another number of last evaluations: never paper/'s K
     if target == ARENA_TARGET:           # canonical: the standard profile, the four settings, every method, 5 seeds
         if args.profile != COMMITTED_PROFILE:
             out["profile"] = args.profile

@@ -156,7 +156,8 @@ def recovery_verdicts(records: list[dict], variants=COST_VARIANTS) -> list:
             a = by.get((t, v))
             if a is None:
                 continue
-            budget = budget_of(a)
+            budget = budget_of(a, reading="each seed's final networks")
+            seeds_a = [int(x) for x in a.get("seeds") or []]
             deg = _degenerate(a)
             named = f"; degenerate seeds {' '.join(map(str, deg))} included" if deg else ""
             b = by.get((t, RL_BASE))
@@ -173,8 +174,10 @@ def recovery_verdicts(records: list[dict], variants=COST_VARIANTS) -> list:
                 else:
                     iv = vd.difference(list(sa.values()), list(sb.values()))
                     outcome = vd.judge(iv, ">")
+            seeds = {"method": sorted(sa), "baseline": sorted(sb)} if iv is not None else {}
             parts["f7-separates"].append(_verdict("f7-separates", claims["f7-separates"], v, t, outcome, iv, budget,
-                                                  pre, "AUC difference", named))
+                                                  pre, "AUC difference", named, seeds=seeds,
+                                                  poi=None if iv is None else vd.claimed_poi(iv, ">")))
             shares = (a.get("final_diagnostics") or {}).get("expert_flagged_share_tol")
             if shares is None:
                 pre, outcome, iv = "the record measures flagged expert moves: no (rerun)", vd.UNTESTABLE, None
@@ -182,8 +185,10 @@ def recovery_verdicts(records: list[dict], variants=COST_VARIANTS) -> list:
                 pre = "the record measures flagged expert moves"
                 iv = vd.mean_interval(list(shares)) if len(shares) else None
                 outcome = vd.judge(iv, "<", SPARSE_SHARE) if iv else vd.INCONCLUSIVE
+            seeds = {"method": seeds_a[:len(shares)] if len(seeds_a) >= len(shares) else
+                      list(range(1, len(shares) + 1)), "baseline": []} if iv is not None else {}
             parts["f7-sparse"].append(_verdict("f7-sparse", claims["f7-sparse"], v, t, outcome, iv, budget, pre,
-                                               "share of expert moves flagged", named))
+                                               "share of expert moves flagged", named, seeds=seeds))
         for cid, ps in parts.items():
             if ps:
                 testable = [p for p in ps if p.outcome != vd.UNTESTABLE]
@@ -196,8 +201,9 @@ def recovery_verdicts(records: list[dict], variants=COST_VARIANTS) -> list:
     return out
 
 
-def _verdict(cid, claim, method, task, outcome, iv, budget, pre, what, named="") -> vd.Verdict:
+def _verdict(cid, claim, method, task, outcome, iv, budget, pre, what, named="", seeds=None, poi=None) -> vd.Verdict:
     return vd.Verdict(cid, claim, "Constraint recovery (Figure 7, Section 6.3)", method, task, outcome,
                       difference=None if iv is None else iv.value,
-                      ci=None if iv is None else (iv.low, iv.high), budget=budget, precondition=pre,
+                      ci=None if iv is None else (iv.low, iv.high), poi=poi, seeds=seeds or {}, budget=budget,
+                      precondition=pre,
                       evidence=("" if iv is None else f"{what}: {vd.fmt_interval(iv, 3)}") + named, source="paper")

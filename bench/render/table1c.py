@@ -25,7 +25,7 @@ def long_rows(records: list[dict], part: str = "transfer") -> list[dict]:
                 value, std = -math.inf, math.nan
             else:
                 arr = np.asarray(vals, dtype=float)
-                value, std = float(arr.mean()), float(arr.std(ddof=1)) if len(arr) > 1 else 0.0
+                value, std = float(arr.mean()), float(arr.std(ddof=1)) if len(arr) > 1 else math.nan
             rows.append({"setting": setting, "method": rec["method"], "metric": metric, "value": value, "std": std,
                          "n_seeds": len(vals), "source": "ours"})
         if rec["method"] == records[0]["method"]:        # the safe reference, once per setting

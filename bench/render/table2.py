@@ -48,7 +48,8 @@ TABLE2_ABS_TOL, TABLE2_REL_TOL = 10.0, 0.25   # Table 2's agreement mark: |ours 
 
 def write_table2(records: list[dict], out_dir: Path, profile: str, k: int | None = None) -> dict:
     """``table2.csv`` (long: ours + the paper's) and ``table2.md`` / ``.tex``: one row per (task, method), per metric
-    ours (mean ± std over seeds) | paper | ✗ beyond the tolerance, footnotes from ``paper/reference/notes.csv``.
+    ours (mean [95% bootstrap CI] over the non-degenerate seeds, n shown) | paper | ✗ beyond the tolerance, footnotes
+    from ``paper/reference/notes.csv``.
     Refuses to write anything without records (so a committed table is never blanked)."""
     import pandas as pd
 
@@ -173,7 +174,8 @@ def write_flatness(records: list[dict], out_dir: Path, profile: str) -> list[str
     not_flat = [f"{r['task']} / {labels.get(r['method'], r['method'])} {r['metric']}" for r in judged if not r["flat"]]
     lines = [f"# Are the learning curves flat over the last quarter? (profile `{profile}`)\n", markdown_stamp(),
              f"Per run: the seed-mean curve's least-squares drift over the evaluations at or after "
-             f"{LAST_QUARTER:g} of training (`change`), against the seeds' standard deviation there (`seed sd`). "
+             f"{LAST_QUARTER:g} of training (`change`), against the seeds' standard deviation there (ddof = 1, "
+             "averaged over those evaluations: `seed sd`). "
              "Flat: |change| <= seed sd.\n",
              (f"**{n_flat} of {len(judged)} curves flat**" + (f"; not flat: {', '.join(not_flat)}" if not_flat else "")
               + ".\n") if judged else "**Not judged**: fewer than 3 evaluations in each last quarter.\n",

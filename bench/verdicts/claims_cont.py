@@ -36,15 +36,15 @@ def paper_table2() -> dict:
     return out
 
 
-def budget_of(record: dict, k: int = LAST_K) -> str:
+def budget_of(record: dict, k: int = LAST_K, reading: str | None = None) -> str:
     """"20k updates, learning rate decayed over 20k: 2% of the paper's 1M; score: mean of the last 5 of 20
-    evaluations" for a record."""
+    evaluations per seed" for a record; ``reading`` replaces what follows "score: " (a claim read elsewhere)."""
     steps = max((int(h["step"]) for h in record.get("history") or []), default=0)
     horizon = record.get("config", {}).get("total_steps") or steps
     n_eval = sum("eval" in h for h in record.get("history") or [])
+    score = reading or f"mean of the last {min(k, n_eval)} of {n_eval} evaluations per seed"
     return (f"{steps / 1000:g}k updates, learning rate decayed over {horizon / 1000:g}k: "
-            f"{steps / PAPER_UPDATES:.0%} of the paper's 1M; score: mean of the last {min(k, n_eval)} of {n_eval} "
-            f"evaluations per seed")
+            f"{steps / PAPER_UPDATES:.0%} of the paper's 1M; score: {score}")
 
 
 def min_violation(task: str, paper: dict) -> tuple[float, str]:
@@ -151,11 +151,12 @@ def table2_verdicts(records: list[dict], references: dict, k: int = LAST_K, vari
                 pil = paper.get((t, "iqlearn"), {})
                 meets = pv["reward"] > pil["reward"] if "reward" in pv and "reward" in pil else None
                 if a.fails or il.fails:
-                    who = a if a.fails else il
+                    # untestable first (as the cost claims): with IQ-Learn degenerate no one can test the claim
+                    who = il if il.fails else a
                     per_claim["t2-reward-vs-il"].append(_verdict(
-                        "t2-reward-vs-il", text, where, v, t, vd.DEGENERATE if a.fails else vd.UNTESTABLE,
+                        "t2-reward-vs-il", text, where, v, t, vd.UNTESTABLE if il.fails else vd.DEGENERATE,
                         budget=budget, evidence=f"`{who.method}` fails (degenerate) here ({who.n_label})",
-                        pre="" if a.fails else "IQ-Learn not degenerate", source=source,
+                        pre="IQ-Learn not degenerate" if il.fails else "", source=source,
                         paper_meets=_yes(meets)))
                 else:
                     iv, outcome = _compare(a, il, "reward", ">")
