@@ -43,9 +43,8 @@ def deviations(args) -> dict:
             out[name] = value
     if args.methods:
         out["methods"] = args.methods
-    last_k = getattr(args, "last_k", None)
-    if last_k is not None and last_k != LAST_K:
-        out["last_k"] = last_k        # scores from another number of last evaluations: never paper/'s K
+    if args.last_k != LAST_K:
+        out["last_k"] = args.last_k   # scores from another number of last evaluations: never paper/'s K
     if target == ARENA_TARGET:           # canonical: the standard profile, the four settings, every method, 5 seeds
         if args.profile != COMMITTED_PROFILE:
             out["profile"] = args.profile
