@@ -157,7 +157,6 @@ def recovery_verdicts(records: list[dict], variants=COST_VARIANTS) -> list:
             if a is None:
                 continue
             budget = budget_of(a, reading="each seed's final networks")
-            seeds_a = [int(x) for x in a.get("seeds") or []]
             deg = _degenerate(a)
             named = f"; degenerate seeds {' '.join(map(str, deg))} included" if deg else ""
             b = by.get((t, RL_BASE))
@@ -185,8 +184,7 @@ def recovery_verdicts(records: list[dict], variants=COST_VARIANTS) -> list:
                 pre = "the record measures flagged expert moves"
                 iv = vd.mean_interval(list(shares)) if len(shares) else None
                 outcome = vd.judge(iv, "<", SPARSE_SHARE) if iv else vd.INCONCLUSIVE
-            seeds = {"method": seeds_a[:len(shares)] if len(seeds_a) >= len(shares) else
-                      list(range(1, len(shares) + 1)), "baseline": []} if iv is not None else {}
+            seeds = {"method": [int(x) for x in a["seeds"]], "baseline": []} if iv is not None else {}   # one a seed
             parts["f7-sparse"].append(_verdict("f7-sparse", claims["f7-sparse"], v, t, outcome, iv, budget, pre,
                                                "share of expert moves flagged", named, seeds=seeds))
         for cid, ps in parts.items():
