@@ -36,7 +36,9 @@ def test_a_deadline_leaves_a_record_that_cannot_finish_for_later(tmp_path, monke
     import datetime as dt
 
     soon = (dt.datetime.now(dt.UTC) + dt.timedelta(minutes=2)).strftime("%H:%M")
-    assert mod.main(["--until", soon, "--no-commit"]) == mod.LEFT_FOR_LATER     # 10 h projected, 2 min left
+    (tmp_path / "res").mkdir()      # a store of its own: a real rerun may hold the repository's
+    assert mod.main(["--until", soon, "--no-commit", "--results", str(tmp_path / "res"),
+                     "--out", str(tmp_path)]) == mod.LEFT_FOR_LATER     # 10 h projected, 2 min left
 
 
 def test_commit_adds_the_new_record_and_removes_the_superseded_one(tmp_path, monkeypatch):
@@ -132,7 +134,9 @@ def test_a_failed_piece_prints_its_reason_not_only_its_log(tmp_path, monkeypatch
             " file=sys.stderr); print('error: table2: 1 of 1 runs have no finished record', file=sys.stderr); "
             "sys.exit(2)")
     monkeypatch.setattr(mod, "_command", lambda *a: [sys.executable, "-c", says])
-    assert mod.main(["--no-commit", "--jobs", "1", "--out", str(tmp_path / "out")]) == 1
+    (tmp_path / "res").mkdir()
+    assert mod.main(["--no-commit", "--jobs", "1", "--out", str(tmp_path / "out"),
+                     "--results", str(tmp_path / "res")]) == 1
     err = capsys.readouterr().err
     failed = [ln for ln in err.splitlines() if ln.startswith("failed: m on t")]
     assert len(failed) == 1 and "FloatingPointError: boom at step 3" in failed[0], err
