@@ -184,7 +184,7 @@ def recovery_verdicts(records: list[dict], variants=COST_VARIANTS) -> list:
                 pre = "the record measures flagged expert moves"
                 iv = vd.mean_interval(list(shares)) if len(shares) else None
                 outcome = vd.judge(iv, "<", SPARSE_SHARE) if iv else vd.INCONCLUSIVE
-            seeds = {"method": [int(x) for x in a["seeds"]], "baseline": []} if iv is not None else {}   # one a seed
+            seeds = {"method": [int(x) for x in a["seeds"]], "baseline": []} if iv is not None else {}  # per seed
             parts["f7-sparse"].append(_verdict("f7-sparse", claims["f7-sparse"], v, t, outcome, iv, budget, pre,
                                                "share of expert moves flagged", named, seeds=seeds))
         for cid, ps in parts.items():
