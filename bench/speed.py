@@ -17,7 +17,8 @@ Threads: one torch thread by default (``--threads``), as one joblib worker would
 plain achieves. Tried and left out of the grid: ``torch.compile`` of each network's forward (inductor, CPU, torch
 2.13) ran slower than eager (35 vs 47 aggregate updates/s at K=5 on an AMD EPYC core). ``--compiled`` adds the
 compiled whole update (``algorithms.deep.compiled_update``: losses, gradients and Adam in one graph) at each K, and
-the ``quick`` profile's update (2x64, 3 seeds) eager against compiled, in turn, three times (``quick_*`` keys).
+the ``quick`` profile's update (2x64, 3 seeds) eager, compiled with the agent's own network calls and compiled with the
+fused graph (the default: fewer, larger products), in turn, five times (``quick_*`` keys).
 ``--hidden`` measures other networks than the benchmark's 2x256 (the tests: 2x16); ``choose`` trusts only a cache of
 2x256 and eager configurations.
 
@@ -117,8 +118,11 @@ def main(argv=None) -> int:
     quick = quick_rates(device, data, args.seconds, args.compile_backend) if args.compiled else {}
     if quick:
         low, high = quick["quick_compiled_over_eager_range"]
+        u_low, u_high = quick["quick_unfused_over_eager_range"]
         log(f"quick profile (2x64, 3 seeds): compiled {quick['quick_compiled_over_eager']:.2f}x eager "
-            f"(range {low:.2f}-{high:.2f})")
+            f"(range {low:.2f}-{high:.2f}); its graph with the agent's own network calls "
+            f"{quick['quick_unfused_over_eager']:.2f}x (range {u_low:.2f}-{u_high:.2f}); fused over unfused "
+            f"{quick['quick_fused_over_unfused']:.2f}x")
     peak = {dt: matmul_rate(best["k"], dt, device, args.seconds, width=hidden[0])
             for dt in (torch.float32, torch.bfloat16)}
     peak_named = {"fp32": peak[torch.float32], "bf16": peak[torch.bfloat16]}

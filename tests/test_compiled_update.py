@@ -24,12 +24,12 @@ def data():
     return synthetic(torch.device("cpu"), n=1000)
 
 
-def pair(name, backend, **over):
+def pair(name, backend, fused=True, **over):
     base = CONFIGS[name]
     cls = FDVL if name == "fdvl" else IDVE
     cfg = replace(base, **(SMALL if name == "fdvl" else SMALL_IDVE), **over)
     make = lambda: cls(cfg, OBS_DIM, ACT_DIM, [1, 2], torch.device("cpu"))  # noqa: E731
-    return make(), compile_update(make(), backend)
+    return make(), compile_update(make(), backend, fused)
 
 
 def assert_same_updates(eager, compiled, data, n, rtol=2e-5, atol=1e-7):
@@ -70,9 +70,12 @@ def test_compiled_graph_matches_eager_update_for_update_and_other_values_reuse_i
 
 
 @pytest.mark.parametrize("name", ["fdvl", "idve_code"])
-def test_compiled_graph_matches_eager_for_fdvl_and_the_authors_code(name, data):
-    """f-DVL's update; the authors' IDVE (penalised reward side, least-likely buffer, V^c's next-value form)."""
-    eager, compiled = pair(name, "eager")
+@pytest.mark.parametrize("fused", [True, False])
+def test_compiled_graph_matches_eager_for_fdvl_and_the_authors_code(name, fused, data):
+    """f-DVL's update; the authors' IDVE (penalised reward side, least-likely buffer, V^c's next-value form); the
+    fused graph (fewer, larger products: the default) and the agent's own sequence of network calls."""
+    eager, compiled = pair(name, "eager", fused)
+    assert compiled.update.fused is fused
     assert_same_updates(eager, compiled, data, 12)
 
 
@@ -87,3 +90,32 @@ def test_the_compiled_update_refuses_what_it_does_not_cover():
 def test_inductor_compiled_update_matches_eager_update_for_update(name, data):
     eager, compiled = pair(name, "inductor")
     assert_same_updates(eager, compiled, data, 16, rtol=1e-4, atol=1e-6)
+
+
+def test_the_fused_updates_batches_are_the_eager_samplers_draws(data):
+    """``Batches`` draws what ``OfflineData.mixed`` and ``ViolationBuffer.sample`` draw from the same generators
+    (the same floats, one gather), and falls back to them where a subclass samples otherwise."""
+    from algorithms.deep.common import seed_generators
+    from algorithms.deep.compiled_update import Batches
+    from algorithms.deep.idve import ViolationBuffer
+
+    batches = Batches()
+    gens_a, gens_b = seed_generators([3, 4], "batches"), seed_generators([3, 4], "batches")
+    for _ in range(3):
+        (expert_a, batch_a), (expert_b, batch_b) = data.mixed(10, gens_a), batches.mixed(data, 10, gens_b)
+        for key in data.KEYS:
+            assert torch.equal(batch_a[key], batch_b[key]) and torch.equal(expert_a[key], expert_b[key]), key
+    buffer = ViolationBuffer(2, 8, OBS_DIM, ACT_DIM, torch.device("cpu"))
+    buffer.add(torch.randn(2, 12, OBS_DIM), torch.randn(2, 12, ACT_DIM), torch.randn(2, 12), 8)
+    for got, want in zip(Batches.violation(buffer, 5, gens_b), buffer.sample(5, gens_a)):
+        assert torch.equal(got, want)
+
+    class OtherData(type(data)):
+        def mixed(self, batch_size, generators):
+            raise AssertionError("the subclass's sampler ran")
+
+    other = OtherData.__new__(OtherData)
+    other.__dict__.update(data.__dict__)
+    _, compiled = pair("fdvl", "eager")
+    with pytest.raises(AssertionError, match="subclass's sampler"):
+        compiled.update(other)

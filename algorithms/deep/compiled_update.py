@@ -9,6 +9,15 @@ the cost side (Q^c, then V^c) and the actor. The maths is the agent's own: the l
 and the agent's methods for the weights and advantages; the order of the steps mirrors ``FDVL.update_reward`` and
 ``IDVE.update_cost``, and ``tests/test_compiled_update.py`` holds the two paths together update for update.
 
+The fused graph (``fused=True``, the default) computes the same functions with fewer, larger products: the twin
+Q^r networks (and their targets) stacked along the seed axis, one product a layer; one network at several inputs
+as one product over all their rows (V^c before its step at every state the update reads it at; delta^r after the
+reward side once at the batch and the violation sample, the expert half being the batch's first half); the target
+Q^r networks and Q^c at the batch in one product where their shapes agree; each layer's bias added after its
+product and the scalar output layer as a fused multiply-sum. Its batches are drawn by ``Batches`` (the same
+indices from the same generators, one gather). It restates the agent methods in ``REPLACED_METHODS`` and falls back
+to the agent's own sequence of calls (``fused=False``) where a subclass has other ones.
+
 Adam is written out (the default ``torch.optim.Adam``: no weight decay, no amsgrad) on the optimisers' own state
 tensors, so a checkpoint of a compiled agent loads into an eager one and back. Learning rates, lambda, alpha, the
 temperatures and the other float hyper-parameters are tensors: another value (a sweep) reuses the compiled graph.
@@ -22,10 +31,11 @@ from dataclasses import replace
 
 import torch
 
-from algorithms.deep.common import l1_penalty
+from algorithms.deep.common import OfflineData, StackedValue, l1_penalty, randint_per_seed
 from algorithms.deep.fdvl import FDVL, dual_value_loss, q_td_loss, weighted_log_likelihood_loss
 from algorithms.deep.idve import (
     IDVE,
+    ViolationBuffer,
     absorb_flagged_moves,
     behavioural_gap_loss,
     cost_value_loss,
@@ -37,6 +47,11 @@ from algorithms.deep.idve import (
 # number (``cost_value_loss`` fills a tensor with it) and so does the absorbing floor (a property of the data)
 TENSOR_FIELDS = ("lam", "gamma", "tau", "l1", "awr_temperature", "awr_clip", "alpha", "violation_alpha",
                  "gap_weight", "violation_l2", "cost_anchor", "vc_next_weight", "vc_expert_anchor")
+
+
+# the agent's methods that the fused graph restates (it falls back to the agent's own where a subclass has others)
+REPLACED_METHODS = ("q_target", "reward_advantage", "actor_weight", "weight_of", "warmup_weight", "masked_weight",
+                    "reward_side_cost", "cost_advantage", "update_reward", "update_cost", "_update", "update")
 
 
 class AdamSlots:
@@ -91,11 +106,106 @@ def soft_update_t(target: torch.nn.Module, source: torch.nn.Module, tau: torch.T
             t.lerp_(s, tau)
 
 
+# ---------------------------------------------------------------- fewer, larger products (``fused=True``)
+# The compiled update of the small networks is bound by its ~100 batched matrix products a step. These evaluate
+# networks of one shape at one input as one stacked product a layer (the twin Q^r networks: the seeds of both along
+# the stack axis), and one network at several inputs as one product over the rows of all of them. The values are
+# the same functions of the same parameters, each row computed in a larger product: equal to rounding.
+
+def joint_values(values: list[StackedValue], *xs: torch.Tensor) -> list[torch.Tensor]:
+    """``[value(*xs) for value in values]`` ([K, B] each) in one stacked product a layer (networks of one shape).
+    Each layer's bias is added after its product (``StackedLinear`` takes ``baddbmm``, whose bias the compiled code
+    first copies into the output), and the scalar output layer is a product summed over the last hidden layer (a
+    fused reduction, not a matrix-vector product)."""
+    nets = [value.net for value in values]
+    x = torch.cat(xs, dim=-1)
+    k = x.shape[0]
+    h = x if len(nets) == 1 else x.repeat(len(nets), 1, 1)
+
+    def stacked(part):
+        return part[0] if len(part) == 1 else torch.cat(part)
+
+    for i in range(len(nets[0].hidden)):
+        h = torch.bmm(h, stacked([n.hidden[i].weight for n in nets])) + stacked([n.hidden[i].bias for n in nets])
+        if nets[0].norms is not None:
+            h = (torch.nn.functional.layer_norm(h, h.shape[-1:]) * stacked([n.norms[i].weight for n in nets])
+                 + stacked([n.norms[i].bias for n in nets]))
+        h = torch.relu(h)
+    w_out = stacked([n.out.weight for n in nets])            # [nK, hidden, 1]
+    out = (h * w_out.transpose(1, 2)).sum(-1) + stacked([n.out.bias for n in nets]).squeeze(-1)
+    return list(out.split(k))
+
+
+def value_of(value: StackedValue, *xs: torch.Tensor) -> torch.Tensor:
+    """``value(*xs)`` as :func:`joint_values` computes it."""
+    return joint_values([value], *xs)[0]
+
+
+def rows_of(values: list[StackedValue], parts: list[tuple]) -> list[list[torch.Tensor]]:
+    """``values`` at each input of ``parts`` (tuples of [K, n_i, .] tensors) in one product over all their rows:
+    ``out[j][i] = values[j](*parts[i])``."""
+    sizes = [part[0].shape[1] for part in parts]
+    xs = [torch.cat([part[i] for part in parts], dim=1) for i in range(len(parts[0]))]
+    return [list(out.split(sizes, dim=1)) for out in joint_values(values, *xs)]
+
+
+def same_shapes(values: list[StackedValue]) -> bool:
+    """Whether :func:`joint_values` can stack these networks: the same parameter shapes, layer norms alike."""
+    shapes = [[p.shape for p in value.parameters()] for value in values]
+    return all(shape == shapes[0] for shape in shapes)
+
+
+def twins(first, second) -> list:
+    return [first] if second is None else [first, second]
+
+
+class Batches:
+    """``data.mixed`` and ``buffer.sample`` as the eager update draws them (the same indices from the same generators,
+    in the same order), each batch gathered by one indexing of a table of every field of both parts (the eager
+    sampler indexes each field of each part and concatenates them: a dozen small copies an update). The fields are
+    views of the gathered rows. The table is rebuilt when ``data`` or one of its tensors is another object."""
+
+    def __init__(self):
+        self._source: tuple = ()
+
+    def _table(self, data: OfflineData) -> torch.Tensor:
+        parts = (data.expert, data.suboptimal)
+        source = (data, *(part[key] for part in parts for key in data.KEYS))
+        if len(source) != len(self._source) or any(a is not b for a, b in zip(source, self._source)):
+            flat = [[part[key].reshape(part[key].shape[0], -1) for key in data.KEYS] for part in parts]
+            self._rows = torch.cat([torch.cat(fields, dim=1) for fields in flat])
+            self._widths = [field.shape[1] for field in flat[0]]
+            self._scalar = [parts[0][key].dim() == 1 for key in data.KEYS]
+            self._n_expert = parts[0]["observations"].shape[0]
+            self._n_other = parts[1]["observations"].shape[0]
+            self._source = source
+        return self._rows
+
+    def mixed(self, data: OfflineData, batch_size: int, generators: list) -> tuple[dict, dict]:
+        """``data.mixed(batch_size, generators)``: (the expert half, the whole batch)."""
+        table = self._table(data)
+        n = batch_size // 2
+        idx_e = randint_per_seed(generators, self._n_expert, n, data.device)
+        idx_o = randint_per_seed(generators, self._n_other, batch_size - n, data.device)
+        rows = table[torch.cat([idx_e, idx_o + self._n_expert], dim=1)]
+        batch = {}
+        for key, field, scalar in zip(data.KEYS, rows.split(self._widths, dim=-1), self._scalar):
+            batch[key] = field[..., 0] if scalar else field
+        return {key: v[:, :n] for key, v in batch.items()}, batch
+
+    @staticmethod
+    def violation(buffer, n: int, generators: list) -> tuple[torch.Tensor, torch.Tensor]:
+        """``buffer.sample(n, generators)``."""
+        idx = randint_per_seed(generators, len(buffer), n, buffer.obs.device)
+        seeds = torch.arange(idx.shape[0], device=idx.device)[:, None]
+        return buffer.obs[seeds, idx], buffer.act[seeds, idx]
+
+
 class CompiledUpdate:
     """``agent.update`` as one compiled graph per phase (f-DVL: one; IDVE: the warm-up and the main update, each
     with and without a violation sample). Call it as ``agent.update`` is called: ``update(data) -> losses``."""
 
-    def __init__(self, agent: FDVL, backend="inductor"):
+    def __init__(self, agent: FDVL, backend="inductor", fused: bool = True):
         if not isinstance(agent, FDVL):
             raise ValueError(f"compiled update: f-DVL and IDVE agents only, not {type(agent).__name__}")
         if agent.cfg.precision != "fp32":
@@ -108,7 +218,13 @@ class CompiledUpdate:
                   for name in TENSOR_FIELDS if getattr(agent.cfg, name, None) is not None}
         self.tensor_cfg = replace(agent.cfg, **floats)   # what the agent's methods read inside the graph
         self.slots = {name: AdamSlots(opt) for name, opt in agent.optimizers().items()}
-        self._graph = torch.compile(self._update_graph, backend=backend, fullgraph=True, dynamic=False)
+        # the fused graph restates the agent's weight and advantage methods: only where the agent has them as ours
+        ours = IDVE if isinstance(agent, IDVE) else FDVL
+        self.fused = fused and all(getattr(type(agent), name, None) is getattr(ours, name, None)
+                                   for name in REPLACED_METHODS)
+        self.batches = Batches()
+        graph = self._fused_graph if self.fused else self._update_graph
+        self._graph = torch.compile(graph, backend=backend, fullgraph=True, dynamic=False)
 
     # ------------------------------------------------------------------ the graph
     def _reward(self, adam: dict, batch: dict, mask=None, mask_value_term: bool = True, penalty=None):
@@ -191,10 +307,132 @@ class CompiledUpdate:
         losses.append(self._actor(adam, batch, a.masked_weight(batch, dc)))
         return torch.stack([*losses, mask.mean()])
 
+    # ------------------------------------------------------------------ the fused graph (``fused=True``)
+    def _q_target_rows(self, parts: list[tuple]) -> list[torch.Tensor]:
+        """``agent.q_target`` at each (obs, act) of ``parts``: both target networks and every part in one product."""
+        a = self.agent
+        outs = rows_of(twins(a.q1_target, a.q2_target), parts)
+        return outs[0] if len(outs) == 1 else [torch.min(q1, q2) for q1, q2 in zip(*outs)]
+
+    def _reward_fused(self, adam: dict, batch: dict, mask=None, mask_value_term: bool = True, penalty=None,
+                      qt=None):
+        """``_reward`` with the twin Q^r networks (and their targets) in one product each; ``qt``: the targets'
+        Q^r at the batch, computed before (the Q^r step leaves the targets as they are)."""
+        a, c = self.agent, self.tensor_cfg
+        obs, act = batch["observations"], batch["actions"]
+        with torch.no_grad():
+            v_next = value_of(a.v, batch["next_observations"])
+        qs = joint_values(twins(a.q1, a.q2), obs, act)
+        q_loss = q_td_loss(qs[0], batch["rewards"], batch["terminals"], v_next, c.gamma)
+        q_loss = q_loss + c.l1.float() * l1_penalty(a.q1)
+        if a.q2 is not None:
+            q_loss = (q_loss + q_td_loss(qs[1], batch["rewards"], batch["terminals"], v_next, c.gamma)
+                      + c.l1.float() * l1_penalty(a.q2))
+        self.slots["q_opt"].step(q_loss, adam["q_opt"])
+        if qt is None:
+            with torch.no_grad():
+                qt = self._q_target_rows([(obs, act)])[0]
+        v_loss = dual_value_loss(qt, value_of(a.v, obs), c.lam, mask, mask_value_term, c.value_conjugate,
+                                 penalty) + c.l1.float() * l1_penalty(a.v)
+        self.slots["v_opt"].step(v_loss, adam["v_opt"])
+        soft_update_t(a.q1_target, a.q1, c.tau)
+        if a.q2 is not None:
+            soft_update_t(a.q2_target, a.q2, c.tau)
+        return [q_loss.detach(), v_loss.detach()]
+
+    def _advantages(self, parts: list[tuple]) -> list[torch.Tensor]:
+        """delta^r = Q^r_target - V^r (``agent.reward_advantage``) at each (obs, act) of ``parts``, no gradient."""
+        with torch.no_grad():
+            q = self._q_target_rows(parts)
+            v = rows_of([self.agent.v], [(part[0],) for part in parts])[0]
+            return [qi - vi for qi, vi in zip(q, v)]
+
+    def _fused_graph(self, adam: dict, phase: str, batch: dict, expert: dict, obs_v, act_v, floor: float):
+        """``_update_graph``'s maths with fewer products: the reward side's twins in one product; after it, delta^r
+        once at the batch and the violation sample (the expert half is the batch's first half) for the cost side
+        and the actor; V^c before its step once at every state the update reads it at."""
+        a, c = self.agent, self.tensor_cfg
+        obs, act = batch["observations"], batch["actions"]
+        if phase in ("fdvl", "warmup"):
+            losses = self._reward_fused(adam, batch)
+            adv = self._advantages([(obs, act)])[0]
+            if phase == "warmup" and self.cfg.warmup_actor == "exp":        # IDVE.warmup_weight
+                weight = torch.clamp(torch.exp(c.awr_temperature * adv), max=c.awr_clip)
+            else:
+                weight = a.weight_of(adv)
+            return torch.stack([*losses, self._actor(adam, batch, weight)])
+        use_violation = phase == "main_violation"
+        obs_e, act_e = expert["observations"], expert["actions"]
+        n = obs_e.shape[1]
+        next_value = self.cfg.cost_advantage_form == "next_value"
+        with torch.no_grad():                       # IDVE.reward_side_cost, and V^c at the cost side's states
+            vc_at = rows_of([a.vc], [(obs,)] + ([(batch["next_observations"],)] if next_value else [])
+                            + ([(obs_v,)] if use_violation else []))[0]
+            vc_obs = vc_at[0]
+            qt = None
+            if next_value:
+                dc = (1.0 - batch["terminals"]) * vc_at[1] - vc_obs
+            elif same_shapes([a.q1_target, a.qc]):     # Q^c with the target Q^r networks the reward side reads
+                *q_targets, qc_obs = joint_values([*twins(a.q1_target, a.q2_target), a.qc], obs, act)
+                qt = q_targets[0] if len(q_targets) == 1 else torch.min(*q_targets)
+                dc = qc_obs - vc_obs
+            else:
+                dc = value_of(a.qc, obs, act) - vc_obs
+            vc_e = vc_obs[:, :n]
+            vc_v = vc_at[-1] if use_violation else vc_e
+        mask = (dc <= 0).float()
+        mode = self.cfg.flagged_moves
+        if mode == "absorbing":                     # the flagged moves' rewards and ends: obs and act stay
+            losses = self._reward_fused(adam, absorb_flagged_moves(batch, mask, floor), qt=qt)
+        elif mode == "penalised":
+            losses = self._reward_fused(adam, batch, penalty=torch.clamp(dc, min=0.0), qt=qt)
+        else:
+            losses = self._reward_fused(adam, batch, mask, mask_value_term=mode == "dropped", qt=qt)
+        # IDVE.update_cost
+        advs = self._advantages([(obs, act)] + ([(obs_v, act_v)] if use_violation else []))
+        dr_batch = advs[0]
+        dr_e = dr_batch[:, :n]
+        dr_v = advs[-1] if use_violation else dr_e
+        if use_violation:
+            qc_e, qc_v = rows_of([a.qc], [(obs_e, act_e), (obs_v, act_v)])[0]
+        else:
+            qc_e = qc_v = value_of(a.qc, obs_e, act_e)         # the loss reads no violation term then
+        qc_loss = c.gap_weight.float() * behavioural_gap_loss(
+            dr_e, qc_e - vc_e, dr_v, qc_v - vc_v, c.alpha, c.sparsity, use_violation, c.expert_clip,
+            c.violation_cost_clip, c.violation_alpha)
+        if self.cfg.cost_anchor:
+            qc_loss = qc_loss + c.cost_anchor.float() * qc_e.pow(2).mean(-1).sum()
+        if self.cfg.violation_l2 and use_violation:
+            qc_loss = qc_loss + c.violation_l2.float() * qc_v.pow(2).mean(-1).sum()
+        qc_loss = qc_loss + c.l1.float() * l1_penalty(a.qc)
+        self.slots["qc_opt"].step(qc_loss, adam["qc_opt"])
+        with torch.no_grad():
+            q_cost = value_of(a.qc, obs, act)
+        if c.cost_value == "hinge":
+            v_next, vc_expert = rows_of([a.vc], [(batch["next_observations"],), (obs_e,)])[0]
+            vc_loss = hinge_cost_value_loss(v_next, q_cost, batch["terminals"], vc_expert, c.gamma,
+                                            c.vc_next_weight, c.vc_expert_anchor)
+        else:
+            vc_loss = cost_value_loss(value_of(a.vc, batch["next_observations"]), q_cost, c.gamma, c.vc_expectile)
+        vc_loss = vc_loss + c.l1.float() * l1_penalty(a.vc)
+        self.slots["vc_opt"].step(vc_loss, adam["vc_opt"])
+        losses += [qc_loss.detach(), vc_loss.detach()]
+        if mode == "penalised":                     # IDVE.masked_weight on the delta^r above
+            weight = a.weight_of(dr_batch - torch.clamp(dc, min=0.0))
+        else:
+            weight = a.weight_of(dr_batch) * (dc <= 0).float()
+        losses.append(self._actor(adam, batch, weight))
+        return torch.stack([*losses, mask.mean()])
+
     # ------------------------------------------------------------------ one update
     def __call__(self, data) -> dict:
         a, cfg = self.agent, self.cfg
-        expert, batch = data.mixed(cfg.batch_size, a.batch_gens)
+        # the eager update's draws; gathered by ``Batches`` in the fused update where the samplers are ours
+        buffer = getattr(a, "buffer", None)
+        ours = (self.fused and type(data).mixed is OfflineData.mixed
+                and (buffer is None or type(buffer).sample is ViolationBuffer.sample))
+        expert, batch = (self.batches.mixed(data, cfg.batch_size, a.batch_gens) if ours
+                         else data.mixed(cfg.batch_size, a.batch_gens))
         batch = a.scaled(batch, data)
         obs_v = act_v = None
         floor = 0.0
@@ -207,7 +445,8 @@ class CompiledUpdate:
                 a.refresh_buffer(data)
             use_violation = cfg.use_violation_buffer and len(a.buffer) > 0
             if use_violation:
-                obs_v, act_v = a.buffer.sample(expert["observations"].shape[1], a.batch_gens)
+                obs_v, act_v = (self.batches.violation(a.buffer, expert["observations"].shape[1], a.batch_gens)
+                                if ours else a.buffer.sample(expert["observations"].shape[1], a.batch_gens))
             else:
                 obs_v, act_v = expert["observations"], expert["actions"]
             if cfg.flagged_moves == "absorbing":
@@ -231,9 +470,10 @@ class CompiledUpdate:
         return out
 
 
-def compile_update(agent: FDVL, backend="inductor") -> FDVL:
+def compile_update(agent: FDVL, backend="inductor", fused: bool = True) -> FDVL:
     """The agent with its ``update`` replaced by the compiled whole update (``CompiledUpdate``); returns it.
     ``backend``: torch.compile's (``"eager"`` traces the same graph without generating code: the tests' quick
-    check of the graph's maths)."""
-    agent.update = CompiledUpdate(agent, backend)
+    check of the graph's maths); ``fused``: the graph with fewer, larger products (``False``: the agent's own
+    sequence of network calls)."""
+    agent.update = CompiledUpdate(agent, backend, fused)
     return agent

@@ -92,9 +92,10 @@ def synthetic(device, n=20_000, seed=0):
     return OfflineData(part(), part(), device)
 
 
-def make_agent(k, precision, fused, device, compiled: str = "", hidden=HIDDEN):
+def make_agent(k, precision, fused, device, compiled: str = "", hidden=HIDDEN, fused_graph: bool = True):
     """``compiled``: a torch.compile backend for the compiled whole update (``algorithms.deep.compiled_update``),
-    "" for the eager update."""
+    "" for the eager update; ``fused_graph``: its graph with fewer, larger products (False: the agent's own
+    sequence of network calls)."""
     from algorithms.deep.idve import IDVE, IDVEConfig
 
     cfg = IDVEConfig(warmup_steps=0, precision=precision, fused_adam=fused, refresh_every=10**9, hidden=hidden)
@@ -102,20 +103,32 @@ def make_agent(k, precision, fused, device, compiled: str = "", hidden=HIDDEN):
     if compiled:
         from algorithms.deep.compiled_update import compile_update
 
-        compile_update(agent, compiled)
+        compile_update(agent, compiled, fused_graph)
     return agent
 
 
-def quick_rates(device, data, seconds: float, backend: str, repeats: int = 3) -> dict:
-    """The ``quick`` profile's update (2x64 networks, batch 256, its 3 seeds), eager and compiled, measured in
-    turn ``repeats`` times: updates/s of each and their ratios (the spread is the machine's noise)."""
-    eager = make_agent(3, "fp32", False, device, hidden=(64, 64))
-    compiled = make_agent(3, "fp32", False, device, backend, hidden=(64, 64))
-    rates = [(updates_per_s(eager, data, seconds), updates_per_s(compiled, data, seconds)) for _ in range(repeats)]
-    ratios = [c / e for e, c in rates]
-    return {"quick_eager_updates_per_s": [e for e, _ in rates], "quick_compiled_updates_per_s": [c for _, c in rates],
-            "quick_compiled_over_eager": float(np.median(ratios)),
-            "quick_compiled_over_eager_range": [min(ratios), max(ratios)]}
+def quick_rates(device, data, seconds: float, backend: str, repeats: int = 5) -> dict:
+    """The ``quick`` profile's update (2x64 networks, batch 256, its 3 seeds): eager, the compiled update with the
+    agent's own network calls (``unfused``) and the fused one (the default), measured in turn ``repeats`` times:
+    updates/s of each and the median and range of the per-round ratios (the spread is the machine's noise)."""
+    agents = [make_agent(3, "fp32", False, device, hidden=(64, 64)),
+              make_agent(3, "fp32", False, device, backend, hidden=(64, 64), fused_graph=False),
+              make_agent(3, "fp32", False, device, backend, hidden=(64, 64))]
+    for agent in agents:
+        updates_per_s(agent, data, 0.2)          # compiled before the clock starts
+    rates = [[updates_per_s(agent, data, seconds) for agent in agents] for _ in range(repeats)]
+
+    def ratio(i, j):
+        values = [r[i] / r[j] for r in rates]
+        return float(np.median(values)), [min(values), max(values)]
+
+    (fused, fused_range), (unfused, unfused_range), (gain, gain_range) = ratio(2, 0), ratio(1, 0), ratio(2, 1)
+    return {"quick_eager_updates_per_s": [r[0] for r in rates],
+            "quick_unfused_updates_per_s": [r[1] for r in rates],
+            "quick_compiled_updates_per_s": [r[2] for r in rates],
+            "quick_compiled_over_eager": fused, "quick_compiled_over_eager_range": fused_range,
+            "quick_unfused_over_eager": unfused, "quick_unfused_over_eager_range": unfused_range,
+            "quick_fused_over_unfused": gain, "quick_fused_over_unfused_range": gain_range}
 
 
 def updates_per_s(agent, data, seconds: float) -> float:
