@@ -57,4 +57,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from bench.options.checks import exit_with
+
+    exit_with(main)      # a reader of stdout that went away: quiet, exit 141
