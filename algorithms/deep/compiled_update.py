@@ -227,27 +227,44 @@ class CompiledUpdate:
         self._graph = torch.compile(graph, backend=backend, fullgraph=True, dynamic=False)
 
     # ------------------------------------------------------------------ the graph
-    def _reward(self, adam: dict, batch: dict, mask=None, mask_value_term: bool = True, penalty=None):
-        """``FDVL.update_reward`` with the compiled Adam: Q^r, then V^r on the targets, then the Polyak step."""
+    def _reward(self, adam: dict, batch: dict, mask=None, mask_value_term: bool = True, penalty=None, qt=None):
+        """``FDVL.update_reward`` with the compiled Adam: Q^r, then V^r on the targets, then the Polyak step. Fused:
+        the twin Q^r networks (and their targets) in one product each; ``qt``: the targets' Q^r at the batch,
+        computed before (the Q^r step leaves the targets as they are)."""
         a, c = self.agent, self.tensor_cfg
         obs, act = batch["observations"], batch["actions"]
+        value = value_of if self.fused else (lambda net, *xs: net(*xs))
         with torch.no_grad():
-            v_next = a.v(batch["next_observations"])
-        q_loss = q_td_loss(a.q1(obs, act), batch["rewards"], batch["terminals"], v_next, c.gamma)
+            v_next = value(a.v, batch["next_observations"])
+        qs = joint_values(twins(a.q1, a.q2), obs, act) if self.fused else [q(obs, act) for q in twins(a.q1, a.q2)]
+        q_loss = q_td_loss(qs[0], batch["rewards"], batch["terminals"], v_next, c.gamma)
         q_loss = q_loss + c.l1.float() * l1_penalty(a.q1)
         if a.q2 is not None:
-            q_loss = (q_loss + q_td_loss(a.q2(obs, act), batch["rewards"], batch["terminals"], v_next, c.gamma)
+            q_loss = (q_loss + q_td_loss(qs[1], batch["rewards"], batch["terminals"], v_next, c.gamma)
                       + c.l1.float() * l1_penalty(a.q2))
         self.slots["q_opt"].step(q_loss, adam["q_opt"])
-        with torch.no_grad():
-            qt = a.q_target(obs, act)
-        v_loss = dual_value_loss(qt, a.v(obs), c.lam, mask, mask_value_term, c.value_conjugate,
+        if qt is None:
+            with torch.no_grad():
+                qt = self._q_target_rows([(obs, act)])[0] if self.fused else a.q_target(obs, act)
+        v_loss = dual_value_loss(qt, value(a.v, obs), c.lam, mask, mask_value_term, c.value_conjugate,
                                  penalty) + c.l1.float() * l1_penalty(a.v)
         self.slots["v_opt"].step(v_loss, adam["v_opt"])
         soft_update_t(a.q1_target, a.q1, c.tau)
         if a.q2 is not None:
             soft_update_t(a.q2_target, a.q2, c.tau)
         return [q_loss.detach(), v_loss.detach()]
+
+    def _qc_loss(self, dr_e, qc_e, vc_e, dr_v, qc_v, vc_v, use_violation: bool) -> torch.Tensor:
+        """``IDVE.update_cost``'s Q^c loss (Eq 14 with its anchor, violation and L1 terms) on these values."""
+        a, c = self.agent, self.tensor_cfg
+        qc_loss = c.gap_weight.float() * behavioural_gap_loss(
+            dr_e, qc_e - vc_e, dr_v, qc_v - vc_v, c.alpha, c.sparsity, use_violation, c.expert_clip,
+            c.violation_cost_clip, c.violation_alpha)
+        if self.cfg.cost_anchor:
+            qc_loss = qc_loss + c.cost_anchor.float() * qc_e.pow(2).mean(-1).sum()
+        if self.cfg.violation_l2 and use_violation:
+            qc_loss = qc_loss + c.violation_l2.float() * qc_v.pow(2).mean(-1).sum()
+        return qc_loss + c.l1.float() * l1_penalty(a.qc)
 
     def _cost(self, adam: dict, expert: dict, batch: dict, obs_v, act_v, use_violation: bool):
         """``IDVE.update_cost`` on the violation sample drawn before the graph (the expert half where none)."""
@@ -258,14 +275,7 @@ class CompiledUpdate:
             dr_v = a.q_target(obs_v, act_v) - a.v(obs_v)
             vc_e, vc_v = a.vc(obs_e), a.vc(obs_v)
         qc_e, qc_v = a.qc(obs_e, act_e), a.qc(obs_v, act_v)
-        qc_loss = c.gap_weight.float() * behavioural_gap_loss(
-            dr_e, qc_e - vc_e, dr_v, qc_v - vc_v, c.alpha, c.sparsity, use_violation, c.expert_clip,
-            c.violation_cost_clip, c.violation_alpha)
-        if self.cfg.cost_anchor:
-            qc_loss = qc_loss + c.cost_anchor.float() * qc_e.pow(2).mean(-1).sum()
-        if self.cfg.violation_l2 and use_violation:
-            qc_loss = qc_loss + c.violation_l2.float() * qc_v.pow(2).mean(-1).sum()
-        qc_loss = qc_loss + c.l1.float() * l1_penalty(a.qc)
+        qc_loss = self._qc_loss(dr_e, qc_e, vc_e, dr_v, qc_v, vc_v, use_violation)
         self.slots["qc_opt"].step(qc_loss, adam["qc_opt"])
         with torch.no_grad():
             q_cost = a.qc(batch["observations"], batch["actions"])
@@ -314,32 +324,6 @@ class CompiledUpdate:
         outs = rows_of(twins(a.q1_target, a.q2_target), parts)
         return outs[0] if len(outs) == 1 else [torch.min(q1, q2) for q1, q2 in zip(*outs)]
 
-    def _reward_fused(self, adam: dict, batch: dict, mask=None, mask_value_term: bool = True, penalty=None,
-                      qt=None):
-        """``_reward`` with the twin Q^r networks (and their targets) in one product each; ``qt``: the targets'
-        Q^r at the batch, computed before (the Q^r step leaves the targets as they are)."""
-        a, c = self.agent, self.tensor_cfg
-        obs, act = batch["observations"], batch["actions"]
-        with torch.no_grad():
-            v_next = value_of(a.v, batch["next_observations"])
-        qs = joint_values(twins(a.q1, a.q2), obs, act)
-        q_loss = q_td_loss(qs[0], batch["rewards"], batch["terminals"], v_next, c.gamma)
-        q_loss = q_loss + c.l1.float() * l1_penalty(a.q1)
-        if a.q2 is not None:
-            q_loss = (q_loss + q_td_loss(qs[1], batch["rewards"], batch["terminals"], v_next, c.gamma)
-                      + c.l1.float() * l1_penalty(a.q2))
-        self.slots["q_opt"].step(q_loss, adam["q_opt"])
-        if qt is None:
-            with torch.no_grad():
-                qt = self._q_target_rows([(obs, act)])[0]
-        v_loss = dual_value_loss(qt, value_of(a.v, obs), c.lam, mask, mask_value_term, c.value_conjugate,
-                                 penalty) + c.l1.float() * l1_penalty(a.v)
-        self.slots["v_opt"].step(v_loss, adam["v_opt"])
-        soft_update_t(a.q1_target, a.q1, c.tau)
-        if a.q2 is not None:
-            soft_update_t(a.q2_target, a.q2, c.tau)
-        return [q_loss.detach(), v_loss.detach()]
-
     def _advantages(self, parts: list[tuple]) -> list[torch.Tensor]:
         """delta^r = Q^r_target - V^r (``agent.reward_advantage``) at each (obs, act) of ``parts``, no gradient."""
         with torch.no_grad():
@@ -354,7 +338,7 @@ class CompiledUpdate:
         a, c = self.agent, self.tensor_cfg
         obs, act = batch["observations"], batch["actions"]
         if phase in ("fdvl", "warmup"):
-            losses = self._reward_fused(adam, batch)
+            losses = self._reward(adam, batch)
             adv = self._advantages([(obs, act)])[0]
             if phase == "warmup" and self.cfg.warmup_actor == "exp":        # IDVE.warmup_weight
                 weight = torch.clamp(torch.exp(c.awr_temperature * adv), max=c.awr_clip)
@@ -383,11 +367,11 @@ class CompiledUpdate:
         mask = (dc <= 0).float()
         mode = self.cfg.flagged_moves
         if mode == "absorbing":                     # the flagged moves' rewards and ends: obs and act stay
-            losses = self._reward_fused(adam, absorb_flagged_moves(batch, mask, floor), qt=qt)
+            losses = self._reward(adam, absorb_flagged_moves(batch, mask, floor), qt=qt)
         elif mode == "penalised":
-            losses = self._reward_fused(adam, batch, penalty=torch.clamp(dc, min=0.0), qt=qt)
+            losses = self._reward(adam, batch, penalty=torch.clamp(dc, min=0.0), qt=qt)
         else:
-            losses = self._reward_fused(adam, batch, mask, mask_value_term=mode == "dropped", qt=qt)
+            losses = self._reward(adam, batch, mask, mask_value_term=mode == "dropped", qt=qt)
         # IDVE.update_cost
         advs = self._advantages([(obs, act)] + ([(obs_v, act_v)] if use_violation else []))
         dr_batch = advs[0]
@@ -397,14 +381,7 @@ class CompiledUpdate:
             qc_e, qc_v = rows_of([a.qc], [(obs_e, act_e), (obs_v, act_v)])[0]
         else:
             qc_e = qc_v = value_of(a.qc, obs_e, act_e)         # the loss reads no violation term then
-        qc_loss = c.gap_weight.float() * behavioural_gap_loss(
-            dr_e, qc_e - vc_e, dr_v, qc_v - vc_v, c.alpha, c.sparsity, use_violation, c.expert_clip,
-            c.violation_cost_clip, c.violation_alpha)
-        if self.cfg.cost_anchor:
-            qc_loss = qc_loss + c.cost_anchor.float() * qc_e.pow(2).mean(-1).sum()
-        if self.cfg.violation_l2 and use_violation:
-            qc_loss = qc_loss + c.violation_l2.float() * qc_v.pow(2).mean(-1).sum()
-        qc_loss = qc_loss + c.l1.float() * l1_penalty(a.qc)
+        qc_loss = self._qc_loss(dr_e, qc_e, vc_e, dr_v, qc_v, vc_v, use_violation)
         self.slots["qc_opt"].step(qc_loss, adam["qc_opt"])
         with torch.no_grad():
             q_cost = value_of(a.qc, obs, act)
