@@ -127,10 +127,27 @@ def test_the_canonical_report_is_refused_while_an_input_is_missing(tmp_path, mon
     assert "Not judged here, inputs missing: table1 (300 of 300 runs)" in text and "fig8" in text   # never silent
 
 
+def test_a_canonical_report_missing_what_it_does_not_run_is_refused_before_any_run(tmp_path, monkeypatch, capsys):
+    """Into paper/ with fig8's sweep (and Table 2, Figure 7, the references) missing, ``report`` refuses at once: its
+    own runs (table1, table6, fig3, fig4) could not supply them, so none of them starts and paper/ is untouched."""
+    from bench.targets import registry
+
+    def no_runs(*a, **kw):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(registry, "_execute", no_runs)
+    before = {p.name: p.stat().st_mtime_ns for p in Path(outputs.PAPER_DIR).iterdir()}
+    assert main(["report", "--results", str(tmp_path / "res")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "inputs are missing: fig8 (" in err[0] and "table2" in err[0], err
+    assert "Traceback" not in err[0]
+    assert {p.name: p.stat().st_mtime_ns for p in Path(outputs.PAPER_DIR).iterdir()} == before
+
+
 @pytest.mark.slow
 def test_report_on_a_fresh_clone_leaves_git_status_clean(tmp_path):
     """Issue 28 item 10, as written: `report` in a fresh clone of the committed tree (its gridworld records are not
-    committed) refuses paper/, names what to run, and leaves `git status` clean (~2 min: it runs 620 quick runs)."""
+    committed) refuses paper/ before any run, names what to run, and leaves `git status` clean."""
     import os
     import subprocess
     import sys

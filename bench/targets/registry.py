@@ -67,10 +67,10 @@ class Target:
     runs: Callable | None = None
     writes_outputs: bool = True      # False: writes no table or figure (no output folder, no provenance)
     profile_seeds: Callable | None = None     # profile name -> its seed count, where the profile fixes the seeds
+    precheck: Callable | None = None    # (args) -> None before any run: refuses (UsageError) what its runs cannot mend
 
 
 # ---------------------------------------------------------------- report
-REPORT_PARTS = ("table1", "table6", "fig3", "fig4", "fig8")
 # the report starts the runs of these; fig8's sweep (3,000 runs of the IDVE variants) is started by `bench.run fig8`
 # (or `all`) only: without it the canonical report is refused, and a report elsewhere judges what is recorded
 REPORT_RUNS = ("table1", "table6", "fig3", "fig4")
@@ -80,45 +80,70 @@ def _report_runs(args):
     return dedupe(run for name in REPORT_RUNS for run in TARGETS[name].runs(args))
 
 
+def _inputs_not_run_by_report(args) -> tuple[dict, list[str]]:
+    """The report's inputs that it does not run itself (fig8's sweep, Table 2, Figure 7's summary, the reference
+    returns): (the parts, what of them is missing)."""
+    from bench.runs.reference_policies import load as load_references
+
+    parts, missing = {}, []
+    runs = TARGETS["fig8"].runs(args)
+    recs = load_records(runs)
+    parts["fig8"] = recs if len(recs) == len(runs) else []
+    if len(recs) < len(runs):
+        missing.append(f"fig8 ({len(runs) - len(recs)} of {len(runs)} runs)")
+    parts["table2"], parts["table2_note"] = _table2_part(args)
+    if not parts["table2"]:
+        missing.append("table2")
+    fig7_summary = _out(args) / "fig7.json"
+    parts["fig7"] = read_json(fig7_summary, what="Figure 7 summary") if fig7_summary.exists() else None
+    if not (parts["fig7"] or {}).get("per_seed"):
+        missing.append("fig7 (fig7.json with per-seed means)")
+    parts["references"] = load_references(args.profile)
+    if not parts["references"]:
+        missing.append(f"reference returns of the {args.profile} profile (`python -m bench.reference_policies "
+                       f"--profile {args.profile}`)")
+    return parts, missing
+
+
+def _refuse_paper_while_missing(args, missing: list[str]) -> None:
+    paper = {Path(outputs.PAPER_DIR).resolve(), (Path(__file__).resolve().parents[2] / outputs.PAPER_DIR)}
+    if missing and _out(args).resolve() in paper:
+        raise UsageError(f"report: not written to {_out(args)}/ while inputs are missing: {', '.join(missing)}; run "
+                         f"`python -m bench.run all` (or the targets named) first, or write elsewhere with --out DIR")
+
+
+def report_precheck(args) -> None:
+    """Before any of the report's runs: a canonical report whose other inputs are missing is refused at once (its
+    own runs could not supply them)."""
+    _refuse_paper_while_missing(args, _inputs_not_run_by_report(args)[1])
+
+
 def report(args, records):
     """Judge every claim from the records (``bench.render.report``). Into ``paper/`` only with every input recorded: a
     canonical report with a part missing is refused (one line naming the targets to run first), so that the
     committed report never reads "not run" for what was merely not run here."""
     from bench.render.report import write_report
-    from bench.runs.reference_policies import load as load_references
 
     parts, missing = {}, []
-    for name in REPORT_PARTS:       # a part is judged only once all its runs are recorded (else "not run")
+    for name in REPORT_RUNS:       # a part is judged only once all its runs are recorded (else "not run")
         runs = TARGETS[name].runs(args)
         recs = load_records(runs)
         parts[name] = recs if len(recs) == len(runs) else []
         if len(recs) < len(runs):
             missing.append(f"{name} ({len(runs) - len(recs)} of {len(runs)} runs)")
-    parts["table2"], parts["table2_note"] = _table2_part(args)
-    if not parts["table2"]:
-        missing.append("table2")
-
-    fig7_summary = _out(args) / "fig7.json"
-    parts["fig7"] = read_json(fig7_summary, what="Figure 7 summary") if fig7_summary.exists() else None
-    if not (parts["fig7"] or {}).get("per_seed"):
-        missing.append("fig7 (fig7.json with per-seed means)")
+    others, others_missing = _inputs_not_run_by_report(args)
+    parts.update(others)
+    missing += others_missing
     import pandas as pd
 
     flat = _out(args) / "flatness.csv"
     parts["flatness"] = (pd.read_csv(flat).to_dict("records")
                          if flat.exists() and check_regular_file(flat, "flatness table", MAX_TABLE_BYTES) > 1 else [])
-    parts["references"] = load_references(args.profile)
-    if not parts["references"]:
-        missing.append(f"reference returns of the {args.profile} profile (`python -m bench.reference_policies "
-                       f"--profile {args.profile}`)")
     parts["table1c"], parts["table1c_note"] = _arena_part(args)
     parts["last_k"] = args.last_k
     parts["training_length"] = _training_length_rows(args.results)
     parts["missing"] = missing
-    paper = {Path(outputs.PAPER_DIR).resolve(), (Path(__file__).resolve().parents[2] / outputs.PAPER_DIR)}
-    if missing and _out(args).resolve() in paper:
-        raise UsageError(f"report: not written to {_out(args)}/ while inputs are missing: {', '.join(missing)}; run "
-                         f"`python -m bench.run all` (or the targets named) first, or write elsewhere with --out DIR")
+    _refuse_paper_while_missing(args, missing)
     return write_report(parts, _out(args), args)
 
 def all_targets(args, records):
@@ -139,6 +164,8 @@ def run_target(name: str, args: RunOptions) -> dict:
         return target.render(args, [])
     out_dir = outputs.begin(args)
     args = replace(args, out=str(out_dir))
+    if target.precheck:
+        target.precheck(args)
     runs = target.runs(args) if target.runs else []
     check_overrides(args, runs)
     records = _execute(runs, args, name) if runs else []
@@ -262,6 +289,7 @@ TARGETS: dict[str, Target] = {
             "~5 s once the runs exist; refused into paper/ while fig8's sweep (or another input) is missing",
             report,
             _report_runs,
+            precheck=report_precheck,
         ),
         Target(
             "gridworld",
