@@ -138,16 +138,18 @@ def random_walk(
 ) -> list[tuple[int, int]]:
     """One self-avoiding random walk from ``start``: uniform over unvisited neighbouring cells;
     stops at a terminal, when no unvisited neighbour is left, or after ``max_steps`` moves."""
+    next_state, terminal = mdp.next_state.tolist(), mdp.terminal.tolist()     # Python lists: a step reads a few
+    moves = range(mdp.n_actions)
     visited = {start}
     s, path = start, []
-    while not mdp.terminal[s] and len(path) < max_steps:
-        candidates = [a for a in range(mdp.n_actions)
-                      if mdp.next_state[s, a] != s and int(mdp.next_state[s, a]) not in visited]
+    while not terminal[s] and len(path) < max_steps:
+        row = next_state[s]
+        candidates = [a for a in moves if row[a] != s and row[a] not in visited]
         if not candidates:
             break
-        a = int(candidates[rng.integers(len(candidates))])
+        a = candidates[rng.integers(len(candidates))]
         path.append((s, a))
-        s = int(mdp.next_state[s, a])
+        s = row[a]
         visited.add(s)
     return path
 
@@ -164,7 +166,7 @@ def make_dataset(layout: GridLayout, expert_fraction: float, seed: int, max_expe
     return GridDataset(layout, expert, suboptimal, float(expert_fraction), int(seed), n_paths)
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=256)       # above a sweep's (layout, seed) pairs (table1: 20), which it visits in turn
 def _seed_data(layout: GridLayout, seed: int, max_expert_paths: int) -> tuple[Transitions, Transitions, int]:
     """What a dataset's expert fraction does not change: every expert transition, the random walks and the number of
     expert paths, made once per (layout, seed) in a process (a sweep makes the same walks for every method and
