@@ -119,3 +119,23 @@ def test_the_fused_updates_batches_are_the_eager_samplers_draws(data):
     _, compiled = pair("fdvl", "eager")
     with pytest.raises(AssertionError, match="subclass's sampler"):
         compiled.update(other)
+
+
+def test_the_fused_graph_falls_back_where_an_agent_or_a_network_is_not_ours():
+    """The fused graph restates the agent's advantage and weight methods and the value networks' forward: a subclass
+    of either gets the agent's own sequence of calls."""
+    from algorithms.deep.common import StackedValue
+
+    class OtherIDVE(IDVE):
+        def masked_weight(self, batch, dc):
+            return super().masked_weight(batch, dc)
+
+    class OtherValue(StackedValue):
+        pass
+
+    cfg = replace(IDVEConfig(), **SMALL_IDVE)
+    assert not compile_update(OtherIDVE(cfg, OBS_DIM, ACT_DIM, [1], torch.device("cpu")), "eager").update.fused
+    agent = IDVE(cfg, OBS_DIM, ACT_DIM, [1], torch.device("cpu"))
+    agent.vc.__class__ = OtherValue
+    assert not compile_update(agent, "eager").update.fused
+    assert compile_update(IDVE(cfg, OBS_DIM, ACT_DIM, [1], torch.device("cpu")), "eager").update.fused

@@ -31,7 +31,7 @@ from dataclasses import replace
 
 import torch
 
-from algorithms.deep.common import OfflineData, StackedValue, l1_penalty, randint_per_seed
+from algorithms.deep.common import OfflineData, StackedMLP, StackedValue, l1_penalty, randint_per_seed
 from algorithms.deep.fdvl import FDVL, dual_value_loss, q_td_loss, weighted_log_likelihood_loss
 from algorithms.deep.idve import (
     IDVE,
@@ -218,10 +218,13 @@ class CompiledUpdate:
                   for name in TENSOR_FIELDS if getattr(agent.cfg, name, None) is not None}
         self.tensor_cfg = replace(agent.cfg, **floats)   # what the agent's methods read inside the graph
         self.slots = {name: AdamSlots(opt) for name, opt in agent.optimizers().items()}
-        # the fused graph restates the agent's weight and advantage methods: only where the agent has them as ours
+        # the fused graph restates the agent's weight and advantage methods and the value networks' forward: only
+        # where the agent and its networks have them as ours
         ours = IDVE if isinstance(agent, IDVE) else FDVL
-        self.fused = fused and all(getattr(type(agent), name, None) is getattr(ours, name, None)
-                                   for name in REPLACED_METHODS)
+        values = [m for name, m in agent.modules().items() if name != "actor"]
+        self.fused = (fused and all(getattr(type(agent), name, None) is getattr(ours, name, None)
+                                    for name in REPLACED_METHODS)
+                      and all(type(v) is StackedValue and type(v.net) is StackedMLP for v in values))
         self.batches = Batches()
         graph = self._fused_graph if self.fused else self._update_graph
         self._graph = torch.compile(graph, backend=backend, fullgraph=True, dynamic=False)
