@@ -166,7 +166,7 @@ def make_dataset(layout: GridLayout, expert_fraction: float, seed: int, max_expe
     return GridDataset(layout, expert, suboptimal, float(expert_fraction), int(seed), n_paths)
 
 
-@lru_cache(maxsize=256)       # above a sweep's (layout, seed) pairs (table1: 20), which it visits in turn
+@lru_cache(maxsize=64)        # above a sweep's (layout, seed) pairs (table1, fig8: 20), which it visits in turn
 def _seed_data(layout: GridLayout, seed: int, max_expert_paths: int) -> tuple[Transitions, Transitions, int]:
     """What a dataset's expert fraction does not change: every expert transition, the random walks and the number of
     expert paths, made once per (layout, seed) in a process (a sweep makes the same walks for every method and

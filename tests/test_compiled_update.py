@@ -79,6 +79,16 @@ def test_compiled_graph_matches_eager_for_fdvl_and_the_authors_code(name, fused,
     assert_same_updates(eager, compiled, data, 12)
 
 
+@pytest.mark.parametrize("name, over", [("idve_floor", {}), ("idve_wo_s", {}),
+                                        ("idve", {"flagged_moves": "dropped", "twin_q": False})])
+def test_the_fused_graph_matches_eager_for_the_other_reward_sides(name, over, data):
+    """The absorbing floor, the ablation without sparsity, and dropped moves with one Q^r network (Q^c stacked with
+    the one target network)."""
+    eager, compiled = pair(name, "eager", **over)
+    assert compiled.update.fused
+    assert_same_updates(eager, compiled, data, 12)
+
+
 def test_the_compiled_update_refuses_what_it_does_not_cover():
     with pytest.raises(ValueError, match="precision"):
         compile_update(IDVE(replace(IDVEConfig(), precision="bf16", **SMALL_IDVE), OBS_DIM, ACT_DIM, [1],

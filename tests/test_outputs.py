@@ -136,12 +136,13 @@ def test_a_canonical_report_missing_what_it_does_not_run_is_refused_before_any_r
         raise AssertionError("a run started")
 
     monkeypatch.setattr(registry, "_execute", no_runs)
-    before = {p.name: p.stat().st_mtime_ns for p in Path(outputs.PAPER_DIR).iterdir()}
+    paper = Path(__file__).resolve().parent.parent / outputs.PAPER_DIR
+    before = {p.name: p.stat().st_mtime_ns for p in paper.iterdir()}
     assert main(["report", "--results", str(tmp_path / "res")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "inputs are missing: fig8 (" in err[0] and "table2" in err[0], err
     assert "Traceback" not in err[0]
-    assert {p.name: p.stat().st_mtime_ns for p in Path(outputs.PAPER_DIR).iterdir()} == before
+    assert {p.name: p.stat().st_mtime_ns for p in paper.iterdir()} == before
 
 
 @pytest.mark.slow

@@ -134,15 +134,22 @@ def test_a_cache_measured_with_other_threads_is_not_used(tmp_path, small_network
 
 
 def test_quick_rates_measure_eager_unfused_and_fused_in_turn(monkeypatch):
-    """``bench.speed --compiled``'s quick keys: eager, unfused and fused agents timed in turn each round; the ratios
-    are the medians (and ranges) of the rounds' ratios. Stub agents and rates: the bookkeeping, not the machine."""
-    made, rounds = [], iter([999.0, 999.0, 999.0,                                  # the compile warm-up
-                             100.0, 200.0, 300.0, 100.0, 250.0, 250.0, 100.0, 180.0, 400.0])
+    """``bench.speed --compiled``'s quick keys: eager, unfused and fused agents timed each round, in an order that
+    rotates; the ratios are the medians (and ranges) of the rounds' ratios. Stub agents and rates: the bookkeeping."""
+    made, calls = [], []
+    per_agent = {1: iter([999.0, 100.0, 100.0, 100.0]), 2: iter([999.0, 200.0, 250.0, 180.0]),
+                 3: iter([999.0, 300.0, 250.0, 400.0])}            # the first: the compile warm-up
+
+    def rate(agent, data, seconds):
+        calls.append(agent)
+        return next(per_agent[agent])
+
     monkeypatch.setattr(machine_speed, "make_agent", lambda *a, **kw: made.append((a[4:], kw)) or len(made))
-    monkeypatch.setattr(machine_speed, "updates_per_s", lambda agent, data, seconds: next(rounds))
+    monkeypatch.setattr(machine_speed, "updates_per_s", rate)
     got = machine_speed.quick_rates(torch.device("cpu"), None, seconds=0.1, backend="inductor", repeats=3)
     assert [m[1].get("fused_graph", True) for m in made] == [True, False, True]
     assert [m[0][:1] for m in made] == [(), ("inductor",), ("inductor",)]      # eager, then the two compiled
+    assert calls[3:] == [1, 2, 3, 2, 3, 1, 3, 1, 2]                            # each round starts one later
     assert got["quick_eager_updates_per_s"] == [100.0, 100.0, 100.0]
     assert got["quick_unfused_updates_per_s"] == [200.0, 250.0, 180.0]
     assert got["quick_compiled_updates_per_s"] == [300.0, 250.0, 400.0]

@@ -15,8 +15,8 @@ as one product over all their rows (V^c before its step at every state the updat
 reward side once at the batch and the violation sample, the expert half being the batch's first half); the target
 Q^r networks and Q^c at the batch in one product where their shapes agree; each layer's bias added after its
 product and the scalar output layer as a fused multiply-sum. Its batches are drawn by ``Batches`` (the same
-indices from the same generators, one gather). It restates the agent methods in ``REPLACED_METHODS`` and falls back
-to the agent's own sequence of calls (``fused=False``) where a subclass has other ones.
+indices from the same generators, one gather). It restates the agent methods in ``REPLACED_METHODS`` and the value
+networks' forward; where a subclass has other ones it takes the unfused graph (``fused=False``), which calls them.
 
 Adam is written out (the default ``torch.optim.Adam``: no weight decay, no amsgrad) on the optimisers' own state
 tensors, so a checkpoint of a compiled agent loads into an eager one and back. Learning rates, lambda, alpha, the
@@ -31,7 +31,15 @@ from dataclasses import replace
 
 import torch
 
-from algorithms.deep.common import OfflineData, StackedMLP, StackedValue, l1_penalty, randint_per_seed
+from algorithms.deep.common import (
+    OfflineData,
+    StackedLayerNorm,
+    StackedLinear,
+    StackedMLP,
+    StackedValue,
+    l1_penalty,
+    randint_per_seed,
+)
 from algorithms.deep.fdvl import FDVL, dual_value_loss, q_td_loss, weighted_log_likelihood_loss
 from algorithms.deep.idve import (
     IDVE,
@@ -49,7 +57,9 @@ TENSOR_FIELDS = ("lam", "gamma", "tau", "l1", "awr_temperature", "awr_clip", "al
                  "gap_weight", "violation_l2", "cost_anchor", "vc_next_weight", "vc_expert_anchor")
 
 
-# the agent's methods that the fused graph restates (it falls back to the agent's own where a subclass has others)
+# Both graphs restate FDVL's and IDVE's update as written (their steps, in order); the fused one also restates these
+# agent methods and the value networks' forward. Where a subclass overrides one of them, or a value network is not
+# exactly ours, the update takes the unfused graph, which calls the agent's own methods and networks for them.
 REPLACED_METHODS = ("q_target", "reward_advantage", "actor_weight", "weight_of", "warmup_weight", "masked_weight",
                     "reward_side_cost", "cost_advantage", "update_reward", "update_cost", "_update", "update")
 
@@ -163,7 +173,8 @@ class Batches:
     """``data.mixed`` and ``buffer.sample`` as the eager update draws them (the same indices from the same generators,
     in the same order), each batch gathered by one indexing of a table of every field of both parts (the eager
     sampler indexes each field of each part and concatenates them: a dozen small copies an update). The fields are
-    views of the gathered rows. The table is rebuilt when ``data`` or one of its tensors is another object."""
+    views of the gathered rows. The table (a second copy of the data on its device) is rebuilt when ``data`` or one
+    of its tensors is another object; an in-place edit of a data tensor is not seen."""
 
     def __init__(self):
         self._source: tuple = ()
@@ -224,7 +235,9 @@ class CompiledUpdate:
         values = [m for name, m in agent.modules().items() if name != "actor"]
         self.fused = (fused and all(getattr(type(agent), name, None) is getattr(ours, name, None)
                                     for name in REPLACED_METHODS)
-                      and all(type(v) is StackedValue and type(v.net) is StackedMLP for v in values))
+                      and all(type(v) is StackedValue and type(v.net) is StackedMLP
+                              and all(type(m) in (StackedLinear, StackedLayerNorm, torch.nn.ModuleList)
+                                      for m in v.net.modules() if m is not v.net) for v in values))
         self.batches = Batches()
         graph = self._fused_graph if self.fused else self._update_graph
         self._graph = torch.compile(graph, backend=backend, fullgraph=True, dynamic=False)
@@ -409,7 +422,7 @@ class CompiledUpdate:
         a, cfg = self.agent, self.cfg
         # the eager update's draws; gathered by ``Batches`` in the fused update where the samplers are ours
         buffer = getattr(a, "buffer", None)
-        ours = (self.fused and type(data).mixed is OfflineData.mixed
+        ours = (self.fused and type(data).mixed is OfflineData.mixed and type(data).sample is OfflineData.sample
                 and (buffer is None or type(buffer).sample is ViolationBuffer.sample))
         expert, batch = (self.batches.mixed(data, cfg.batch_size, a.batch_gens) if ours
                          else data.mixed(cfg.batch_size, a.batch_gens))

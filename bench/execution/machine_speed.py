@@ -116,7 +116,11 @@ def quick_rates(device, data, seconds: float, backend: str, repeats: int = 5) ->
               make_agent(3, "fp32", False, device, backend, hidden=(64, 64))]
     for agent in agents:
         updates_per_s(agent, data, 0.2)          # compiled before the clock starts
-    rates = [[updates_per_s(agent, data, seconds) for agent in agents] for _ in range(repeats)]
+    rates = []
+    for r in range(repeats):          # the order rotates each round, so that drift within a round biases none
+        order = [(r + i) % len(agents) for i in range(len(agents))]
+        measured = {i: updates_per_s(agents[i], data, seconds) for i in order}
+        rates.append([measured[i] for i in range(len(agents))])
 
     def ratio(i, j):
         values = [r[i] / r[j] for r in rates]
