@@ -80,17 +80,22 @@ def _report_runs(args):
     return dedupe(run for name in REPORT_RUNS for run in TARGETS[name].runs(args))
 
 
+def _add_recorded(parts: dict, missing: list, name: str, args) -> None:
+    """Target ``name``'s records as a report part: judged only once all its runs are recorded (else "not run")."""
+    runs = TARGETS[name].runs(args)
+    recs = load_records(runs)
+    parts[name] = recs if len(recs) == len(runs) else []
+    if len(recs) < len(runs):
+        missing.append(f"{name} ({len(runs) - len(recs)} of {len(runs)} runs)")
+
+
 def _inputs_not_run_by_report(args) -> tuple[dict, list[str]]:
     """The report's inputs that it does not run itself (fig8's sweep, Table 2, Figure 7's summary, the reference
     returns): (the parts, what of them is missing)."""
     from bench.runs.reference_policies import load as load_references
 
     parts, missing = {}, []
-    runs = TARGETS["fig8"].runs(args)
-    recs = load_records(runs)
-    parts["fig8"] = recs if len(recs) == len(runs) else []
-    if len(recs) < len(runs):
-        missing.append(f"fig8 ({len(runs) - len(recs)} of {len(runs)} runs)")
+    _add_recorded(parts, missing, "fig8", args)
     parts["table2"], parts["table2_note"] = _table2_part(args)
     if not parts["table2"]:
         missing.append("table2")
@@ -125,12 +130,8 @@ def report(args, records):
     from bench.render.report import write_report
 
     parts, missing = {}, []
-    for name in REPORT_RUNS:       # a part is judged only once all its runs are recorded (else "not run")
-        runs = TARGETS[name].runs(args)
-        recs = load_records(runs)
-        parts[name] = recs if len(recs) == len(runs) else []
-        if len(recs) < len(runs):
-            missing.append(f"{name} ({len(runs) - len(recs)} of {len(runs)} runs)")
+    for name in REPORT_RUNS:
+        _add_recorded(parts, missing, name, args)
     others, others_missing = _inputs_not_run_by_report(args)
     parts.update(others)
     missing += others_missing
