@@ -13,6 +13,7 @@ others) would end after it, so a session's last minutes are not spent on a recor
     python benchmarks/rerun_table2.py --until 06:20                  # run, commit each record
     python benchmarks/rerun_table2.py --methods idve_code --tasks blocked-walker --no-commit
     python benchmarks/rerun_table2.py --refresh-recovery --until 06:20  # also records made before recovery metrics
+    python benchmarks/rerun_table2.py --pending --methods fdvl       # PENDING's definitions, beside the current
 
 Progress (done / total, ETA) goes to stderr. Exit code 0 when every record of the plan is done, 3 when records
 were left for later (``--until``), 1 when one failed (its record says why; the others still run).
@@ -35,8 +36,8 @@ sys.path.insert(0, str(ROOT))
 LEFT_FOR_LATER = 3
 
 
-def plan(profile: str, methods: str | None, tasks: str | None, results: str, refresh_recovery: bool = False
-         ) -> list[dict]:
+def plan(profile: str, methods: str | None, tasks: str | None, results: str, refresh_recovery: bool = False,
+         pending: bool = False) -> list[dict]:
     """The records of the plan that need a run (missing, failed, corrupt or stale; with ``refresh_recovery`` also
     a current record of a method that learns a cost or recovers a reward but has no ``recovery`` entry: made
     before those metrics existed), each with its projected seconds of one worker."""
@@ -48,6 +49,7 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
     argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
     argv += ["--methods", methods] if methods else []
     argv += ["--tasks", tasks] if tasks else []
+    argv += ["--pending"] if pending else []
     args = parse_options(argv)
     todo = []
     for run in _cont_runs(args):
@@ -60,7 +62,8 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
         elif state == "done":
             state = "stale"
         todo.append({"method": run.method, "spec": run.source or run.method, "task": run.task, "state": state,
-                     "profile": profile, "folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
+                     "profile": profile, "pending": pending, "folder": str(run.folder()),
+                     "seeds_folder": str(run.folder().parent),
                      "projected_s": _previous_time(run.folder().parent)})
     known = [t["projected_s"] for t in todo if t["projected_s"]]
     fallback = statistics.median(known) if known else None
@@ -100,14 +103,15 @@ def restore(folder: Path) -> None:
 
 def finished_well(item: dict, profile: str, results: str) -> bool:
     """Done, current, and (for a method that learns a cost or recovers a reward) with recovery metrics."""
-    return not plan(profile, item.get("spec", item["method"]), item["task"], results, refresh_recovery=True)
+    return not plan(profile, item.get("spec", item["method"]), item["task"], results, refresh_recovery=True,
+                    pending=item.get("pending", False))
 
 
 def _command(item: dict, profile: str, results: str, out: Path) -> list[str]:
     return [sys.executable, "-m", "bench.run", "table2", "--profile", profile, "--methods",
             item.get("spec", item["method"]),        # a plug-in by its MODULE:ATTR
             "--tasks", item["task"], "--rerun-stale", "--jobs", "1", "--speed", "off", "--results", results,
-            "--out", str(out / f"{item['method']}-{item['task']}")]
+            "--out", str(out / f"{item['method']}-{item['task']}"), *(["--pending"] if item.get("pending") else [])]
 
 
 def _git(*args: str, capture: bool = False) -> str:
@@ -117,12 +121,16 @@ def _git(*args: str, capture: bool = False) -> str:
 
 def superseded(item: dict) -> list[Path]:
     """The other folders of the same (method, task, seeds) whose record is of the same profile: older keys of
-    this run (another config or version). A record of another profile, or one without a readable record, stays."""
+    this run (another config or version). A record of another profile, or one without a readable record, stays;
+    so do all of them beside a pending record (the current Table 2 reads them until the pending definitions replace
+    the current ones)."""
     from bench.records.run_shape import read_record
 
     new = Path(item["folder"])
     profile = item.get("profile")
     out = []
+    if item.get("pending"):
+        return out
     for folder in sorted(p for p in Path(item["seeds_folder"]).iterdir() if p.is_dir() and p != new):
         rec = read_record(folder / "record.json")
         if isinstance(rec, dict) and rec.get("profile") == profile:
@@ -212,6 +220,8 @@ def _main(argv, held: list) -> int:
     p.add_argument("--no-commit", action="store_true", help="run, but commit nothing (a test or a trial)")
     p.add_argument("--refresh-recovery", action="store_true",
                    help="also rerun current records of cost learners that lack recovery metrics (issue 30)")
+    p.add_argument("--pending", action="store_true",
+                   help="the methods' pending definitions (registry.PENDING); keeps the current records")
     p.add_argument("--out", default="/tmp/idve-rerun-table2", help="where each piece's non-canonical tables go")
     args = p.parse_args(argv)
     args.results = str(Path(args.results).resolve())     # the children and git run from the repository root
@@ -226,7 +236,7 @@ def _main(argv, held: list) -> int:
             check_output_dir(args.out, create=False)
             check_output_dir(args.results, create=False)
             held.append(_hold_store(args.results))
-        todo = plan(args.profile, args.methods, args.tasks, args.results, args.refresh_recovery)
+        todo = plan(args.profile, args.methods, args.tasks, args.results, args.refresh_recovery, args.pending)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

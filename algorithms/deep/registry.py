@@ -9,11 +9,22 @@ Every method here appears in Table 2 and Figure 6 (``tags``, in registry order).
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import replace
 
 from algorithms.passport import Method, find
+from envs import CONTINUOUS_TASKS
 
 TABLE2 = ("table2", "fig6")
+
+# the substrings of an environment's name under which the DVL code scales rewards (``train_offline.py``: halfcheetah,
+# walker2d, hopper; our Walker task is Walker2d's robot)
+DVL_NORMALISED_ROBOTS = ("halfcheetah", "walker", "hopper")
+
+
+def dvl_normalises(env_id: str) -> bool:
+    """Whether the DVL code scales this environment's rewards (its test: a substring of the name)."""
+    return any(robot in env_id.lower() for robot in DVL_NORMALISED_ROBOTS)
 
 
 def _deep(name, label, version, module, agent, config, tags=TABLE2, **kw):
@@ -40,13 +51,45 @@ METHODS: dict[str, Method] = {m.name: m for m in [
 ]}
 
 
+# New definitions of methods whose Table 2 rerun is under way (issue 29: the baselines as their authors' code writes
+# them). Their records land in the results store beside the current ones (another version: another run key) through
+# ``benchmarks/rerun_table2.py --pending``; ``bench.run status table2 --pending`` counts them. When every one is
+# done, each entry replaces its name's in ``METHODS`` (the same passport: the same keys and code hashes) and the
+# superseded records go. Until then ``METHODS`` and ``paper/`` are the current, complete Table 2.
+PENDING: dict[str, Method] = {m.name: m for m in [
+    # version 3: the DVL code (hari-sikchi/DVL offline/, its locomotion script's flags; a profile's batch size applies
+    # to it as to every method: equal budgets)
+    _deep("fdvl", "Offline RL (f-DVL)", 3, "algorithms.deep.dvl", "DVL", "DVLConfig",
+          task_overrides=tuple((t.name, (("reward_scale", "return_range"),)) for t in CONTINUOUS_TASKS.values()
+                               if dvl_normalises(t.env_id))),
+]}
+
+
 # Per-task differences from the defaults, for every method that has the field (Appendix A.3: lambda 0.7 for
 # Walker, 0.8 elsewhere).
 ENV_OVERRIDES: dict[str, dict] = {"blocked-walker": {"lam": 0.7}}
 
 
-def get_method(name: str, source: str = "") -> Method:
-    """A built-in method, or a loaded plug-in (``source``: its ``MODULE:ATTR``, loaded where not yet)."""
+_PENDING_NOW: set[str] = set()     # names whose PENDING definition ``get_method`` gives (``pending_definitions``)
+
+
+@contextmanager
+def pending_definitions(names):
+    """Within it, ``get_method(name)`` gives ``PENDING[name]`` for these ``names``: a pending run's training loop
+    (``algorithms.deep.train`` finds its method by name) trains the pending definition."""
+    added = {n for n in names if n in PENDING and n not in _PENDING_NOW}
+    _PENDING_NOW.update(added)
+    try:
+        yield
+    finally:
+        _PENDING_NOW.difference_update(added)
+
+
+def get_method(name: str, source: str = "", pending: bool = False) -> Method:
+    """A built-in method, or a loaded plug-in (``source``: its ``MODULE:ATTR``, loaded where not yet);
+    ``pending``: its ``PENDING`` definition where it has one."""
+    if (pending or name in _PENDING_NOW) and name in PENDING:
+        return PENDING[name]
     return find(METHODS, name, source)
 
 

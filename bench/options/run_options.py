@@ -35,6 +35,7 @@ class RunOptions:
     last_k: int = 5
     tasks: str | None = None
     speed: str = "auto"
+    pending: bool = False
     layout: str | None = None
     methods: str | None = None
     expert_fraction: float = 1.0

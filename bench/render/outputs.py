@@ -43,6 +43,8 @@ def deviations(args) -> dict:
             out[name] = value
     if args.methods:
         out["methods"] = args.methods
+    if getattr(args, "pending", False):
+        out["pending"] = True       # the pending definitions of a rerun under way: never paper/
     if args.last_k != LAST_K:
         out["last_k"] = args.last_k   # scores from another number of last evaluations: never paper/'s K
     if target == ARENA_TARGET:           # canonical: the standard profile, the four settings, every method, 5 seeds

@@ -18,7 +18,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from algorithms.deep.registry import ENV_OVERRIDES, get_method
+from algorithms.deep.registry import ENV_OVERRIDES, get_method, pending_definitions
 from algorithms.deep.registry import METHODS as DEEP_METHODS
 from algorithms.passport import tagged
 from bench.measure.seed_scores import degenerate_seeds as detect_degenerate
@@ -158,11 +158,13 @@ class ContinuousRun(RunBase):
     first_seed: int = 1
     execution: tuple = field(default=())   # ((field, value), ...) of EXECUTION_FIELDS, e.g. from --speed auto
     source: str = field(default="", compare=False)   # MODULE:ATTR of a method from outside the package, else ""
+    # the method's definition of ``algorithms.deep.registry.PENDING`` (a rerun under way), where it has one
+    pending: bool = False
 
     HARNESS_MODULES = ("algorithms.deep.train", "envs.point", "envs.mujoco_tasks", "core.seeding", "offline_data.point")
 
     def passport(self):
-        return get_method(self.method, self.source)
+        return get_method(self.method, self.source, self.pending)
 
     def code_module(self) -> str:
         return self.passport().module
@@ -305,10 +307,11 @@ def _train(run: ContinuousRun, on_eval=None) -> dict:
             before = 0.0
         if tracker is not None:
             tracker.resume(_checkpoint_step(run))
-        out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
-                    prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
-                    eval_max_steps=prof.eval_max_steps,
-                    log=lambda m: cli.stderr_line(f"[{run.task}] {m}"), on_eval=timed_eval)
+        with pending_definitions([run.method] if run.pending else []):
+            out = train(run.method, cfg, data, env_factory(run.task, prof.eval_max_steps), run.seeds(), prof.steps,
+                        prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
+                        eval_max_steps=prof.eval_max_steps,
+                        log=lambda m: cli.stderr_line(f"[{run.task}] {m}"), on_eval=timed_eval)
         record["status"] = out["status"]
         record["history"] = out["history"]
         if out["status"] == "ok":

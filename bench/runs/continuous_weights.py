@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from algorithms.deep.registry import get_method
 from core.io import read_json
 from offline_data import task_data
 
@@ -42,7 +41,7 @@ def discard_damaged_checkpoint(run: ContinuousRun, cfg, data, device) -> bool:
         return False
     try:
         state = load_checkpoint_checked(ckpt, device)
-        agent = get_method(run.method).agent_class()(cfg, data.obs_dim, data.act_dim, run.seeds(), device)
+        agent = run.passport().agent_class()(cfg, data.obs_dim, data.act_dim, run.seeds(), device)
         agent.load_state_dict(state["agent"])
         list(state["history"])
         return False

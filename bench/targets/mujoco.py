@@ -51,7 +51,7 @@ def _cont_runs(args, methods=None, tasks=None, read_only: bool = False) -> list:
     tasks = tasks or _tasks(args)
     execution = () if read_only else execution_settings(args)    # after the input is checked: bad input: none
     return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force, extra=extras[m],
-                               execution=execution, source=source_of(m))
+                               execution=execution, source=source_of(m), pending=args.pending)
             for t in tasks for m in methods]
 
 
