@@ -221,6 +221,11 @@ class CompiledUpdate:
             raise ValueError(f"compiled update: f-DVL and IDVE agents only, not {type(agent).__name__}")
         if agent.cfg.precision != "fp32":
             raise ValueError(f"compiled update: precision 'fp32' only, not {agent.cfg.precision!r}")
+        base = IDVE if isinstance(agent, IDVE) else FDVL
+        own = [n for n in ("update", "_update") if getattr(type(agent), n, None) is not getattr(base, n, None)]
+        if own:       # both graphs restate FDVL's and IDVE's steps in order: another order is not theirs to run
+            raise ValueError(f"compiled update: {type(agent).__name__} has its own {own[0]} (another step order "
+                             f"than {base.__name__}'s); it runs eagerly")
         self.agent, self.cfg = agent, agent.cfg
         device = agent.device
         # float64 0-d tensors: an fp32 tensor meets each as it meets the Python float (the same rounding); where the

@@ -62,6 +62,12 @@ PENDING: dict[str, Method] = {m.name: m for m in [
     _deep("fdvl", "Offline RL (f-DVL)", 3, "algorithms.deep.dvl", "DVL", "DVLConfig",
           task_overrides=tuple((t.name, (("reward_scale", "return_range"),)) for t in CONTINUOUS_TASKS.values()
                                if dvl_normalises(t.env_id))),
+    # version 2: the authors' code's schedule and wiring too (algorithms.deep.idve_code), lambda 0.75 for Ant
+    _deep("idve_code", "IDVE (authors' code)", 2, "algorithms.deep.idve_code", "IDVECode", "IDVE_CODE",
+          task_overrides=(("limited-speed-ant", (("lam", 0.75),)),)),
+    # version 2: V(s') from the target critic and a constant learning rate, as the IQ-Learn code's offline recipe
+    _deep("iqlearn", "Offline IL (IQ-Learn)", 2, "algorithms.deep.iqlearn_code", "IQLearnCode", "IQLearnCodeConfig",
+          (*TABLE2, ("fig7", 2)), private=("alpha",)),
 ]}
 
 

@@ -43,7 +43,7 @@ def deviations(args) -> dict:
             out[name] = value
     if args.methods:
         out["methods"] = args.methods
-    if getattr(args, "pending", False):
+    if args.pending:
         out["pending"] = True       # the pending definitions of a rerun under way: never paper/
     if args.last_k != LAST_K:
         out["last_k"] = args.last_k   # scores from another number of last evaluations: never paper/'s K
