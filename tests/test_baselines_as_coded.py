@@ -289,3 +289,11 @@ def test_each_pending_definition_is_a_later_version_of_a_current_method():
         assert name in METHODS and pending.version > METHODS[name].version
         assert pending.module != METHODS[name].module
         assert pending.tags == METHODS[name].tags and pending.label == METHODS[name].label
+
+
+def test_idve_code_makes_as_many_cost_updates_as_reward_updates_when_the_last_block_is_cut(data):
+    cfg = replace(IDVE_CODE, **{**SMALL_CODE, "total_steps": 20}, block_updates=8)
+    agent = IDVECode(cfg, OBS, ACT, [1], CPU)
+    for _ in range(20):
+        agent.update(data)
+    assert agent.cost_updates == 20 - cfg.warmup_steps

@@ -21,7 +21,8 @@ update for update (``tests/test_idve_code.py``):
   linear decay: DEVIATIONS).
 
 A block of cost updates runs inside one ``update`` call (the first of its block), so that ``step`` counts reward
-updates and a run of N steps makes N of each, as the code's counts do.
+updates and a run of N steps makes N of each, as the code's counts do (the last block is cut to the steps left of
+``total_steps``, so a short profile makes no more cost updates than reward ones).
 """
 
 from __future__ import annotations
@@ -198,7 +199,8 @@ class IDVECode(IDVE):
         warm = self.step < cfg.warmup_steps
         if cfg.block_updates > 0:
             if not warm and (self.step - cfg.warmup_steps) % cfg.block_updates == 0:
-                for _ in range(cfg.block_updates):         # the cost block, each update on its own batch
+                # the cost block, each update on its own batch; the last one no longer than the steps left
+                for _ in range(min(cfg.block_updates, max(1, cfg.total_steps - self.step))):
                     expert, batch = data.mixed(cfg.batch_size, self.batch_gens)
                     self.cost_step(data, expert, self.scaled(batch, data))
             _, batch = data.mixed(cfg.batch_size, self.batch_gens)
