@@ -194,3 +194,38 @@ def test_a_second_rerun_on_one_store_is_one_line_and_starts_nothing(tmp_path, mo
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and str(os.getpid()) in err[0], err
     assert started == []
+
+
+def test_a_pending_rerun_lands_beside_the_current_records_and_supersedes_none(tmp_path, capsys):
+    """``--pending`` (registry.PENDING): the pending definition's record lands under its own key next to the current
+    one, which stays (the current Table 2 reads it); status counts each definition apart."""
+    from bench.run import main as bench_main
+
+    mod = _module()
+    res = str(tmp_path / "res")
+    common = ["--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall", "--results", res,
+              "--out", str(tmp_path / "out"), "--no-commit", "--jobs", "1"]
+    assert mod.main(common) == 0                      # the current f-DVL (version 2)
+    todo = mod.plan("smoke", "fdvl", "point-wall", res, pending=True)
+    assert [(t["method"], t["state"], t["pending"]) for t in todo] == [("fdvl", "missing", True)]
+    assert mod.main([*common, "--pending"]) == 0
+    folders = sorted(p.parent.name for p in Path(res).glob("continuous/fdvl/point-wall/seeds1-1/*/record.json"))
+    assert len(folders) == 2
+    assert mod.superseded({**todo[0], "pending": True}) == []
+    assert len(mod.superseded({**todo[0], "pending": False})) == 1    # a plain rerun would supersede version 2
+    versions = {json.loads(p.read_text())["key"]["version"]
+                for p in Path(res).glob("continuous/fdvl/point-wall/seeds1-1/*/record.json")}
+    assert versions == {2, 3}
+    capsys.readouterr()
+    for flag in ([], ["--pending"]):
+        assert bench_main(["status", "table2", "--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall",
+                           "--results", res, "--json", *flag]) == 0
+        assert json.loads(capsys.readouterr().out)["done"] == 1
+
+
+def test_a_pending_run_is_never_canonical():
+    from bench.render import outputs
+    from bench.run import parse_options
+
+    assert outputs.is_canonical(parse_options(["table2"]))
+    assert not outputs.is_canonical(parse_options(["table2", "--pending"]))
