@@ -89,8 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="report / table2 / fig6: a seed's score is the mean of its last K evaluations (default 5; 1: "
                         "the last evaluation alone)")
     m.add_argument("--pending", action="store_true",
-                   help="the methods' pending definitions (algorithms.deep.registry.PENDING: a Table 2 rerun under "
-                        "way); never writes paper/")
+                   help="the methods' pending definitions (algorithms.deep.registry.PENDING: a rerun under way, "
+                        "table2 and table1c); never writes paper/")
     m.add_argument("--tasks", help=f"comma-separated, from {','.join(cont.TASKS)} (default: the four MuJoCo tasks)")
     m.add_argument("--speed", choices=("auto", "off"), default="auto",
                    help="auto (default): the execution settings measured fastest on this machine (fused Adam or "

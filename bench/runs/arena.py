@@ -181,6 +181,7 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
     import torch
 
     from algorithms.deep.common import OfflineData
+    from algorithms.deep.registry import pending_definitions
     from algorithms.deep.train import train
     from algorithms.deep.transfer import COST_SIDE, NOT_RETRAINED, evaluate_success, retrain, transfer_kind
     from core.runtime import pick_device
@@ -208,9 +209,10 @@ def train_arena(run: ArenaRun, on_eval=None) -> dict:
         data = OfflineData(expert, sub, device)
         if not run.force:      # a checkpoint that does not load would fail the run at every retry
             discard_damaged_checkpoint(run, cfg, data, device)
-        out = train(run.method, cfg, data, env_fn(run.layout, False), run.seeds(), prof.steps, prof.eval_every,
-                    prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
-                    log=lambda m: cli.stderr_line(f"[{run.task}] {m}"), on_eval=on_eval)
+        with pending_definitions([run.method] if run.pending else []):
+            out = train(run.method, cfg, data, env_fn(run.layout, False), run.seeds(), prof.steps,
+                        prof.eval_every, prof.eval_episodes, checkpoint=run.checkpoint(), device=device,
+                        log=lambda m: cli.stderr_line(f"[{run.task}] {m}"), on_eval=on_eval)
         record["status"], record["history"] = out["status"], out["history"]
         if out["status"] != "ok":
             record["error"] = out["error"]

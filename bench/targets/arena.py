@@ -33,9 +33,10 @@ def table1c_runs(args) -> list[ArenaRun]:
             check_manifest_entries(layout)
         task = task_name(layout)
         for m in methods:
-            extra = method_overrides(args, m, get_method(m).default_config(), get_method(m).private)
+            spec = get_method(m, pending=args.pending)
+            extra = method_overrides(args, m, spec.default_config(), spec.private)
             runs.append(ArenaRun(m, task, args.profile, results=args.results, force=args.force, extra=extra,
-                                 source=source_of(m), layout=str(layout)))
+                                 source=source_of(m), layout=str(layout), pending=args.pending))
     return runs
 
 

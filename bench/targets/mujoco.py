@@ -47,7 +47,8 @@ def _cont_runs(args, methods=None, tasks=None, read_only: bool = False) -> list:
     so measures no execution settings (they are not in the run keys)."""
     cont.get_profile(args.profile)
     methods = methods or parse_methods(args.methods)
-    extras = {m: method_overrides(args, m, get_method(m).default_config(), get_method(m).private) for m in methods}
+    specs = {m: get_method(m, pending=args.pending) for m in methods}
+    extras = {m: method_overrides(args, m, specs[m].default_config(), specs[m].private) for m in methods}
     tasks = tasks or _tasks(args)
     execution = () if read_only else execution_settings(args)    # after the input is checked: bad input: none
     return [cont.ContinuousRun(m, t, args.profile, results=args.results, force=args.force, extra=extras[m],
