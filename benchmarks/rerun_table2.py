@@ -14,6 +14,7 @@ others) would end after it, so a session's last minutes are not spent on a recor
     python benchmarks/rerun_table2.py --methods idve_code --tasks blocked-walker --no-commit
     python benchmarks/rerun_table2.py --refresh-recovery --until 06:20  # also records made before recovery metrics
     python benchmarks/rerun_table2.py --pending --methods fdvl       # PENDING's definitions, beside the current
+    python benchmarks/rerun_table2.py --prune --methods fdvl         # after the swap: the superseded folders go
 
 Progress (done / total, ETA) goes to stderr. Exit code 0 when every record of the plan is done, 3 when records
 were left for later (``--until``), 1 when one failed (its record says why; the others still run).
@@ -70,6 +71,40 @@ def plan(profile: str, methods: str | None, tasks: str | None, results: str, ref
     for t in todo:
         t["projected_s"] = t["projected_s"] or fallback
     return todo
+
+
+def prunable(profile: str, methods: str | None, tasks: str | None, results: str) -> list[Path]:
+    """The folders that the plan's done, current records supersede (``superseded``): what ``--prune`` removes once
+    the pending definitions have replaced the current ones (their old records are then of another key)."""
+    from bench.records.run_shape import is_stale, read_record, run_state
+    from bench.run import parse_options
+    from bench.targets.mujoco import _cont_runs
+
+    argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
+    argv += ["--methods", methods] if methods else []
+    argv += ["--tasks", tasks] if tasks else []
+    out = []
+    for run in _cont_runs(parse_options(argv)):
+        if run_state(run) == "done" and not is_stale(run, read_record(run.path())):
+            out += superseded({"folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
+                               "profile": profile})
+    return out
+
+
+def prune(folders: list[Path], commit_it: bool) -> None:
+    """Remove ``folders``: ``git rm`` of their tracked files and one commit (``commit_it``), the rest deleted."""
+    import shutil
+
+    removed = []
+    for old in folders:
+        tracked = _git("ls-files", "--", str(old), capture=True).split() if commit_it else []
+        if tracked:
+            _git("rm", "-q", "-r", "--", str(old))
+            removed += tracked
+        shutil.rmtree(old, ignore_errors=True)
+    if removed:
+        _git("commit", "-q", "-m", f"Table 2: {len(folders)} superseded record folder(s) removed "
+             "(benchmarks/rerun_table2.py --prune)", "--", *removed)
 
 
 def _previous_time(seeds_folder: Path) -> float | None:
@@ -222,6 +257,9 @@ def _main(argv, held: list) -> int:
                    help="also rerun current records of cost learners that lack recovery metrics (issue 30)")
     p.add_argument("--pending", action="store_true",
                    help="the methods' pending definitions (registry.PENDING); keeps the current records")
+    p.add_argument("--prune", action="store_true",
+                   help="run nothing: remove the folders the plan's done, current records supersede (after a pending "
+                        "definition replaced the current one), one commit")
     p.add_argument("--out", default="/tmp/idve-rerun-table2", help="where each piece's non-canonical tables go")
     args = p.parse_args(argv)
     args.results = str(Path(args.results).resolve())     # the children and git run from the repository root
@@ -236,10 +274,20 @@ def _main(argv, held: list) -> int:
             check_output_dir(args.out, create=False)
             check_output_dir(args.results, create=False)
             held.append(_hold_store(args.results))
-        todo = plan(args.profile, args.methods, args.tasks, args.results, args.refresh_recovery, args.pending)
+        if args.prune:
+            folders = prunable(args.profile, args.methods, args.tasks, args.results)
+        else:
+            todo = plan(args.profile, args.methods, args.tasks, args.results, args.refresh_recovery, args.pending)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.prune:
+        for folder in folders:
+            print(f"  superseded: {folder}")
+        print(f"{len(folders)} superseded folder(s)" + ("" if args.dry_run else " removed"), file=sys.stderr)
+        if not args.dry_run:
+            prune(folders, not args.no_commit)
+        return 0
     total_s = sum(t["projected_s"] or 0 for t in todo)
     print(f"{len(todo)} record(s) to run, projected {total_s / 3600:.1f} h of one worker "
           f"(~{total_s / 3600 / args.jobs:.1f} h with {args.jobs} workers)", file=sys.stderr)

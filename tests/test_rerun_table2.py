@@ -229,3 +229,22 @@ def test_a_pending_run_is_never_canonical():
 
     assert outputs.is_canonical(parse_options(["table2"]))
     assert not outputs.is_canonical(parse_options(["table2", "--pending"]))
+
+
+def test_prune_removes_what_a_current_record_supersedes_and_nothing_else(tmp_path):
+    mod = _module()
+    res = tmp_path / "res"
+    seeds = res / "continuous" / "fdvl" / "point-wall" / "seeds1-1"
+    common = ["--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall", "--results", str(res),
+              "--out", str(tmp_path / "out"), "--no-commit", "--jobs", "1"]
+    assert mod.main(common) == 0
+    current = {p.parent for p in seeds.glob("*/record.json")}
+    old = seeds / "0123456789ab"
+    old.mkdir()
+    (old / "record.json").write_text(json.dumps({"profile": "smoke", "train_wall_s": 1.0}))
+    other_profile = seeds / "ba9876543210"
+    other_profile.mkdir()
+    (other_profile / "record.json").write_text(json.dumps({"profile": "quick"}))
+    assert mod.prunable("smoke", "fdvl", "point-wall", str(res)) == [old]
+    assert mod.main([*common, "--prune"]) == 0
+    assert {p.parent for p in seeds.glob("*/record.json")} == current | {other_profile}
