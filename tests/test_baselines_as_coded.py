@@ -297,3 +297,79 @@ def test_idve_code_makes_as_many_cost_updates_as_reward_updates_when_the_last_bl
     for _ in range(20):
         agent.update(data)
     assert agent.cost_updates == 20 - cfg.warmup_steps
+
+
+def test_idve_code_moves_the_reward_targets_after_the_actor_which_reads_them_before(data):
+    """``reward_train_step``: Q^r, V^r, the actor (its weight from the target Q^r before this step's Polyak and the
+    new V^r), then Polyak. The reference uses ``FDVL.update_reward`` and undoes its Polyak step by hand."""
+    from algorithms.deep.fdvl import FDVL
+
+    cfg = replace(IDVE_CODE, **SMALL_CODE, block_updates=0)
+    agent = IDVECode(cfg, OBS, ACT, [1, 2], CPU)
+    for _ in range(3):
+        agent.update(data)           # targets apart from the online networks
+    ref = copy.deepcopy(agent)
+    _, batch = data.mixed(cfg.batch_size, agent.batch_gens)
+    agent.reward_step(batch, data, warm=True)
+    agent._tick()
+    before = copy.deepcopy(ref.q1_target.state_dict())
+    dc = ref.reward_side_cost(batch)
+    FDVL.update_reward(ref, batch, penalty=torch.clamp(dc, min=0.0))
+    moved = copy.deepcopy(ref.q1_target.state_dict())
+    ref.q1_target.load_state_dict(before)
+    ref.update_actor(batch, ref.masked_weight(batch, dc))
+    ref.q1_target.load_state_dict(moved)
+    IDVE._tick(ref)
+    same_parameters(agent, ref)
+    off = IDVECode(replace(cfg, polyak_after_actor=False), OBS, ACT, [1, 2], CPU)
+    assert off._targets_still.tau == 0.0 and off.cfg.tau == cfg.tau
+
+
+def test_idve_code_one_cycle_rate_is_on_every_network():
+    agent = IDVECode(replace(IDVE_CODE, hidden=(8, 8), lr_schedule="onecycle", onecycle_steps=1000), OBS, ACT,
+                     [1], CPU)
+    opts = [agent.q_opt, agent.v_opt, agent.pi_opt, agent.qc_opt, agent.vc_opt]
+    assert [o.param_groups[0]["lr"] for o in opts] == pytest.approx([3e-4 / 25] * 5)
+    for s in [*agent.schedulers, *agent.cost_schedulers]:
+        for _ in range(300):
+            s.optimizer.step()
+            s.step()
+    assert [o.param_groups[0]["lr"] for o in opts] == pytest.approx([3e-4] * 5)
+
+
+def test_idve_code_cost_loss_reads_the_online_or_the_target_reward_q():
+    agent = IDVECode(replace(IDVE_CODE, hidden=(8, 8)), OBS, ACT, [1], CPU)
+    with torch.no_grad():
+        for p in agent.q1.parameters():
+            p.add_(0.3)
+    x, a = torch.randn(1, 4, OBS), torch.rand(1, 4, ACT)
+    assert torch.equal(agent.reward_q(x, a), agent.q1(x, a))
+    agent.cfg = replace(agent.cfg, online_qr_in_cost=False)
+    assert torch.equal(agent.reward_q(x, a), agent.q1_target(x, a))
+    assert not torch.equal(agent.q1(x, a), agent.q1_target(x, a))
+
+
+def test_dvl_value_and_actor_read_the_target_critics_only(data):
+    """V's loss and the actor's weight read the target critics: moving the online ones changes neither step."""
+    cfg = replace(DVLConfig(), hidden=(16, 16), batch_size=32, total_steps=50)
+    agent = DVL(cfg, OBS, ACT, [1], CPU)
+    other = copy.deepcopy(agent)
+    with torch.no_grad():
+        for p in [*other.q1.parameters(), *other.q2.parameters()]:
+            p.add_(1.0)
+    _, batch = data.mixed(cfg.batch_size, agent.batch_gens)
+    for a in (agent, other):
+        state = [g.get_state() for g in a.action_gens]
+        a.update_value(batch)
+        a.update_actor(batch, a.actor_weight(batch))
+    assert all(torch.equal(p, q) for p, q in zip(agent.v.parameters(), other.v.parameters()))
+    assert all(torch.equal(p, q) for p, q in zip(agent.actor.parameters(), other.actor.parameters()))
+    assert state is not None and agent.schedulers[0].optimizer is agent.pi_opt and len(agent.schedulers) == 1
+
+
+def test_iqlearn_code_both_rates_stay_constant(data):
+    agent = IQLearnCode(replace(IQLearnCodeConfig(), hidden=(8, 8), batch_size=16, total_steps=5), OBS, ACT, [1],
+                        CPU)
+    for _ in range(8):
+        agent.update(data)
+    assert [agent.q_opt.param_groups[0]["lr"], agent.pi_opt.param_groups[0]["lr"]] == pytest.approx([3e-4] * 2)

@@ -2,7 +2,7 @@
 ``mujoco_exp.txt``): the losses of ``algorithms.deep.idve`` under ``IDVE_CODE``, scheduled and wired as the code
 does (``../shared/reference/authors-code-check.md``, "Differences that remain"). Each difference is a field of
 ``IDVECodeConfig``, so that each can be measured alone; with all of them off this is ``IDVE`` under the same config
-update for update (``tests/test_idve_code.py``):
+update for update (``tests/test_baselines_as_coded.py``):
 
 - ``block_updates``: ``update_period`` cost updates, then as many reward and actor updates, each on its own batch
   (the code's main loop); 0: one of each per step on one shared batch (``IDVE``);
@@ -13,22 +13,25 @@ update for update (``tests/test_idve_code.py``):
 - ``expert_qc_done``: ``(1 - done)`` on the expert Q^c of the cost-Q loss;
 - ``online_qr_in_cost``: the cost-Q loss's delta^r from the online Q^r (off: the target Q^r);
 - ``qc_target_in_vc``: the V^c loss reads a Polyak (``tau``) target of Q^c (off: the online Q^c);
+- ``polyak_after_actor``: the reward side's Polyak step comes after the actor's, whose weight reads the target Q^r
+  before it (``reward_train_step``); off: after V^r's update (``FDVL.update_reward``);
 - ``first_refresh``: the violation buffer is refreshed after the warm-up and after ``first_refresh``,
-  ``first_refresh + refresh_every``, ... cost updates (the code: 1k, 3k, 5k ...); None: every ``refresh_every``;
-- ``lr_schedule="onecycle"``: optax's ``linear_onecycle_schedule(onecycle_steps, lr)`` on Q^r, V^r and the actor,
-  each counting its own updates, the cost networks at a constant rate (the code); default "linear" (ours: at 20k
-  of the paper's 1M updates the one-cycle rate is still ~1.2e-5 to 3.1e-5, summing to ~0.43 against ~3 for the
-  linear decay: DEVIATIONS).
+  ``first_refresh + refresh_every``, ... cost updates (the code, whose period is 2,000: 1k, 3k, 5k ...; a profile's
+  ``refresh_every`` applies: the standard one's 1,000 refreshes after every block); None: every ``refresh_every``;
+- ``lr_schedule="onecycle"``: optax's ``linear_onecycle_schedule(onecycle_steps, lr)`` on every network (Q^r,
+  V^r, the actor, Q^c, V^c), each counting its own updates (the code); default "linear" (ours: at 20k of the
+  paper's 1M updates the one-cycle rate is still ~1.2e-5 to 3.1e-5, summing to ~0.43 against ~3 for the linear
+  decay: DEVIATIONS).
 
 A block of cost updates runs inside one ``update`` call (the first of its block), so that ``step`` counts reward
-updates and a run of N steps makes N of each, as the code's counts do (the last block is cut to the steps left of
-``total_steps``, so a short profile makes no more cost updates than reward ones).
+updates: a run of N steps with a warm-up of W makes N reward and N - W cost updates (the code: W + T and T), the last
+block cut to the steps left of ``total_steps``.
 """
 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -49,6 +52,7 @@ class IDVECodeConfig(IDVEConfig):
     expert_qc_done: bool = True
     online_qr_in_cost: bool = True
     qc_target_in_vc: bool = True
+    polyak_after_actor: bool = True
     first_refresh: int | None = 1_000
     lr_schedule: str = "linear"
     onecycle_steps: int = 1_000_000
@@ -73,8 +77,8 @@ def onecycle_factor(step: int, total: int) -> float:
     return points[-1][1]
 
 
-def constant_rate(optimizer: torch.optim.Optimizer) -> torch.optim.lr_scheduler.LambdaLR:
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: 1.0)
+def onecycle(optimizer: torch.optim.Optimizer, total: int) -> torch.optim.lr_scheduler.LambdaLR:
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: onecycle_factor(step, total))
 
 
 class IDVECode(IDVE):
@@ -87,9 +91,10 @@ class IDVECode(IDVE):
         self.qc_target = copy.deepcopy(self.qc) if config.qc_target_in_vc else None
         if config.lr_schedule == "onecycle":
             total = config.onecycle_steps
-            self.schedulers = [torch.optim.lr_scheduler.LambdaLR(o, lambda s: onecycle_factor(s, total))
-                               for o in (self.q_opt, self.v_opt, self.pi_opt)]
-            self.cost_schedulers = [constant_rate(o) for o in (self.qc_opt, self.vc_opt)]
+            self.schedulers = [onecycle(o, total) for o in (self.q_opt, self.v_opt, self.pi_opt)]
+            self.cost_schedulers = [onecycle(o, total) for o in (self.qc_opt, self.vc_opt)]
+        # ``update_reward`` under ``polyak_after_actor``: the same config with the targets held still (tau 0)
+        self._targets_still = replace(config, tau=0.0)
         self.cost_updates = 0
         self.last_cost_losses: dict = {}
 
@@ -177,6 +182,23 @@ class IDVECode(IDVE):
         return self.last_cost_losses
 
     # ------------------------------------------------------------------ reward side and actor
+    def update_reward(self, batch: dict, mask=None, mask_value_term: bool = True, penalty=None) -> dict:
+        """``FDVL.update_reward`` (Q^r, then V^r); under ``polyak_after_actor`` its targets wait for ``_tick``."""
+        if not self.cfg.polyak_after_actor:
+            return super().update_reward(batch, mask, mask_value_term, penalty)
+        cfg, self.cfg = self.cfg, self._targets_still
+        try:
+            return super().update_reward(batch, mask, mask_value_term, penalty)
+        finally:
+            self.cfg = cfg
+
+    def _tick(self):
+        if self.cfg.polyak_after_actor:         # after the actor's step, which read the targets before it
+            soft_update(self.q1_target, self.q1, self.cfg.tau)
+            if self.q2 is not None:
+                soft_update(self.q2_target, self.q2, self.cfg.tau)
+        super()._tick()
+
     def warmup_weight(self, batch: dict) -> torch.Tensor:
         if self.cfg.warmup_with_cost:
             return self.masked_weight(batch, self.reward_side_cost(batch))
@@ -249,4 +271,5 @@ IDVE_CODE = IDVECodeConfig(
 # every field of the schedule and wiring off: version 1's ``idve_code`` (``IDVE`` under idve.IDVE_CODE)
 IDVE_CODE_V1 = IDVECodeConfig(**{**IDVE_CODE.to_dict(), "hidden": tuple(IDVE_CODE.hidden), "block_updates": 0,
                                  "warmup_with_cost": False, "init_from_reward": False, "expert_qc_done": False,
-                                 "online_qr_in_cost": False, "qc_target_in_vc": False, "first_refresh": None})
+                                 "online_qr_in_cost": False, "qc_target_in_vc": False, "polyak_after_actor": False,
+                                 "first_refresh": None})
