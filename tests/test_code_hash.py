@@ -89,13 +89,19 @@ def test_every_committed_record_is_found_under_its_key(monkeypatch):
     from bench.runs.continuous import ContinuousRun
 
     monkeypatch.setenv("IDVE_SHIPPED_DATA", str(ROOT / "datasets" / "mujoco"))     # the run keys name the shipped data
+    from algorithms.deep.registry import PENDING
+
     paths = sorted((ROOT / "results").glob("continuous/*/*/*/*/record.json"))
-    assert len(paths) == 2 * len(MUJOCO_TASKS) * len(tagged(DEEP_METHODS, "table2"))    # standard and quick
-    for path in paths:
+    current, pending = [], []
+    for path in paths:      # a pending definition's record (a rerun under way) is found under its pending key
         rec = json.loads(path.read_text())
+        late = rec["method"] in PENDING and rec["key"]["version"] == PENDING[rec["method"]].version
+        (pending if late else current).append(path)
         run = ContinuousRun(rec["method"], rec["task"], rec["profile"], results=str(ROOT / "results"),
-                            first_seed=rec["seeds"][0])
+                            first_seed=rec["seeds"][0], pending=late)
         assert run.key_hash() == rec["key_hash"] and run.path() == path and run_state(run) == "done", path
+    assert len(current) == 2 * len(MUJOCO_TASKS) * len(tagged(DEEP_METHODS, "table2"))    # standard and quick
+    assert len(pending) <= 2 * len(MUJOCO_TASKS) * len(PENDING)
 
 
 def test_gridworld_run_keys_are_those_of_before_the_passports():

@@ -975,8 +975,11 @@ def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
     from bench.records.run_shape import read_record
     from bench.render.table2 import write_table2
 
-    recs = [read_record(p) for p in sorted((ROOT / "results" / "continuous").glob(
-        "*/blocked-halfcheetah/seeds1-5/*/record.json")) if p.parts[-5] in ("idve", "fdvl")]
+    from algorithms.deep.registry import METHODS
+
+    recs = [r for r in (read_record(p) for p in sorted((ROOT / "results" / "continuous").glob(
+        "*/blocked-halfcheetah/seeds1-5/*/record.json")) if p.parts[-5] in ("idve", "fdvl"))
+        if r["profile"] == "standard" and r["key"]["version"] == METHODS[r["method"]].version]
     assert len(recs) == 2
     md = Path(write_table2(recs, tmp_path, "standard")["md"]).read_text()
     rows = [ln for ln in md.splitlines() if ln.startswith("|") and "---" not in ln][1:]
