@@ -373,3 +373,14 @@ def test_iqlearn_code_both_rates_stay_constant(data):
     for _ in range(8):
         agent.update(data)
     assert [agent.q_opt.param_groups[0]["lr"], agent.pi_opt.param_groups[0]["lr"]] == pytest.approx([3e-4] * 2)
+
+
+def test_pending_definitions_hold_only_inside_their_block_even_when_it_raises():
+    from algorithms.deep.registry import get_method, pending_definitions
+
+    assert get_method("fdvl").version == METHODS["fdvl"].version
+    with pytest.raises(RuntimeError):
+        with pending_definitions(["fdvl", "idve"]):          # idve has no pending definition: it stays current
+            assert get_method("fdvl") is PENDING["fdvl"] and get_method("idve") is METHODS["idve"]
+            raise RuntimeError
+    assert get_method("fdvl") is METHODS["fdvl"] and get_method("fdvl", pending=True) is PENDING["fdvl"]
