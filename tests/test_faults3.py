@@ -972,10 +972,9 @@ def test_runs_trained_elsewhere_are_counted_in_english(busy, says, monkeypatch, 
 
 
 def test_a_table2_of_two_methods_shows_the_rows_asked_for_only(tmp_path):
+    from algorithms.deep.registry import METHODS
     from bench.records.run_shape import read_record
     from bench.render.table2 import write_table2
-
-    from algorithms.deep.registry import METHODS
 
     recs = [r for r in (read_record(p) for p in sorted((ROOT / "results" / "continuous").glob(
         "*/blocked-halfcheetah/seeds1-5/*/record.json")) if p.parts[-5] in ("idve", "fdvl"))
