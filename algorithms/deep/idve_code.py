@@ -26,6 +26,9 @@ update for update (``tests/test_baselines_as_coded.py``):
 A block of cost updates runs inside one ``update`` call (the first of its block), so that ``step`` counts reward
 updates: a run of N steps with a warm-up of W makes N reward and N - W cost updates (the code: W + T and T), the last
 block cut to the steps left of ``total_steps``.
+
+``update_cost`` and the interleaved step restate ``IDVE``'s with the code's wiring instead of adding hooks to
+``idve.py``: an edit there would stale every IDVE-family record (``core.code_hash``).
 """
 
 from __future__ import annotations

@@ -11,7 +11,8 @@ so that each can be measured alone; with both at version 1's values this is ``IQ
 
 The temperature stays fixed at the code's ``init_temp`` 1e-2 (``learn_temp: false``); the chi-square term and the
 value term read expert transitions only, and so does the actor (``offline``: ``obs = expert_batch[0]``). What
-remains ours (the actor's log-std clip, the initialisation) is in DEVIATIONS.md.
+remains ours (the actor's log-std clip, the initialisation) is in DEVIATIONS.md. ``_update`` restates
+``IQLearn``'s rather than hooking into ``iqlearn.py``, whose records an edit would stale (``core.code_hash``).
 """
 
 from __future__ import annotations
