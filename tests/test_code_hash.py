@@ -117,8 +117,11 @@ def test_gridworld_run_keys_are_those_of_before_the_passports():
 def test_a_restamped_record_has_the_hash_its_commits_code_normalises_to():
     from bench.runs.continuous import ContinuousRun
 
-    path = next((ROOT / "results" / "continuous" / "fdvl" / "blocked-walker").glob("seeds1-5/*/record.json"))
-    rec = json.loads(path.read_text())
+    from algorithms.deep.registry import METHODS
+
+    paths = (ROOT / "results" / "continuous" / "fdvl" / "blocked-walker").glob("seeds1-5/*/record.json")
+    rec = next(r for r in (json.loads(p.read_text()) for p in sorted(paths))       # the current one, not a pending
+               if r["key"]["version"] == METHODS["fdvl"].version)
     commit = rec["git_commit"].removesuffix("-dirty")
     if subprocess.run(["git", "cat-file", "-e", f"{commit}^{{commit}}"], cwd=ROOT, capture_output=True).returncode:
         pytest.skip(f"commit {commit} is not in this clone")
