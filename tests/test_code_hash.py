@@ -115,9 +115,8 @@ def test_gridworld_run_keys_are_those_of_before_the_passports():
 
 
 def test_a_restamped_record_has_the_hash_its_commits_code_normalises_to():
-    from bench.runs.continuous import ContinuousRun
-
     from algorithms.deep.registry import METHODS
+    from bench.runs.continuous import ContinuousRun
 
     paths = (ROOT / "results" / "continuous" / "fdvl" / "blocked-walker").glob("seeds1-5/*/record.json")
     rec = next(r for r in (json.loads(p.read_text()) for p in sorted(paths))       # the current one, not a pending
