@@ -37,23 +37,28 @@ sys.path.insert(0, str(ROOT))
 LEFT_FOR_LATER = 3
 
 
-def plan(profile: str, methods: str | None, tasks: str | None, results: str, refresh_recovery: bool = False,
-         pending: bool = False) -> list[dict]:
-    """The records of the plan that need a run (missing, failed, corrupt or stale; with ``refresh_recovery`` also
-    a current record of a method that learns a cost or recovers a reward but has no ``recovery`` entry: made
-    before those metrics existed), each with its projected seconds of one worker."""
-    from bench.records.run_shape import is_stale, read_record, run_state
+def table2_runs(profile: str, methods: str | None, tasks: str | None, results: str, pending: bool = False) -> list:
+    """Table 2's runs of these methods and tasks (``bench.run table2``'s, its pending definitions' with ``pending``)."""
     from bench.run import parse_options
-    from bench.runs.recovery_record import scorable_class
     from bench.targets.mujoco import _cont_runs
 
     argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
     argv += ["--methods", methods] if methods else []
     argv += ["--tasks", tasks] if tasks else []
     argv += ["--pending"] if pending else []
-    args = parse_options(argv)
+    return _cont_runs(parse_options(argv))
+
+
+def plan(profile: str, methods: str | None, tasks: str | None, results: str, refresh_recovery: bool = False,
+         pending: bool = False) -> list[dict]:
+    """The records of the plan that need a run (missing, failed, corrupt or stale; with ``refresh_recovery`` also
+    a current record of a method that learns a cost or recovers a reward but has no ``recovery`` entry: made
+    before those metrics existed), each with its projected seconds of one worker."""
+    from bench.records.run_shape import is_stale, read_record, run_state
+    from bench.runs.recovery_record import scorable_class
+
     todo = []
-    for run in _cont_runs(args):
+    for run in table2_runs(profile, methods, tasks, results, pending):
         state = run_state(run)
         if state == "done" and not is_stale(run, read_record(run.path())):
             if not (refresh_recovery and "recovery" not in read_record(run.path())
@@ -77,14 +82,9 @@ def prunable(profile: str, methods: str | None, tasks: str | None, results: str)
     """The folders that the plan's done, current records supersede (``superseded``): what ``--prune`` removes once
     the pending definitions have replaced the current ones (their old records are then of another key)."""
     from bench.records.run_shape import is_stale, read_record, run_state
-    from bench.run import parse_options
-    from bench.targets.mujoco import _cont_runs
 
-    argv = ["table2", "--profile", profile, "--speed", "off", "--results", results]
-    argv += ["--methods", methods] if methods else []
-    argv += ["--tasks", tasks] if tasks else []
     out = []
-    for run in _cont_runs(parse_options(argv)):
+    for run in table2_runs(profile, methods, tasks, results):
         if run_state(run) == "done" and not is_stale(run, read_record(run.path())):
             out += superseded({"folder": str(run.folder()), "seeds_folder": str(run.folder().parent),
                                "profile": profile})
@@ -95,12 +95,8 @@ def prune(folders: list[Path], commit_it: bool) -> None:
     """Remove ``folders``: ``git rm`` of their tracked files and one commit (``commit_it``), the rest deleted."""
     import shutil
 
-    removed = []
+    removed = git_remove(folders) if commit_it else []
     for old in folders:
-        tracked = _git("ls-files", "--", str(old), capture=True).split() if commit_it else []
-        if tracked:
-            _git("rm", "-q", "-r", "--", str(old))
-            removed += tracked
         shutil.rmtree(old, ignore_errors=True)
     if removed:
         _git("commit", "-q", "-m", f"Table 2: {len(folders)} superseded record folder(s) removed "
@@ -154,6 +150,17 @@ def _git(*args: str, capture: bool = False) -> str:
     return done.stdout or ""
 
 
+def git_remove(folders: list[Path]) -> list[str]:
+    """``git rm`` the tracked files of ``folders`` (staged, not committed); returns their paths."""
+    removed = []
+    for old in folders:
+        tracked = _git("ls-files", "--", str(old), capture=True).split()
+        if tracked:
+            _git("rm", "-q", "-r", "--", str(old))
+            removed += tracked
+    return removed
+
+
 def superseded(item: dict) -> list[Path]:
     """The other folders of the same (method, task, seeds) whose record is of the same profile: older keys of
     this run (another config or version). A record of another profile, or one without a readable record, stays;
@@ -183,12 +190,7 @@ def commit(item: dict, done_of: str) -> None:
                                  text=True).stdout.split())
     files = [f for f in files if f not in ignored and str(Path(f).relative_to(ROOT)) not in ignored]
     _git("add", "--", *files)
-    removed = []
-    for old in superseded(item):
-        tracked = _git("ls-files", "--", str(old), capture=True).split()
-        if tracked:
-            _git("rm", "-q", "-r", "--", str(old))
-            removed += tracked
+    removed = git_remove(superseded(item))
     _git("commit", "-q", "-m", f"Table 2 rerun: {item['method']} on {item['task']} ({done_of}; "
          "benchmarks/rerun_table2.py)", "--", *files, *removed)
 
