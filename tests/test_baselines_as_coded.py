@@ -77,9 +77,14 @@ def test_huber_is_quadratic_inside_delta_and_linear_beyond():
                         20.0).item() == pytest.approx(200.0 + 20.0 * 7.02, rel=1e-5)
 
 
+def dvl_passport():
+    """The passport of the DVL code's f-DVL: pending until the Table 2 rerun is swapped in, then current."""
+    return next(m for m in (*PENDING.values(), *METHODS.values()) if m.module == "algorithms.deep.dvl")
+
+
 def test_the_dvl_reward_rule_scales_halfcheetah_and_walker_not_ant_nor_the_toy():
     assert [dvl_normalises(t.env_id) for t in CONTINUOUS_TASKS.values()] == [True, True, False, True, False]
-    fdvl = PENDING["fdvl"]
+    fdvl = dvl_passport()
     for task in CONTINUOUS_TASKS.values():
         assert fdvl.overrides_for(task.name).get("reward_scale", "none") == (
             "return_range" if dvl_normalises(task.env_id) else "none")
@@ -375,12 +380,17 @@ def test_iqlearn_code_both_rates_stay_constant(data):
     assert [agent.q_opt.param_groups[0]["lr"], agent.pi_opt.param_groups[0]["lr"]] == pytest.approx([3e-4] * 2)
 
 
-def test_pending_definitions_hold_only_inside_their_block_even_when_it_raises():
+def test_pending_definitions_hold_only_inside_their_block_even_when_it_raises(monkeypatch):
+    from algorithms.deep import registry
     from algorithms.deep.registry import get_method, pending_definitions
 
+    # the registry's own pending fdvl where it has one, else one made for the test: the mechanism, whatever is pending
+    pending = PENDING.get("fdvl") or replace(METHODS["fdvl"], version=METHODS["fdvl"].version + 1)
+    monkeypatch.setitem(registry.PENDING, "fdvl", pending)
+    monkeypatch.delitem(registry.PENDING, "idve", raising=False)
     assert get_method("fdvl").version == METHODS["fdvl"].version
     with pytest.raises(RuntimeError):
         with pending_definitions(["fdvl", "idve"]):          # idve has no pending definition: it stays current
-            assert get_method("fdvl") is PENDING["fdvl"] and get_method("idve") is METHODS["idve"]
+            assert get_method("fdvl") is pending and get_method("idve") is METHODS["idve"]
             raise RuntimeError
-    assert get_method("fdvl") is METHODS["fdvl"] and get_method("fdvl", pending=True) is PENDING["fdvl"]
+    assert get_method("fdvl") is METHODS["fdvl"] and get_method("fdvl", pending=True) is pending
