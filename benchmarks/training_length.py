@@ -9,7 +9,9 @@ session cut off mid-run keeps what it measured; a running record without its che
 (same seeds, same numbers on the same machine) and is replaced at its first evaluation.
 Each evaluation keeps the seeds' mean and each seed's reward and cost; ``last_quarter`` averages the evaluations
 of the last quarter of training (one evaluation of 10 episodes swings more than the trend). Seeds 101+ are the
-validation seeds (the reported ones are 1-5).
+validation seeds (the reported ones are 1-5). A curve keeps the config it was trained with: one of another
+definition of the method (its registry version changed since) is refused with one line rather than taken for done,
+and the report marks it as an earlier definition's (``bench.measure.training_length``).
 
     python benchmarks/training_length.py --method fdvl --task blocked-walker --steps 100000 --every 5000
     python benchmarks/training_length.py --method fdvl --task blocked-walker --steps 100000 --json   # the curve
@@ -50,6 +52,18 @@ def last_quarter(curve: list[dict], steps: int) -> dict | None:
     return {"from_step": tail[0]["step"], "evaluations": len(tail),
             "reward": sum(c["reward"] for c in tail) / len(tail), "cost": sum(c["cost"] for c in tail) / len(tail),
             "cost_per_seed": [sum(c["per_seed"][i]["cost"] for c in tail) / len(tail) for i in range(n_seeds)]}
+
+
+
+def _of_today(curve: dict) -> bool:
+    """Whether a curve on disk was trained with today's config of its method (``bench.measure.training_length``); a
+    curve too malformed to tell is left to the checks that read it."""
+    from bench.measure.training_length import is_current
+
+    try:
+        return is_current(curve)
+    except (KeyError, TypeError, ValueError):
+        return True
 
 
 def main(argv=None) -> int:
@@ -106,6 +120,11 @@ def main(argv=None) -> int:
     if previous is not None and not isinstance(previous, dict):
         print(f"error: curve {str(out)!r} is not a JSON object; delete it to train again", file=sys.stderr)
         return 2
+    if previous is not None and not _of_today(previous):
+        print(f"error: {out} holds a curve of another definition of {args.method} (its config is not the one "
+              f"{args.method} trains today); keep it as that definition's evidence and give another --results, or "
+              "move its folder aside to train today's", file=sys.stderr)
+        return 2
     finished = previous is not None and previous.get("status") == "ok"
     if finished and not ckpt.exists():
         print(f"{out}: done already (its checkpoint is gone, so its curve stays as it is); delete it to train again",
@@ -114,6 +133,7 @@ def main(argv=None) -> int:
 
     from algorithms.deep.common import OfflineData, load_checkpoint
     from algorithms.deep.train import train
+    from bench.measure.training_length import curve_config
     from bench.options import overrides as config_mod
     from core.io import atomic_write_text
     from core.provenance import git_commit, versions
@@ -127,11 +147,7 @@ def main(argv=None) -> int:
         record = {**previous, "last_quarter": last_quarter(curve, args.steps), "curve": curve,
                   "curve_rewritten_by": git_commit()}
     else:
-        run = cont.ContinuousRun(args.method, args.task, "standard")
-        cfg = config_mod.apply(args.method, run.config(), {"total_steps": args.steps})
-        warm = {k: round(getattr(cfg, k) * args.steps / 20_000) for k in ("warmup_steps", "refresh_every")
-                if hasattr(cfg, k)}                     # the standard profile's shares of training
-        cfg = config_mod.apply(args.method, cfg, warm)
+        cfg = curve_config(args.method, args.task, args.steps)
         print(f"[training-length] {args.method} {args.task} seeds {seeds}: {config_mod.describe(cfg)}",
               file=sys.stderr)
         expert, sub = task_data(args.task)

@@ -134,3 +134,62 @@ def test_a_resumed_run_writes_the_checkpoint_curve_before_it_trains_on(tmp_path,
     assert tl.main(ARGV + ["--results", str(tmp_path)]) == 0
     assert seen[0]["status"] == "running" and [c["cost"] for c in seen[0]["curve"]] == [7.0]
     assert [c["cost"] for c in json.loads((folder / "curve.json").read_text())["curve"]] == [7.0, 100.0]
+
+
+# ------------------------------------------------------------- curves of another definition of the method (issue 28)
+def curve_of_config(tmp_path, config: dict) -> Path:
+    folder = tmp_path / "training-length" / "fdvl" / "blocked-walker" / "seeds101-102-steps100-every50"
+    folder.mkdir(parents=True)
+    curve = [{"step": s, "reward": 1.0, "cost": float(s), "violation_rate": 0.0} for s in range(10, 110, 10)]
+    (folder / "curve.json").write_text(json.dumps({
+        "method": "fdvl", "task": "blocked-walker", "seeds": [101, 102], "steps": 100, "every": 10, "status": "ok",
+        "config": config, "curve": curve}))
+    return folder / "curve.json"
+
+
+def todays_config(steps=100) -> dict:
+    from bench.measure.training_length import curve_config
+
+    return json.loads(json.dumps(curve_config("fdvl", "blocked-walker", steps).to_dict()))
+
+
+def test_a_curve_knows_whether_it_is_of_todays_definition():
+    from bench.measure.training_length import is_current
+
+    today = todays_config()
+    assert today["total_steps"] == 100
+    curve = {"method": "fdvl", "task": "blocked-walker", "steps": 100, "config": today}
+    assert is_current(curve)
+    assert not is_current({**curve, "config": {**today, "lam": today["lam"] / 2}})     # another value
+    assert not is_current({**curve, "config": {k: v for k, v in today.items() if k != "tau"}})   # other fields
+    assert not is_current({**curve, "steps": 200})                                     # another length
+
+
+def test_a_curve_of_another_definition_is_refused_not_taken_for_done(tmp_path, capsys):
+    path = curve_of_config(tmp_path, {**todays_config(), "lam": 0.123})
+    before = path.read_text()
+    assert tl.main(ARGV + ["--results", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err and "another definition of fdvl" in err
+    assert path.read_text() == before
+    path.write_text(before.replace('"lam": 0.123', f'"lam": {todays_config()["lam"]}'))    # today's: done already
+    assert tl.main(ARGV + ["--results", str(tmp_path)]) == 0
+    assert "done already" in capsys.readouterr().err
+
+
+def test_the_report_marks_the_curves_of_an_earlier_definition(tmp_path):
+    from bench.render.report import _training_length
+    from bench.targets.report_inputs import _training_length_rows
+
+    curve_of_config(tmp_path, todays_config())
+    rows = _training_length_rows(tmp_path)
+    assert [r["current"] for r in rows] == [True]
+    text = "\n".join(_training_length({"training_length": rows}))
+    assert "earlier" not in text and "| blocked-walker | 101,102 | 100 of 100 | 25.0 | 85.0 |" in text
+    other = tmp_path / "other"
+    curve_of_config(other, {**todays_config(), "lam": 0.123})
+    rows = _training_length_rows(other)
+    assert [r["current"] for r in rows] == [False]
+    text = "\n".join(_training_length({"training_length": rows}))
+    assert "All 1 curves were trained with an earlier definition of f-DVL" in text
+    assert "| blocked-walker (earlier f-DVL) | 101,102 |" in text

@@ -272,11 +272,19 @@ def _training_length(parts: dict) -> list[str]:
                      "whether the curves are flat ([flatness.md](flatness.md)).")
     longer = parts.get("training_length") or []
     if longer:
+        earlier = [r for r in longer if not r.get("current", True)]
         lines += ["Flat within the budget is not converged: f-DVL trained longer on validation seeds "
-                  "(`benchmarks/training_length.py`, standard sizes) keeps changing its cost:", "",
-                  "| task | seeds | updates so far | cost, first 4 evaluations | cost, last 4 evaluations |",
+                  "(`benchmarks/training_length.py`, standard sizes) keeps changing its cost:", ""]
+        if earlier:         # a curve of an earlier f-DVL is that definition's evidence, not today's
+            lines += [f"All {len(longer)} curves were trained with an earlier definition of f-DVL (their config "
+                      "is not the one f-DVL trains today): they are that definition's evidence, and today's f-DVL "
+                      "has not been trained longer than its profile." if len(earlier) == len(longer) else
+                      f"{len(earlier)} of these {len(longer)} curves were trained with an earlier definition of "
+                      "f-DVL (their config is not the one f-DVL trains today), marked as such.", ""]
+        lines += ["| task | seeds | updates so far | cost, first 4 evaluations | cost, last 4 evaluations |",
                   "|---|---|---|---|---|"]
         for r in longer:
-            lines.append(f"| {r['task']} | {r['seeds']} | {r['steps_done']:,} of {r['steps']:,} | "
+            mark = " (earlier f-DVL)" if not r.get("current", True) else ""
+            lines.append(f"| {r['task']}{mark} | {r['seeds']} | {r['steps_done']:,} of {r['steps']:,} | "
                          f"{r['first']:.1f} | {r['last']:.1f} |")
     return lines + [""] if lines else []

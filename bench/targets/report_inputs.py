@@ -42,10 +42,22 @@ def _training_length_rows(results) -> list[dict]:
             rows.append({"task": d["task"], "seeds": ",".join(map(str, d["seeds"])),
                          "steps_done": int(curve[-1]["step"]), "steps": int(d["steps"]),
                          "first": sum(c["cost"] for c in curve[:4]) / 4,
-                         "last": sum(c["cost"] for c in curve[-4:]) / 4})
+                         "last": sum(c["cost"] for c in curve[-4:]) / 4,
+                         # trained with today's f-DVL, or an earlier definition of it (kept as that one's evidence)
+                         "current": _of_today(d)})
         except (ValueError, KeyError, TypeError, OSError) as exc:
             print(f"[report] {path}: left out of the training-length paragraph ({exc})", file=sys.stderr)
     return rows
+
+
+def _of_today(curve: dict) -> bool:
+    """Whether a training-length curve was trained with today's config of its method (False where it cannot say)."""
+    from bench.measure.training_length import is_current
+
+    try:
+        return is_current(curve)
+    except (KeyError, TypeError, ValueError):
+        return False
 
 
 def _table2_part(args) -> tuple[list, str]:
