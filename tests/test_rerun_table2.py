@@ -5,7 +5,10 @@ from __future__ import annotations
 import importlib.util
 import json
 import subprocess
+from dataclasses import replace
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -196,12 +199,39 @@ def test_a_second_rerun_on_one_store_is_one_line_and_starts_nothing(tmp_path, mo
     assert started == []
 
 
-def test_a_pending_rerun_lands_beside_the_current_records_and_supersedes_none(tmp_path, capsys):
+# In this process and in the pieces' subprocesses: the registry's pending fdvl where it has one, else the current one a
+# version up, so that the mechanism is tested whatever the registry holds (before and after a swap).
+PENDING_FDVL = ("from dataclasses import replace; from algorithms.deep import registry; "
+                "registry.PENDING.setdefault('fdvl', replace(registry.METHODS['fdvl'], "
+                "version=registry.METHODS['fdvl'].version + 1))")
+
+
+@pytest.fixture
+def pending_fdvl(monkeypatch):
+    from algorithms.deep import registry
+
+    pending = registry.PENDING.get("fdvl") or replace(registry.METHODS["fdvl"],
+                                                      version=registry.METHODS["fdvl"].version + 1)
+    monkeypatch.setitem(registry.PENDING, "fdvl", pending)
+    return pending
+
+
+def test_a_pending_rerun_lands_beside_the_current_records_and_supersedes_none(tmp_path, capsys, monkeypatch,
+                                                                               pending_fdvl):
     """``--pending`` (registry.PENDING): the pending definition's record lands under its own key next to the current
     one, which stays (the current Table 2 reads it); status counts each definition apart."""
+    from algorithms.deep.registry import METHODS
     from bench.run import main as bench_main
 
     mod = _module()
+    command = mod._command
+
+    def with_pending(*args):      # each piece's `python -m bench.run ...`, with the same pending fdvl defined first
+        argv = command(*args)
+        return [argv[0], "-c", f"import runpy, sys; {PENDING_FDVL}; sys.argv = ['bench.run', *sys.argv[1:]]; "
+                               "runpy.run_module('bench.run', run_name='__main__', alter_sys=True)", *argv[3:]]
+
+    monkeypatch.setattr(mod, "_command", with_pending)
     res = str(tmp_path / "res")
     common = ["--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall", "--results", res,
               "--out", str(tmp_path / "out"), "--no-commit", "--jobs", "1"]
@@ -215,7 +245,7 @@ def test_a_pending_rerun_lands_beside_the_current_records_and_supersedes_none(tm
     assert len(mod.superseded({**todo[0], "pending": False})) == 1    # a plain rerun would supersede version 2
     versions = {json.loads(p.read_text())["key"]["version"]
                 for p in Path(res).glob("continuous/fdvl/point-wall/seeds1-1/*/record.json")}
-    assert versions == {2, 3}
+    assert versions == {METHODS["fdvl"].version, pending_fdvl.version}
     capsys.readouterr()
     for flag in ([], ["--pending"]):
         assert bench_main(["status", "table2", "--profile", "smoke", "--methods", "fdvl", "--tasks", "point-wall",
