@@ -160,19 +160,19 @@ def test_a_curve_knows_whether_it_is_of_todays_definition():
     assert today["total_steps"] == 100
     curve = {"method": "fdvl", "task": "blocked-walker", "steps": 100, "config": today}
     assert is_current(curve)
-    assert not is_current({**curve, "config": {**today, "lam": today["lam"] / 2}})     # another value
-    assert not is_current({**curve, "config": {k: v for k, v in today.items() if k != "tau"}})   # other fields
+    assert not is_current({**curve, "config": {**today, "tau": today["tau"] / 2}})     # another value
+    assert not is_current({**curve, "config": {k: v for k, v in today.items() if k != "gamma"}})   # other fields
     assert not is_current({**curve, "steps": 200})                                     # another length
 
 
 def test_a_curve_of_another_definition_is_refused_not_taken_for_done(tmp_path, capsys):
-    path = curve_of_config(tmp_path, {**todays_config(), "lam": 0.123})
+    path = curve_of_config(tmp_path, {**todays_config(), "tau": 0.123})
     before = path.read_text()
     assert tl.main(ARGV + ["--results", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err and "another definition of fdvl" in err
     assert path.read_text() == before
-    path.write_text(before.replace('"lam": 0.123', f'"lam": {todays_config()["lam"]}'))    # today's: done already
+    path.write_text(before.replace('"tau": 0.123', f'"tau": {todays_config()["tau"]}'))    # today's: done already
     assert tl.main(ARGV + ["--results", str(tmp_path)]) == 0
     assert "done already" in capsys.readouterr().err
 
@@ -187,7 +187,7 @@ def test_the_report_marks_the_curves_of_an_earlier_definition(tmp_path):
     text = "\n".join(_training_length({"training_length": rows}))
     assert "earlier" not in text and "| blocked-walker | 101,102 | 100 of 100 | 25.0 | 85.0 |" in text
     other = tmp_path / "other"
-    curve_of_config(other, {**todays_config(), "lam": 0.123})
+    curve_of_config(other, {**todays_config(), "tau": 0.123})
     rows = _training_length_rows(other)
     assert [r["current"] for r in rows] == [False]
     text = "\n".join(_training_length({"training_length": rows}))
