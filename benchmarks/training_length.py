@@ -11,7 +11,7 @@ Each evaluation keeps the seeds' mean and each seed's reward and cost; ``last_qu
 of the last quarter of training (one evaluation of 10 episodes swings more than the trend). Seeds 101+ are the
 validation seeds (the reported ones are 1-5). A curve keeps the config it was trained with: one of another
 definition of the method (its registry version changed since) is refused with one line rather than taken for done,
-and the report marks it as an earlier definition's (``bench.measure.training_length``).
+and the report marks it as an earlier definition's (``bench.runs.training_length``).
 
     python benchmarks/training_length.py --method fdvl --task blocked-walker --steps 100000 --every 5000
     python benchmarks/training_length.py --method fdvl --task blocked-walker --steps 100000 --json   # the curve
@@ -56,9 +56,9 @@ def last_quarter(curve: list[dict], steps: int) -> dict | None:
 
 
 def _of_today(curve: dict) -> bool:
-    """Whether a curve on disk was trained with today's config of its method (``bench.measure.training_length``); a
+    """Whether a curve on disk was trained with today's config of its method (``bench.runs.training_length``); a
     curve too malformed to tell is left to the checks that read it."""
-    from bench.measure.training_length import is_current
+    from bench.runs.training_length import is_current
 
     try:
         return is_current(curve)
@@ -133,8 +133,8 @@ def main(argv=None) -> int:
 
     from algorithms.deep.common import OfflineData, load_checkpoint
     from algorithms.deep.train import train
-    from bench.measure.training_length import curve_config
     from bench.options import overrides as config_mod
+    from bench.runs.training_length import curve_config
     from core.io import atomic_write_text
     from core.provenance import git_commit, versions
     from core.runtime import limit_threads, pick_device

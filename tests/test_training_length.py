@@ -148,13 +148,13 @@ def curve_of_config(tmp_path, config: dict) -> Path:
 
 
 def todays_config(steps=100) -> dict:
-    from bench.measure.training_length import curve_config
+    from bench.runs.training_length import curve_config
 
     return json.loads(json.dumps(curve_config("fdvl", "blocked-walker", steps).to_dict()))
 
 
 def test_a_curve_knows_whether_it_is_of_todays_definition():
-    from bench.measure.training_length import is_current
+    from bench.runs.training_length import is_current
 
     today = todays_config()
     assert today["total_steps"] == 100

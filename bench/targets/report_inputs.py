@@ -52,7 +52,7 @@ def _training_length_rows(results) -> list[dict]:
 
 def _of_today(curve: dict) -> bool:
     """Whether a training-length curve was trained with today's config of its method (False where it cannot say)."""
-    from bench.measure.training_length import is_current
+    from bench.runs.training_length import is_current
 
     try:
         return is_current(curve)
